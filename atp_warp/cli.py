@@ -1,0 +1,23 @@
+"""Shared CLI plumbing: one error line and exit 2 on bad input (CONTRACTS §4)."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from typing import Callable
+
+from atp_warp.config import BadInput
+
+
+def guarded(main: Callable[..., int | None]) -> Callable[..., int]:
+    """Wrap a CLI ``main``: :class:`BadInput` ⇒ one line on stderr and exit code 2."""
+
+    @functools.wraps(main)
+    def wrapper(*args, **kwargs) -> int:
+        try:
+            return int(main(*args, **kwargs) or 0)
+        except BadInput as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+
+    return wrapper

@@ -1,0 +1,56 @@
+"""Paths and YAML configs: ``configs/`` holds the one source of truth for every parameter.
+
+The project is installed editable (README), so ``configs/`` and ``assets/`` are found next to the package.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
+ASSETS = ROOT / "assets"
+
+
+class BadInput(ValueError):
+    """Bad user input (file, config, flag): CLIs print its message as one line and exit 2 (CONTRACTS §4)."""
+
+
+def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
+    """Load a YAML mapping; a missing or malformed file raises :class:`BadInput` naming it."""
+    p = Path(path)
+    if not p.is_file():
+        raise BadInput(f"{p}: config file not found")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise BadInput(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise BadInput(f"{p}: expected a mapping at the top level")
+    return data
+
+
+def load_config(name: str) -> dict[str, Any]:
+    """``configs/<name>.yaml`` as a dict (name may contain a sub-folder, e.g. ``sweeps/paper``)."""
+    return load_yaml(CONFIGS / f"{name}.yaml")
+
+
+def atomic_write(path: str | os.PathLike, data: bytes | str) -> None:
+    """Write a file through a temp file and rename, so no half-written file is ever left (CONTRACTS §4)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    mode = "wb" if isinstance(data, bytes) else "w"
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, mode) as f:
+            f.write(data)
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

@@ -1,0 +1,173 @@
+"""Two backends of MyoArm-24 behind one small interface.
+
+* :class:`BatchedBackend` — mujoco-warp, ``nworld`` worlds, the physics substeps captured in one CUDA graph on
+  GPU (launched eagerly on Warp's CPU device), masked reset of chosen worlds, zero-copy torch views of the
+  state and of the outputs the imitation MDP observes, per-world muscle strength.
+* :class:`SingleBackend` — mujoco C, one ``MjData`` (used by ``play.py --backend cpu`` and ``hw/``).
+
+Both expose the same attributes as torch tensors of shape ``[nworld, n]`` (``nworld = 1`` for the single
+backend): ``qpos qvel act ctrl ten_length ten_velocity actuator_force qfrc_actuator``. On the single backend
+they are views of the ``MjData`` numpy arrays (``torch.from_numpy`` shares memory), on the batched backend
+views of the Warp arrays (``wp.to_torch`` shares memory), so writing into ``ctrl`` sets the controls.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import torch
+
+from atp_warp.sim import myoarm
+
+STATE_FIELDS = ("qpos", "qvel", "act", "ctrl", "ten_length", "ten_velocity", "actuator_force", "qfrc_actuator")
+
+
+@dataclasses.dataclass
+class BackendConfig:
+    """Options shared by both backends (defaults: the MyoArm-24 model as built, 2 ms physics step)."""
+
+    nworld: int = 1
+    nsubsteps: int = 1  # physics steps per call of step()
+    timestep: float | None = None  # None: the model's 2 ms
+    device: str | None = None  # Warp device for the batched backend ("cpu", "cuda:0"); None: Warp's default
+    njmax: int = 64  # constraint rows per world: 11 equalities + up to 15 joint limits (+ margin)
+    graph: bool | None = None  # capture the substeps in a CUDA graph; None: on CUDA devices only
+
+
+def _model(cfg: BackendConfig) -> mujoco.MjModel:
+    model = myoarm.build_model().__copy__()
+    if cfg.timestep is not None:
+        model.opt.timestep = cfg.timestep
+    return model
+
+
+class SingleBackend:
+    """One MyoArm-24 on mujoco C (CPU, one core)."""
+
+    def __init__(self, cfg: BackendConfig | None = None):
+        self.cfg = cfg or BackendConfig()
+        self.mjm = _model(self.cfg)
+        self.mjd = mujoco.MjData(self.mjm)
+        self.nworld = 1
+        self.dt = self.mjm.opt.timestep * self.cfg.nsubsteps
+        self._gain0 = self.mjm.actuator_gainprm[:, 2].copy()
+        for name in STATE_FIELDS:
+            setattr(self, name, torch.from_numpy(getattr(self.mjd, name)).unsqueeze(0))
+        mujoco.mj_forward(self.mjm, self.mjd)
+
+    def step(self, ctrl: torch.Tensor | np.ndarray | None = None) -> None:
+        """Advance ``nsubsteps`` physics steps holding ``ctrl`` [1, 24] (or the current ctrl when None)."""
+        if ctrl is not None:
+            self.mjd.ctrl[:] = np.asarray(ctrl, dtype=np.float64).reshape(-1)
+        for _ in range(self.cfg.nsubsteps):
+            mujoco.mj_step(self.mjm, self.mjd)
+
+    def reset(self, mask=None, qpos=None, qvel=None, act=None) -> None:
+        """Reset (mask is ignored unless it is all False), then set the given state and recompute outputs."""
+        if mask is not None and not bool(np.asarray(mask).any()):
+            return
+        mujoco.mj_resetData(self.mjm, self.mjd)
+        for name, value in (("qpos", qpos), ("qvel", qvel), ("act", act)):
+            if value is not None:
+                getattr(self.mjd, name)[:] = np.asarray(value, dtype=np.float64).reshape(-1)
+        mujoco.mj_forward(self.mjm, self.mjd)
+
+    def set_muscle_strength(self, scale) -> None:
+        """Scale the peak isometric force of every muscle (scalar or [1, 24] / [24])."""
+        s = np.asarray(scale, dtype=np.float64).reshape(-1)
+        self.mjm.actuator_gainprm[:, 2] = self._gain0 * s
+        self.mjm.actuator_biasprm[:, 2] = self._gain0 * s
+
+
+class BatchedBackend:
+    """``nworld`` MyoArm-24 worlds on mujoco-warp."""
+
+    def __init__(self, cfg: BackendConfig | None = None):
+        import mujoco_warp as mjw
+        import warp as wp
+
+        self.cfg = cfg or BackendConfig()
+        self._mjw, self._wp = mjw, wp
+        self.mjm = _model(self.cfg)
+        self.nworld = self.cfg.nworld
+        self.dt = self.mjm.opt.timestep * self.cfg.nsubsteps
+        mjd = mujoco.MjData(self.mjm)
+        mujoco.mj_forward(self.mjm, mjd)
+        self.device = wp.get_device(self.cfg.device)
+        with wp.ScopedDevice(self.device):
+            nw = self.nworld
+            self.m = mjw.put_model(self.mjm, batch_sizes={"actuator_gainprm": nw, "actuator_biasprm": nw})
+            self.d = mjw.put_data(self.mjm, mjd, nworld=nw, nconmax=1, njmax=self.cfg.njmax)
+            self._reset_mask = wp.zeros(nw, dtype=bool)
+        for name in STATE_FIELDS:
+            setattr(self, name, wp.to_torch(getattr(self.d, name)))
+        self._gainprm = wp.to_torch(self.m.actuator_gainprm)
+        self._biasprm = wp.to_torch(self.m.actuator_biasprm)
+        self._gain0 = self._gainprm[:, :, 2].clone()
+        self._mask_t = wp.to_torch(self._reset_mask)
+        self.torch_device = self.qpos.device
+        use_graph = self.cfg.graph if self.cfg.graph is not None else self.device.is_cuda
+        self._graph = None
+        self._forward()  # compile (or load from ~/.cache/warp) before any capture
+        self._substeps()
+        self.reset()
+        if use_graph:
+            with wp.ScopedDevice(self.device), wp.ScopedCapture() as cap:
+                self._substeps()
+            self._graph = cap.graph
+
+    def _substeps(self) -> None:
+        with self._wp.ScopedDevice(self.device):
+            for _ in range(self.cfg.nsubsteps):
+                self._mjw.step(self.m, self.d)
+
+    def _forward(self) -> None:
+        with self._wp.ScopedDevice(self.device):
+            self._mjw.forward(self.m, self.d)
+
+    def step(self, ctrl: torch.Tensor | None = None) -> None:
+        """Advance ``nsubsteps`` physics steps in every world holding ``ctrl`` [N, 24]."""
+        if ctrl is not None:
+            self.ctrl.copy_(ctrl)
+        if self._graph is not None:
+            self._wp.capture_launch(self._graph)
+        else:
+            self._substeps()
+
+    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None, act=None) -> None:
+        """Reset the worlds where ``mask`` [N] is True (all when None) and write the given state rows.
+
+        qpos / qvel / act are [n_reset, n] rows for the masked worlds in order (or [N, n] when mask is None).
+        The outputs (tendon lengths, forces, ...) are recomputed by one forward pass.
+        """
+        wp = self._wp
+        if mask is None:
+            mask = torch.ones(self.nworld, dtype=torch.bool, device=self.torch_device)
+        mask = mask.to(self.torch_device, torch.bool)
+        self._mask_t.copy_(mask)
+        with wp.ScopedDevice(self.device):
+            self._mjw.reset_data(self.m, self.d, reset=self._reset_mask)
+        for name, value in (("qpos", qpos), ("qvel", qvel), ("act", act)):
+            if value is not None:
+                t = getattr(self, name)
+                t[mask] = torch.as_tensor(value, dtype=t.dtype, device=t.device)
+        self._forward()
+
+    def set_muscle_strength(self, scale) -> None:
+        """Per-world scale of every muscle's peak isometric force: scalar, [N] or [N, 24]."""
+        s = torch.as_tensor(scale, dtype=self._gain0.dtype, device=self.torch_device)
+        if s.ndim == 1:
+            s = s[:, None]
+        self._gainprm[:, :, 2] = self._gain0 * s
+        self._biasprm[:, :, 2] = self._gain0 * s
+
+
+def make_backend(kind: str, cfg: BackendConfig | None = None):
+    """``"single"`` (mujoco C) or ``"batched"`` (mujoco-warp)."""
+    if kind == "single":
+        return SingleBackend(cfg)
+    if kind == "batched":
+        return BatchedBackend(cfg)
+    raise ValueError(f"unknown backend {kind!r} (single | batched)")

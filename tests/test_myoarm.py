@@ -1,0 +1,118 @@
+"""MyoArm-24 build, coupling matrix, the two backends and the muscle torque τ_h = Gᵀ qfrc_actuator."""
+
+import mujoco
+import numpy as np
+import torch
+
+from atp_warp.sim import myoarm
+from atp_warp.sim.backends import BackendConfig, SingleBackend
+
+
+def test_build_counts_and_names(myoarm_model):
+    m = myoarm_model
+    assert (m.nq, m.nv, m.nu, m.neq) == (15, 15, 24, 11)
+    assert tuple(m.actuator(i).name for i in range(m.nu)) == myoarm.MUSCLES
+    tendons = {m.tendon(i).name for i in range(m.ntendon)}
+    assert set(myoarm.LIGAMENTS) <= tendons and m.ntendon == 28
+    joints = {m.joint(i).name for i in range(m.njnt)}
+    assert "pro_sup_r" not in joints and "flexion_r" not in joints
+    # forearm and hand stay, welded, with their mass
+    assert m.body("radius_r").mass > 0.2 and m.body_weldid[m.body("lunate_r").id] == m.body_weldid[m.body("ulna_r").id]
+
+
+def test_coupling_matrix_satisfies_equalities(myoarm_model):
+    """Drive the equality-constrained model to rest at a pose; the solved 15 joints equal G q_h."""
+    m, info = myoarm_model, myoarm.info()
+    assert info.G.shape == (15, 4)
+    rng = np.random.default_rng(1)
+    q_h = rng.uniform(info.range_h[:, 0] + 0.2, info.range_h[:, 1] - 0.2)
+    q15 = info.G @ q_h
+    d = mujoco.MjData(m)
+    d.qpos[:] = q15
+    mujoco.mj_forward(m, d)
+    # equality residuals of the model's own constraint rows vanish at G q_h
+    eq_rows = d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+    assert eq_rows.sum() == 11
+    np.testing.assert_allclose(d.efc_pos[eq_rows], 0.0, atol=1e-12)
+    # and every coupled joint stays inside its range over the whole independent range box
+    for corner in np.array(np.meshgrid(*info.range_h)).reshape(4, -1).T:
+        q = info.G @ corner
+        assert np.all(q >= info.jnt_range[:, 0] - 1e-9) and np.all(q <= info.jnt_range[:, 1] + 1e-9)
+
+
+def test_batched_matches_single_after_200_steps(batched4):
+    """Same controls ⇒ qpos within 1e-4 rad after 200 steps (mujoco-warp on Warp CPU vs mujoco C)."""
+    b = batched4
+    info = myoarm.info()
+    rng = np.random.default_rng(0)
+    q0 = np.stack([info.G @ rng.uniform(info.range_h[:, 0] + 0.3, info.range_h[:, 1] - 0.3) for _ in range(4)])
+    b.reset(qpos=q0)
+    singles = [SingleBackend() for _ in range(4)]
+    for w, s in enumerate(singles):
+        s.reset(qpos=q0[w])
+    ctrl = rng.uniform(0, 1, (200, 4, 24))
+    for k in range(200):
+        b.step(torch.tensor(ctrl[k], dtype=torch.float32))
+        for w, s in enumerate(singles):
+            s.step(ctrl[k, w][None])
+    q_b = b.qpos.numpy()
+    q_s = np.concatenate([s.qpos.numpy() for s in singles])
+    moved = np.abs(q_s - q0).max()
+    assert moved > 0.02, "the test must move the arm"
+    np.testing.assert_allclose(q_b, q_s, atol=1e-4)
+    np.testing.assert_allclose(b.ten_length.numpy(), np.concatenate([s.ten_length.numpy() for s in singles]), atol=1e-4)
+
+
+def test_masked_reset_only_touches_chosen_worlds(batched4):
+    b = batched4
+    b.reset()
+    for _ in range(5):
+        b.step(torch.full((4, 24), 0.7))
+    before = b.qpos.clone()
+    act_before = b.act.clone()
+    mask = torch.tensor([False, True, False, True])
+    new_q = torch.zeros(2, 15)
+    new_q[:, 14] = 1.0  # elbow at 1 rad (coupling-consistent: elbow is independent)
+    b.reset(mask, qpos=new_q)
+    assert torch.equal(b.qpos[~mask], before[~mask]) and torch.equal(b.act[~mask], act_before[~mask])
+    assert torch.allclose(b.qpos[mask], new_q) and torch.all(b.act[mask] == 0)
+
+
+def test_muscle_strength_scales_force(batched4):
+    b = batched4
+    b.reset()
+    b.step(torch.full((4, 24), 0.5))
+    b.set_muscle_strength(torch.tensor([1.0, 2.0, 0.5, 1.0]))
+    b.reset(qpos=torch.zeros(4, 15), act=torch.full((4, 24), 0.4))
+    f = b.actuator_force.numpy()
+    np.testing.assert_allclose(f[1], 2.0 * f[0], rtol=1e-5)
+    np.testing.assert_allclose(f[2], 0.5 * f[0], rtol=1e-5)
+    b.set_muscle_strength(1.0)
+
+
+def test_muscle_torque_by_virtual_work():
+    """τ_h = Gᵀ qfrc_actuator equals the finite-difference virtual work Σ_a F_a ∂l_a/∂q_h of the muscle forces.
+
+    MuJoCo's actuator length for a tendon transmission is the tendon length l_a(q), and the actuator force
+    F_a acts along it: the work of a variation δq_h is Σ_a F_a (l_a(G(q_h+δq_h)) − l_a(G q_h)).
+    """
+    s = SingleBackend(BackendConfig())
+    info = myoarm.info()
+    rng = np.random.default_rng(3)
+    q_h = rng.uniform(info.range_h[:, 0] + 0.3, info.range_h[:, 1] - 0.3)
+    s.reset(qpos=info.G @ q_h, act=rng.uniform(0.1, 0.9, 24))
+    F = s.actuator_force.numpy()[0].copy()
+    tau_h = myoarm.muscle_torque(s.qfrc_actuator.numpy()[0])
+    assert np.abs(tau_h).max() > 1.0
+    m, d = s.mjm, mujoco.MjData(s.mjm)
+
+    def lengths(qh):
+        d.qpos[:] = info.G @ qh
+        mujoco.mj_fwdPosition(m, d)
+        return d.actuator_length.copy()
+
+    h = 1e-6
+    fd = np.array([(F @ (lengths(q_h + h * e) - lengths(q_h - h * e))) / (2 * h) for e in np.eye(4)])
+    np.testing.assert_allclose(tau_h, fd, rtol=1e-4, atol=1e-4)
+    # torch input gives the same numbers
+    np.testing.assert_allclose(myoarm.muscle_torque(torch.from_numpy(s.qfrc_actuator.numpy()[0])).numpy(), tau_h)
