@@ -81,6 +81,49 @@ class SingleBackend:
         self.mjm.actuator_biasprm[:, 2] = self._gain0 * s
 
 
+class LoopBackend:
+    """``nworld`` MyoArm-24 instances on mujoco C, stepped in a loop on one core.
+
+    The CPU training path: on a machine without GPU it is ~5x faster than mujoco-warp on Warp's CPU device
+    (``bench/physics.py``). The state fields are [N, n] torch tensors gathered after every step.
+    """
+
+    def __init__(self, cfg: BackendConfig | None = None):
+        self.cfg = cfg or BackendConfig()
+        self.nworld = self.cfg.nworld
+        self.worlds = [SingleBackend(dataclasses.replace(self.cfg, nworld=1)) for _ in range(self.nworld)]
+        self.mjm = self.worlds[0].mjm
+        self.dt = self.worlds[0].dt
+        for name in STATE_FIELDS:
+            setattr(self, name, torch.zeros(self.nworld, getattr(self.worlds[0], name).shape[1], dtype=torch.float64))
+        self._gather()
+
+    def _gather(self, worlds=None) -> None:
+        for w in worlds if worlds is not None else range(self.nworld):
+            d = self.worlds[w].mjd
+            for name in STATE_FIELDS:
+                getattr(self, name)[w] = torch.from_numpy(getattr(d, name))
+
+    def step(self, ctrl=None) -> None:
+        c = self.ctrl.numpy() if ctrl is None else np.asarray(ctrl, dtype=np.float64)
+        for w, s in enumerate(self.worlds):
+            s.step(c[w][None])
+        self._gather()
+
+    def reset(self, mask=None, qpos=None, qvel=None, act=None) -> None:
+        idx = range(self.nworld) if mask is None else np.nonzero(np.asarray(mask))[0]
+        for k, w in enumerate(idx):
+            rows = [None if v is None else np.asarray(v)[k] for v in (qpos, qvel, act)]
+            self.worlds[w].reset(None, *rows)
+        self._gather(idx)
+
+    def set_muscle_strength(self, scale) -> None:
+        arr = np.asarray(scale, dtype=np.float64)
+        s = np.broadcast_to(arr[:, None] if arr.ndim == 1 else arr, (self.nworld, myoarm.NU))
+        for w, world in enumerate(self.worlds):
+            world.set_muscle_strength(s[w])
+
+
 class BatchedBackend:
     """``nworld`` MyoArm-24 worlds on mujoco-warp."""
 
@@ -165,9 +208,11 @@ class BatchedBackend:
 
 
 def make_backend(kind: str, cfg: BackendConfig | None = None):
-    """``"single"`` (mujoco C) or ``"batched"`` (mujoco-warp)."""
+    """``"single"`` (mujoco C, one world), ``"loop"`` (mujoco C, N worlds) or ``"batched"`` (mujoco-warp)."""
     if kind == "single":
         return SingleBackend(cfg)
+    if kind == "loop":
+        return LoopBackend(cfg)
     if kind == "batched":
         return BatchedBackend(cfg)
-    raise ValueError(f"unknown backend {kind!r} (single | batched)")
+    raise ValueError(f"unknown backend {kind!r} (single | loop | batched)")

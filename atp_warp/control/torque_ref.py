@@ -1,0 +1,96 @@
+"""The anatomical torque reference τ_h = f_π(q_m) (equ:tau_ref) as a streaming object for one CPU core.
+
+``TorqueReference`` owns one MyoArm-24 on mujoco C and the exported muscle-controller policy evaluated in
+numpy (the TorchScript's normaliser and MLP weights, read once). Each ``update(q_h, t)`` takes one measured
+pose of the 4 independent coordinates at the IMU rate (200 Hz in the paper), estimates q̇_h by a first-order
+difference of the last two samples, advances the musculoskeletal simulation by whole control periods up to
+``t`` with that pose as the reference p_r = G q_h, and returns τ_h = Gᵀ qfrc_actuator [4] (muscle torque on
+the independent coordinates). The observation is built by the same ``fill_observation`` as training.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from atp_warp.sim import myoarm
+from atp_warp.sim.backends import BackendConfig, SingleBackend
+from atp_warp.tasks.imitation import OBS_DIM, TaskConfig, fill_observation
+
+
+class NumpyPolicy:
+    """Deterministic MLP policy (rsl-rl MLPModel export: normaliser → Linear/ELU … → Linear) in numpy."""
+
+    def __init__(self, jit_module):
+        sd = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in jit_module.state_dict().items()}
+        self.mean = sd.get("obs_normalizer._mean", np.zeros((1, OBS_DIM)))
+        std = sd.get("obs_normalizer._std", np.ones((1, OBS_DIM)))
+        eps = float(getattr(jit_module.obs_normalizer, "eps", 0.0)) if "obs_normalizer._std" in sd else 0.0
+        self.inv_std = 1.0 / (std + eps)
+        idx = sorted({int(k.split(".")[1]) for k in sd if k.startswith("mlp.") and k.endswith(".weight")})
+        self.layers = [(sd[f"mlp.{i}.weight"].T.copy(), sd[f"mlp.{i}.bias"]) for i in idx]
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = (obs - self.mean) * self.inv_std
+        for i, (W, b) in enumerate(self.layers):
+            x = x @ W + b
+            if i < len(self.layers) - 1:
+                x = np.where(x > 0, x, np.expm1(np.minimum(x, 0.0)))  # ELU
+        return x
+
+
+class TorqueReference:
+    """Streaming τ_h from q_h (see module docstring)."""
+
+    def __init__(self, policy, task_cfg: TaskConfig | None = None):
+        self.cfg = task_cfg or TaskConfig.from_yaml()
+        self.policy = policy if isinstance(policy, NumpyPolicy) else NumpyPolicy(policy)
+        self.sim = SingleBackend(BackendConfig(nsubsteps=self.cfg.nsubsteps, timestep=self.cfg.physics_dt))
+        info = myoarm.info()
+        self.G = info.G
+        self.ten = info.muscle_tendon_idx
+        self.inv_fmax = 1.0 / self.sim.mjm.actuator_gainprm[:, 2].copy()
+        self.obs = np.zeros((1, OBS_DIM))
+        self.tau_h = np.zeros(4)
+        self.t_sim = None
+        self._last = None  # (t, q_h) of the previous sample
+
+    def reset(self, q_h, qd_h=None, t: float = 0.0) -> None:
+        """Start at pose q_h (rest, zero activation) at time t."""
+        q_h = np.asarray(q_h, dtype=np.float64)
+        qd_h = np.zeros(4) if qd_h is None else np.asarray(qd_h, dtype=np.float64)
+        self.sim.reset(qpos=self.G @ q_h, qvel=self.G @ qd_h)
+        self.t_sim, self._last = t, (t, q_h.copy())
+        self.tau_h[:] = 0.0
+
+    def control_step(self, q_ref, qd_ref) -> np.ndarray:
+        """One control period towards the reference (q_ref, qd_ref) of the 4 coordinates; returns the excitations."""
+        d = self.sim.mjd
+        fill_observation(self.obs, self.cfg, d.qpos, d.qvel, self.G @ q_ref, self.G @ qd_ref,
+                         d.ten_length[self.ten], d.ten_velocity[self.ten], d.actuator_force * self.inv_fmax)
+        np.nan_to_num(self.obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        a = np.clip(self.cfg.action_offset + self.cfg.action_scale * self.policy(self.obs)[0], 0.0, 1.0)
+        d.ctrl[:] = a
+        for _ in range(self.cfg.nsubsteps):
+            mujoco.mj_step(self.sim.mjm, d)
+        self.tau_h[:] = d.qfrc_actuator @ self.G
+        return a
+
+    def update(self, q_h, t: float) -> np.ndarray:
+        """New measurement q_h [4] at time t [s]; returns τ_h [4] in Nm (a copy)."""
+        q_h = np.asarray(q_h, dtype=np.float64)
+        if self._last is None:
+            self.reset(q_h, t=t)
+            return self.tau_h.copy()
+        t_prev, q_prev = self._last
+        qd_h = (q_h - q_prev) / (t - t_prev) if t > t_prev else np.zeros(4)
+        self._last = (t, q_h.copy())
+        while self.t_sim + self.cfg.control_dt <= t + 1e-9:
+            self.control_step(q_h, qd_h)
+            self.t_sim += self.cfg.control_dt
+        return self.tau_h.copy()
+
+    @property
+    def q_h(self) -> np.ndarray:
+        return self.sim.mjd.qpos[myoarm.info().independent_idx].copy()
+

@@ -1,0 +1,247 @@
+"""The muscle controller's imitation MDP (paper: eqn:RLstate, the reward after it, table:rl_params).
+
+State (eqn:RLstate), per world, in this order (162 numbers):
+    p [15], ṗ [15]            MyoArm-24 pose and joint velocities
+    p_r [15], ṗ_r [15]        reference pose of the *next* control instant (the target the action is graded on)
+    e_p = p − p_r, e_ṗ = ṗ − ṗ_r [15 each]
+    l [24], l̇ [24], f [24]    muscle tendon length, velocity, force (force / peak isometric force F_max)
+Fixed scales from ``configs/task.yaml`` (``obs_scale``) bring them to O(1); rsl-rl's empirical normaliser runs on top.
+
+Action: 24 muscle excitations. The Gaussian policy's sample x is squashed by ``a = clip(x, 0, 1)``: an exact
+zero (relaxed muscle) and an exact one are reachable, the PPO log-probability stays that of x, and the muscle
+activation dynamics of MuJoCo (τ_act 10 ms, τ_deact 40 ms) smooth the clipped signal.
+
+Reward (paper): r = r_track + r_energy,
+    r_track  = exp(−mean(e_p²)/σ_p) + exp(−mean(e_ṗ²)/σ_ṗ)
+    r_energy = −λ_a ‖a‖          (‖a‖ as rms = ‖a‖₂/√24 by default, or l2; ``reward.energy_norm``)
+with the adaptive weights, updated once per control step after the reward is computed:
+    ē ← (1−α) ē + α · mean(e²),   σ ← min(σ, ē).
+ē and σ are *global* (one pair for all worlds): mean(e²) is averaged over the finite worlds of the batch. The
+paper's σ is a curriculum on the reward scale; keeping it global gives every sample of one PPO batch the same
+reward function (per-world σ would reward the same error differently depending on a world's history and reset
+time, which PPO's shared value function cannot see), and the batch mean is the natural estimate of the paper's
+single-environment running average.
+
+Episodes start by reference-state initialisation at a uniformly random phase of a uniformly random clip; they
+end by early termination (max |q_h − q_h,ref| > ``terminate_err_rad``, not bootstrapped), by time-out at the
+clip's end or after ``max_episode_s`` (flagged in ``extras["time_outs"]`` for bootstrapping), or when a world
+produces NaN/Inf (reset, counted in ``nan_resets``, reward 0, treated as terminated).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import torch
+
+from atp_warp.config import load_config
+from atp_warp.sim import myoarm
+
+
+@dataclasses.dataclass
+class TaskConfig:
+    control_dt: float = 0.01
+    physics_dt: float = 0.002
+    max_episode_s: float = 10.0
+    terminate_err_rad: float = 0.5
+    sigma_p0: float = 0.3
+    sigma_v0: float = 30.0
+    lambda_a: float = 1.5
+    alpha_p: float = 0.001
+    alpha_v: float = 0.001
+    energy_norm: str = "rms"
+    action_offset: float = 0.0  # a = clip(action_offset + action_scale * x, 0, 1)
+    action_scale: float = 1.0
+    scale_qvel: float = 0.1
+    scale_ten_length: float = 5.0
+    scale_ten_velocity: float = 2.0
+    scale_force: float = 1.0
+
+    @property
+    def nsubsteps(self) -> int:
+        n = round(self.control_dt / self.physics_dt)
+        if n < 1 or abs(n * self.physics_dt - self.control_dt) > 1e-9:
+            raise ValueError(f"control_dt {self.control_dt} is not a multiple of physics_dt {self.physics_dt}")
+        return n
+
+    @classmethod
+    def from_yaml(cls, name: str = "task", **overrides) -> "TaskConfig":
+        c = load_config(name)
+        r, s = c.get("reward", {}), c.get("obs_scale", {})
+        cfg = cls(
+            control_dt=c["control_dt"], physics_dt=c["physics_dt"], max_episode_s=c["max_episode_s"],
+            terminate_err_rad=c["terminate_err_rad"], sigma_p0=r["sigma_p0"], sigma_v0=r["sigma_v0"],
+            lambda_a=r["lambda_a"], alpha_p=r["alpha_p"], alpha_v=r["alpha_v"], energy_norm=r["energy_norm"],
+            scale_qvel=s["qvel"], scale_ten_length=s["ten_length"], scale_ten_velocity=s["ten_velocity"],
+            scale_force=s["force"], action_offset=c.get("action", {}).get("offset", 0.0),
+            action_scale=c.get("action", {}).get("scale", 1.0),
+        )
+        return dataclasses.replace(cfg, **overrides)
+
+
+OBS_DIM = 6 * myoarm.NQ + 3 * myoarm.NU  # 162
+
+
+class MotionBuffer:
+    """All clips resampled to the control rate and concatenated on the task's device.
+
+    ``q_h`` [F, 4] and ``qd_h`` [F, 4] hold the frames, ``p_r``/``pd_r`` [F, 15] their expansion G q_h;
+    clip c occupies frames ``start[c] : start[c] + length[c]``.
+    """
+
+    def __init__(self, clips, control_dt: float, device):
+        G = myoarm.info().G
+        qs, qds, starts, lengths, self.names = [], [], [], [], []
+        offset = 0
+        for clip in clips:
+            q, qd = resample(clip.qpos, clip.qvel, clip.fps, 1.0 / control_dt)
+            if len(q) < 3:
+                raise ValueError(f"clip {getattr(clip, 'name', '?')} is shorter than 3 control steps")
+            qs.append(q), qds.append(qd), starts.append(offset), lengths.append(len(q))
+            self.names.append(getattr(clip, "name", f"clip{len(self.names)}"))
+            offset += len(q)
+        q, qd = np.concatenate(qs), np.concatenate(qds)
+        t = lambda a: torch.as_tensor(a, dtype=torch.float32, device=device)  # noqa: E731
+        self.q_h, self.qd_h, self.p_r, self.pd_r = t(q), t(qd), t(q @ G.T), t(qd @ G.T)
+        self.start = torch.as_tensor(starts, device=device)
+        self.length = torch.as_tensor(lengths, device=device)
+        self.num_clips = len(starts)
+        self.seconds = float(sum(lengths) * control_dt)
+
+
+def resample(qpos: np.ndarray, qvel: np.ndarray, fps: float, rate: float) -> tuple[np.ndarray, np.ndarray]:
+    """Linear interpolation of positions and velocities from ``fps`` to ``rate`` (same start and duration)."""
+    T = len(qpos)
+    duration = (T - 1) / fps
+    n = int(math.floor(duration * rate + 1e-9)) + 1
+    t_src, t_dst = np.arange(T) / fps, np.arange(n) / rate
+    q = np.stack([np.interp(t_dst, t_src, qpos[:, k]) for k in range(qpos.shape[1])], 1)
+    qd = np.stack([np.interp(t_dst, t_src, qvel[:, k]) for k in range(qvel.shape[1])], 1)
+    return q, qd
+
+
+def fill_observation(out, c: TaskConfig, p, pd, p_r, pd_r, ten_l, ten_v, force_rel) -> None:
+    """Write the state of eqn:RLstate into ``out`` [N, 162] (numpy or torch: one layout for every path)."""
+    n = myoarm.NQ
+    out[:, 0:n] = p
+    out[:, n : 2 * n] = pd * c.scale_qvel
+    out[:, 2 * n : 3 * n] = p_r
+    out[:, 3 * n : 4 * n] = pd_r * c.scale_qvel
+    out[:, 4 * n : 5 * n] = p - p_r
+    out[:, 5 * n : 6 * n] = (pd - pd_r) * c.scale_qvel
+    k = 6 * n
+    out[:, k : k + myoarm.NU] = ten_l * c.scale_ten_length
+    out[:, k + myoarm.NU : k + 2 * myoarm.NU] = ten_v * c.scale_ten_velocity
+    out[:, k + 2 * myoarm.NU : k + 3 * myoarm.NU] = force_rel * c.scale_force
+
+
+def imitation_reward(mse_p, mse_v, a, sigma_p, sigma_v, lambda_a: float, energy_norm: str = "rms"):
+    """r = exp(−mean(e_p²)/σ_p) + exp(−mean(e_ṗ²)/σ_ṗ) − λ_a ‖a‖  (paper, after eqn:RLstate); returns (r, ‖a‖)."""
+    if energy_norm not in ("rms", "l2"):
+        raise ValueError(f"energy_norm {energy_norm!r}: expected rms or l2")
+    a_norm = a.norm(dim=1) / (math.sqrt(a.shape[1]) if energy_norm == "rms" else 1.0)
+    return torch.exp(-mse_p / sigma_p) + torch.exp(-mse_v / sigma_v) - lambda_a * a_norm, a_norm
+
+
+class ImitationTask:
+    """Batched imitation task over a MyoArm-24 backend (``BatchedBackend`` or ``SingleBackend``).
+
+    ``step(actions)`` returns ``(obs [N,162], reward [N], terminated [N], time_out [N], info)``; done worlds are
+    already reset (their obs is the first observation of the new episode).
+    """
+
+    def __init__(self, backend, clips, cfg: TaskConfig, seed: int = 0, rsi: bool = True):
+        self.backend, self.cfg = backend, cfg
+        self.N = backend.nworld
+        self.device = backend.qpos.device
+        self.motions = MotionBuffer(clips, cfg.control_dt, self.device)
+        self.gen = torch.Generator(device=self.device).manual_seed(seed)
+        self.rsi = rsi
+        info = myoarm.info()
+        dev = self.device
+        self.ind = torch.as_tensor(info.independent_idx, device=dev)
+        self.mus_ten = torch.as_tensor(info.muscle_tendon_idx, device=dev)
+        self.f_max = torch.as_tensor(backend.mjm.actuator_gainprm[:, 2], dtype=torch.float32, device=dev)
+        self.max_episode_length = (int(round(cfg.max_episode_s / cfg.control_dt)) if math.isfinite(cfg.max_episode_s)
+                                   else torch.iinfo(torch.int64).max)
+        self.clip = torch.zeros(self.N, dtype=torch.long, device=dev)
+        self.frame = torch.zeros(self.N, dtype=torch.long, device=dev)  # frame of the current state in its clip
+        self.episode_length = torch.zeros(self.N, dtype=torch.long, device=dev)
+        # adaptive reward weights (global)
+        scalar = lambda x: torch.tensor(float(x), device=dev)  # noqa: E731
+        self.sigma_p, self.sigma_v = scalar(cfg.sigma_p0), scalar(cfg.sigma_v0)
+        self.ebar_p, self.ebar_v = scalar(cfg.sigma_p0), scalar(cfg.sigma_v0)
+        self.nan_resets = 0
+        self.reset_worlds(torch.ones(self.N, dtype=torch.bool, device=dev))
+
+    # ----------------------------------------------------------------------------------------------- reset
+    def reset_worlds(self, mask: torch.Tensor, clip: torch.Tensor | None = None, frame: torch.Tensor | None = None):
+        """Reference-state initialisation of the worlds in ``mask`` (random clip and phase unless given)."""
+        n = int(mask.sum())
+        if n == 0:
+            return
+        m = self.motions
+        if clip is None:
+            clip = torch.randint(0, m.num_clips, (n,), generator=self.gen, device=self.device)
+        if frame is None:
+            if self.rsi:
+                u = torch.rand(n, generator=self.gen, device=self.device)
+                frame = (u * (m.length[clip] - 2).float()).long()
+            else:
+                frame = torch.zeros(n, dtype=torch.long, device=self.device)
+        self.clip[mask], self.frame[mask], self.episode_length[mask] = clip, frame, 0
+        g = m.start[clip] + frame
+        self.backend.reset(mask, qpos=m.p_r[g], qvel=m.pd_r[g], act=torch.zeros(n, myoarm.NU, device=self.device))
+
+    # ----------------------------------------------------------------------------------------------- step
+    def _target_index(self) -> torch.Tensor:
+        """Global motion-buffer index of the next control instant's reference (clamped at the clip end)."""
+        m = self.motions
+        nxt = torch.minimum(self.frame + 1, m.length[self.clip] - 1)
+        return m.start[self.clip] + nxt
+
+    def observations(self) -> torch.Tensor:
+        b, m = self.backend, self.motions
+        g = self._target_index()
+        obs = torch.empty(self.N, OBS_DIM, device=self.device)
+        fill_observation(obs, self.cfg, b.qpos, b.qvel, m.p_r[g], m.pd_r[g], b.ten_length[:, self.mus_ten],
+                         b.ten_velocity[:, self.mus_ten], b.actuator_force / self.f_max)
+        return torch.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+
+    def step(self, actions: torch.Tensor):
+        c, m, b = self.cfg, self.motions, self.backend
+        a = (c.action_offset + c.action_scale * actions.to(self.device)).clamp(0.0, 1.0)
+        b.step(a)
+        self.frame += 1
+        self.episode_length += 1
+        g = m.start[self.clip] + self.frame
+        p, pd = b.qpos.float(), b.qvel.float()
+        e_p, e_v = p - m.p_r[g], pd - m.pd_r[g]
+        mse_p, mse_v = (e_p**2).mean(1), (e_v**2).mean(1)
+        nan = ~(torch.isfinite(p).all(1) & torch.isfinite(pd).all(1) & torch.isfinite(b.act).all(1))
+        reward, a_norm = imitation_reward(mse_p, mse_v, a, self.sigma_p, self.sigma_v, c.lambda_a, c.energy_norm)
+        reward = torch.where(nan, torch.zeros_like(reward), reward)
+        self._adapt_sigma(mse_p, mse_v, ~nan)
+        err_h = (p[:, self.ind] - m.q_h[g]).abs()
+        err_h = torch.where(nan[:, None], torch.zeros_like(err_h), err_h)
+        terminated = nan | (err_h.max(1).values > c.terminate_err_rad)
+        time_out = ~terminated & ((self.frame >= m.length[self.clip] - 1) | (self.episode_length >= self.max_episode_length))
+        self.nan_resets = self.nan_resets + nan.sum()
+        info = {"sq_err_h": err_h**2, "valid": ~nan, "nan": nan, "a_norm": a_norm}
+        done = terminated | time_out
+        self.reset_worlds(done)
+        return self.observations(), reward, terminated, time_out, info
+
+    def _adapt_sigma(self, mse_p: torch.Tensor, mse_v: torch.Tensor, valid: torch.Tensor) -> None:
+        """ē ← (1−α)ē + α·mean(e²) with the batch mean over finite worlds; σ ← min(σ, ē) (no host sync)."""
+        c, v = self.cfg, valid.float()
+        n = v.sum()
+        has = n > 0
+        mp = torch.where(has, (torch.where(valid, mse_p, 0.0) * v).sum() / n.clamp(min=1), self.ebar_p)
+        mv = torch.where(has, (torch.where(valid, mse_v, 0.0) * v).sum() / n.clamp(min=1), self.ebar_v)
+        self.ebar_p = (1 - c.alpha_p) * self.ebar_p + c.alpha_p * mp
+        self.ebar_v = (1 - c.alpha_v) * self.ebar_v + c.alpha_v * mv
+        self.sigma_p = torch.minimum(self.sigma_p, self.ebar_p)
+        self.sigma_v = torch.minimum(self.sigma_v, self.ebar_v)

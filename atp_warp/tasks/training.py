@@ -1,0 +1,171 @@
+"""PPO training of the muscle controller (rsl-rl 5.5) with atomic checkpoints and TorchScript/ONNX export.
+
+The loop is rsl-rl's ``OnPolicyRunner.learn`` written out so that every iteration prints one progress line with
+the dataset RMSE per coordinate (rad, over every sample of the iteration's rollout across all worlds: with
+reference-state initialisation at random phases of random clips this samples the whole library), and so that
+checkpoints are written atomically.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from atp_warp.config import BadInput, load_config
+from atp_warp.sim import myoarm
+from atp_warp.sim.backends import BackendConfig, make_backend
+from atp_warp.tasks.imitation import OBS_DIM, ImitationTask, TaskConfig
+from atp_warp.tasks.vecenv import MyoArmVecEnv
+
+
+@dataclasses.dataclass
+class TrainArgs:
+    motions: list  # Clip objects
+    num_envs: int = 64
+    device: str = "cpu"
+    physics: str | None = None  # "batched" (mujoco-warp) or "loop" (mujoco C); default: batched on cuda, loop on cpu
+    max_iterations: int = 100
+    seed: int = 0
+    resume: str | None = None
+    log_dir: str = "runs/muscle"
+    task_overrides: dict = dataclasses.field(default_factory=dict)
+    ppo_overrides: dict = dataclasses.field(default_factory=dict)
+    quiet: bool = False
+    max_minutes: float | None = None  # stop (checkpoint + export) after this much wall time
+
+
+def make_env(clips, num_envs: int, device: str, physics: str | None, seed: int, task_cfg: TaskConfig) -> MyoArmVecEnv:
+    physics = physics or ("batched" if device.startswith("cuda") else "loop")
+    warp_device = "cuda:0" if device == "cuda" else device
+    bcfg = BackendConfig(nworld=num_envs, nsubsteps=task_cfg.nsubsteps, timestep=task_cfg.physics_dt,
+                         device=warp_device if physics == "batched" else None)
+    backend = make_backend(physics, bcfg)
+    return MyoArmVecEnv(ImitationTask(backend, clips, task_cfg, seed=seed))
+
+
+def ppo_config(overrides: dict | None = None) -> dict:
+    cfg = copy.deepcopy(load_config("ppo"))
+    for key, value in (overrides or {}).items():
+        node = cfg
+        *path, last = key.split(".")
+        for p in path:
+            node = node[p]
+        node[last] = value
+    return cfg
+
+
+def _atomic_torch_save(obj, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def export_policy(runner, out_dir: Path) -> dict[str, Path]:
+    """TorchScript ``policy.pt`` and ONNX ``policy.onnx`` of the deterministic actor (normaliser included)."""
+    tmp = Path(tempfile.mkdtemp(dir=out_dir.parent if out_dir.parent.exists() else None, prefix=".export."))
+    try:
+        runner.export_policy_to_jit(str(tmp), "policy.pt")
+        runner.export_policy_to_onnx(str(tmp), "policy.onnx")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        paths = {}
+        for name in ("policy.pt", "policy.onnx"):
+            os.replace(tmp / name, out_dir / name)
+            paths[name] = out_dir / name
+        return paths
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def train(args: TrainArgs, log=print) -> dict:
+    """Train; returns a summary with the per-iteration history and the paths written."""
+    from rsl_rl.runners import OnPolicyRunner
+
+    torch.manual_seed(args.seed)
+    task_cfg = TaskConfig.from_yaml(**args.task_overrides)
+    env = make_env(args.motions, args.num_envs, args.device, args.physics, args.seed, task_cfg)
+    cfg = ppo_config(args.ppo_overrides)
+    log_dir = Path(args.log_dir)
+    devnull = open(os.devnull, "w")
+    stdout, sys.stdout = sys.stdout, devnull  # rsl-rl prints the model architecture
+    try:
+        runner = OnPolicyRunner(env, cfg, log_dir=None, device=str(env.device))
+    finally:
+        sys.stdout = stdout
+        devnull.close()
+    start_it = 0
+    if args.resume:
+        ckpt = torch.load(args.resume, map_location=str(env.device), weights_only=False)
+        if ckpt.get("obs_dim") not in (None, OBS_DIM):
+            raise BadInput(f"{args.resume}: checkpoint observation size {ckpt.get('obs_dim')} != {OBS_DIM}")
+        try:
+            runner.alg.load(ckpt, None, True)
+        except RuntimeError as e:
+            raise BadInput(f"{args.resume}: checkpoint does not fit this policy ({str(e).splitlines()[0]})") from None
+        start_it = int(ckpt.get("iter", 0)) + 1
+        env.task.sigma_p.fill_(ckpt.get("sigma_p", task_cfg.sigma_p0))
+        env.task.sigma_v.fill_(ckpt.get("sigma_v", task_cfg.sigma_v0))
+    alg = runner.alg
+    obs = env.get_observations().to(runner.device)
+    alg.train_mode()
+    history = []
+    n_steps = cfg["num_steps_per_env"]
+    t_train = time.perf_counter()
+    for it in range(start_it, start_it + args.max_iterations):
+        t0 = time.perf_counter()
+        env.reset_stats()
+        rew_sum = torch.zeros((), device=env.device)
+        with torch.inference_mode():
+            for _ in range(n_steps):
+                actions = alg.act(obs)
+                obs, rewards, dones, extras = env.step(actions)
+                alg.process_env_step(obs, rewards, dones, extras)
+                rew_sum += rewards.mean()
+            alg.compute_returns(obs)
+        t1 = time.perf_counter()
+        losses = alg.update()
+        t2 = time.perf_counter()
+        rmse = env.rmse_per_joint().cpu().tolist()
+        rec = {
+            "iter": it, "rmse_rad": rmse, "rmse_mean_rad": sum(rmse) / 4, "reward": float(rew_sum) / n_steps,
+            "steps_per_s": n_steps * env.num_envs / (t2 - t0), "collect_s": t1 - t0, "learn_s": t2 - t1,
+            "sigma_p": float(env.task.sigma_p), "sigma_v": float(env.task.sigma_v),
+            "terminated": float(env._terminated), "nan_resets": int(env.task.nan_resets),
+            "lr": alg.learning_rate, "std": float(alg.get_policy().output_std.mean()),
+            "wall_s": time.perf_counter() - t_train, "losses": {k: float(v) for k, v in losses.items()},
+        }
+        history.append(rec)
+        if not args.quiet:
+            log(
+                f"it {it:5d} | rmse rad " + " ".join(f"{l}={r:.3f}" for l, r in zip(myoarm.PAPER_LABELS, rmse))
+                + f" mean={rec['rmse_mean_rad']:.3f} | reward {rec['reward']:.3f} | {rec['steps_per_s']:.0f} steps/s"
+                f" | σp {rec['sigma_p']:.4f} σv {rec['sigma_v']:.2f} | std {rec['std']:.3f} | nan {rec['nan_resets']}"
+            )
+        out_of_time = args.max_minutes is not None and rec["wall_s"] > 60 * args.max_minutes
+        if (it + 1) % cfg["save_interval"] == 0 or it == start_it + args.max_iterations - 1 or out_of_time:
+            _save(runner, env, it, log_dir / "model_latest.pt")
+        if out_of_time:
+            break
+    paths = export_policy(runner, log_dir / "exported")
+    return {"history": history, "log_dir": str(log_dir), "checkpoint": str(log_dir / "model_latest.pt"),
+            "exported": {k: str(v) for k, v in paths.items()}, "env": env, "runner": runner}
+
+
+def _save(runner, env: MyoArmVecEnv, it: int, path: Path) -> None:
+    d = runner.alg.save()
+    d.update(iter=it, obs_dim=OBS_DIM, num_actions=myoarm.NU, sigma_p=float(env.task.sigma_p),
+             sigma_v=float(env.task.sigma_v), task=env.cfg["task"], clips=env.cfg["clips"])
+    _atomic_torch_save(d, path)

@@ -1,0 +1,102 @@
+"""Imitation-env throughput against raw mujoco-warp on the same model, in the same run (issue 10.1).
+
+For each world count N: raw ``mujoco_warp.step`` (the backend's captured substeps, no observation or reward),
+and the full env step (substeps + observation + reward + resets, random actions), both as physics steps/s;
+plus the training throughput (policy inference + PPO update) when --train-iters > 0. JSON to stdout / --out.
+
+    python bench/env_step.py --device cuda:0 --nworld 1024 8192 32768
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+
+def _sync(device):
+    import torch
+
+    if str(device).startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def bench_env(nworld: int, steps: int, device: str, clips) -> dict:
+    import torch
+
+    from atp_warp.sim.backends import BackendConfig, BatchedBackend
+    from atp_warp.tasks.imitation import ImitationTask, TaskConfig
+
+    cfg = TaskConfig.from_yaml()
+    be = BatchedBackend(BackendConfig(nworld=nworld, nsubsteps=cfg.nsubsteps, device=device))
+    task = ImitationTask(be, clips, cfg)
+    tdev = be.torch_device
+    be.ctrl.copy_(torch.rand(nworld, 24, device=tdev))
+    be.step()
+    _sync(tdev)
+    t = time.perf_counter()
+    for _ in range(steps):
+        be.step()
+    _sync(tdev)
+    raw = nworld * cfg.nsubsteps * steps / (time.perf_counter() - t)
+    acts = torch.rand(steps, nworld, 24, device=tdev)
+    task.step(acts[0])
+    _sync(tdev)
+    t = time.perf_counter()
+    for k in range(steps):
+        task.step(acts[k])
+    _sync(tdev)
+    env = nworld * cfg.nsubsteps * steps / (time.perf_counter() - t)
+    return {"nworld": nworld, "raw_physics_steps_per_s": raw, "env_physics_steps_per_s": env,
+            "env_control_steps_per_s": env / cfg.nsubsteps, "env_over_raw": env / raw,
+            "graph": be._graph is not None, "nan_resets": int(task.nan_resets)}
+
+
+def bench_train(nworld: int, iters: int, device: str, clips, overrides: dict) -> dict:
+    from atp_warp.tasks.training import TrainArgs, train
+
+    res = train(TrainArgs(motions=clips, num_envs=nworld, device=device, max_iterations=iters,
+                          log_dir=f"/tmp/bench_train_{nworld}", ppo_overrides=overrides, quiet=True))
+    h = res["history"][1:] or res["history"]
+    sps = sum(r["steps_per_s"] for r in h) / len(h)
+    return {"nworld": nworld, "iters": iters, "control_steps_per_s": sps, "overrides": overrides,
+            "collect_s": sum(r["collect_s"] for r in h) / len(h), "learn_s": sum(r["learn_s"] for r in h) / len(h)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--nworld", type=int, nargs="+", default=[8, 32])
+    ap.add_argument("--steps", type=int, default=20, help="control steps per measurement")
+    ap.add_argument("--device", default=None, help="Warp/torch device, e.g. cuda:0 (default: cpu)")
+    ap.add_argument("--motions", default="synthetic")
+    ap.add_argument("--train-iters", type=int, default=0, help="also time this many PPO iterations per N")
+    ap.add_argument("--train-set", action="append", default=[], metavar="KEY=VALUE", help="PPO overrides")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    import torch
+    import warp as wp
+    import yaml
+
+    from atp_warp.tasks.motions import resolve_motions
+
+    device = args.device or "cpu"
+    clips = resolve_motions(args.motions)
+    res = {"bench": "env_step", "device": device,
+           "device_name": torch.cuda.get_device_name(0) if device.startswith("cuda") else "cpu",
+           "warp": wp.config.version, "env": [bench_env(n, args.steps, device, clips) for n in args.nworld]}
+    if args.train_iters:
+        over = dict(kv.split("=", 1) for kv in args.train_set)
+        over = {k: yaml.safe_load(v) for k, v in over.items()}
+        res["train"] = [bench_train(n, args.train_iters, device, clips, over) for n in args.nworld]
+    text = json.dumps(res, indent=2)
+    print(text)
+    if args.out:
+        from atp_warp.config import atomic_write
+
+        atomic_write(args.out, text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+#!/usr/bin/env python
+"""Train the MyoArm-24 muscle controller with PPO (rsl-rl) on motion clips.
+
+Examples:
+    python train.py                                   # shipped synthetic library, CPU, 64 envs
+    python train.py --motions synthetic/elbow_flexion --num-envs 32 --max-iterations 200
+    python train.py --device cuda --num-envs 8192 --max-iterations 1500 --log-dir runs/gpu
+Prints one line per iteration (dataset RMSE per coordinate in rad), writes atomic checkpoints
+LOG_DIR/model_latest.pt and the exported actor LOG_DIR/exported/policy.{pt,onnx}.
+"""
+
+import argparse
+import sys
+
+from atp_warp.cli import guarded
+from atp_warp.config import BadInput
+
+
+def parse_set(items):
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise BadInput(f"--set {item!r}: expected KEY=VALUE")
+        k, v = item.split("=", 1)
+        import yaml
+
+        out[k] = yaml.safe_load(v)
+    return out
+
+
+@guarded
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--motions", default="synthetic", help="clip file, folder of clips, or library name")
+    ap.add_argument("--num-envs", type=int, default=64)
+    ap.add_argument("--device", default="cpu", help="cpu or cuda (cuda:N)")
+    ap.add_argument("--physics", choices=["batched", "loop"], default=None,
+                    help="batched = mujoco-warp; loop = mujoco C worlds in a loop (default: batched on cuda, loop on cpu)")
+    ap.add_argument("--max-iterations", type=int, default=100)
+    ap.add_argument("--max-minutes", type=float, default=None, help="stop after this wall time (checkpoint + export)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--resume", default=None, help="checkpoint model_latest.pt to continue from")
+    ap.add_argument("--log-dir", default="runs/muscle")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 avoids oversubscription)")
+    ap.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override configs/ppo.yaml, e.g. --set algorithm.num_learning_epochs=1")
+    ap.add_argument("--task-set", action="append", metavar="KEY=VALUE", help="override configs/task.yaml fields")
+    args = ap.parse_args(argv)
+    if args.num_envs < 1 or args.max_iterations < 1:
+        raise BadInput("--num-envs and --max-iterations must be >= 1")
+    if not (args.device == "cpu" or args.device.startswith("cuda")):
+        raise BadInput(f"--device {args.device!r}: expected cpu or cuda")
+    import torch
+
+    torch.set_num_threads(args.threads)
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.training import TrainArgs, train
+
+    clips = resolve_motions(args.motions)
+    res = train(TrainArgs(motions=clips, num_envs=args.num_envs, device=args.device, physics=args.physics,
+                          max_iterations=args.max_iterations, seed=args.seed, resume=args.resume,
+                          log_dir=args.log_dir, max_minutes=args.max_minutes, ppo_overrides=parse_set(args.set),
+                          task_overrides=parse_set(args.task_set)))
+    print(f"checkpoint {res['checkpoint']}; exported {res['exported']['policy.pt']} and {res['exported']['policy.onnx']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
