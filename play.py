@@ -54,6 +54,9 @@ def main(argv=None):
     if args.json:
         out = {k: v for k, v in rows[0].items() if not k.startswith("_")}
         out["motion"] = args.motion if len(clips) == 1 else f"{args.motion}:{rows[0]['motion']}"
+        if len(rows) > 1:  # an addition to CONTRACTS §2: every clip's numbers and their mean
+            out["clips"] = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
+            out["rmse_mean_over_clips_rad"] = sum(r["rmse_mean_rad"] for r in rows) / len(rows)
         atomic_write(args.json, json.dumps(out, indent=2) + "\n")
     return 0
 

@@ -10,9 +10,10 @@ plus the training throughput (policy inference + PPO update) when --train-iters 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
+
+from _common import emit
 
 
 def _sync(device):
@@ -89,12 +90,7 @@ def main(argv=None) -> int:
         over = dict(kv.split("=", 1) for kv in args.train_set)
         over = {k: yaml.safe_load(v) for k, v in over.items()}
         res["train"] = [bench_train(n, args.train_iters, device, clips, over) for n in args.nworld]
-    text = json.dumps(res, indent=2)
-    print(text)
-    if args.out:
-        from atp_warp.config import atomic_write
-
-        atomic_write(args.out, text + "\n")
+    emit(res, args.out)
     return 0
 
 

@@ -11,24 +11,13 @@ on all cores of the same machine is the baseline every ratio is computed against
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import sys
 import time
 
 import mujoco
 import numpy as np
-
-
-def _cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "cpu"
+from _common import cpu_name, emit
 
 
 def bench_single(steps: int) -> float:
@@ -111,7 +100,7 @@ def main(argv=None) -> int:
         "bench": "physics",
         "model": "MyoArm-24 (nq=15, nu=24)",
         "timestep_s": 0.002,
-        "cpu": _cpu_name(),
+        "cpu": cpu_name(),
         "cpu_cores": nthread,
         "warp_device": str(wp.get_device(args.device)),
         "warp_device_name": wp.get_device(args.device).name,
@@ -123,12 +112,7 @@ def main(argv=None) -> int:
     }
     for b in res["batched"]:
         b["ratio_vs_rollout"] = b["steps_per_s"] / res["rollout_steps_per_s"]
-    text = json.dumps(res, indent=2)
-    print(text)
-    if args.out:
-        from atp_warp.config import atomic_write
-
-        atomic_write(args.out, text + "\n")
+    emit(res, args.out)
     return 0
 
 

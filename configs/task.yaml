@@ -16,6 +16,6 @@ obs_scale:                # fixed observation scaling (rsl-rl's empirical normal
   ten_length: 5.0         # m (tendon lengths ~0.1-0.4 m)
   ten_velocity: 2.0       # m/s
   force: 1.0              # actuator force divided by each muscle's peak isometric force F_max
-action:                   # squashing of the policy's Gaussian sample x: a = clip(offset + scale * x, 0, 1)
-  offset: 0.0
-  scale: 1.0
+action:                   # squashing of the policy's Gaussian sample x: a = clip(offset + scale * x, 0, 1);
+  offset: 0.5             # x in [-1, 1] spans a in [0, 1] (MyoSuite's convention); x = 0 is half activation
+  scale: 0.5

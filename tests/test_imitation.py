@@ -9,17 +9,12 @@ import pytest
 import torch
 
 from atp_warp.sim import myoarm
+from atp_warp.tasks.motions import Clip
 from atp_warp.sim.backends import BackendConfig, LoopBackend
 from atp_warp.tasks.imitation import OBS_DIM, ImitationTask, TaskConfig, imitation_reward
 from atp_warp.tasks.vecenv import MyoArmVecEnv
 
 
-@dataclasses.dataclass
-class _Clip:
-    fps: float
-    qpos: np.ndarray
-    qvel: np.ndarray
-    name: str = "test"
 
 
 def elbow_clip(seconds=3.0, fps=100.0):
@@ -28,7 +23,7 @@ def elbow_clip(seconds=3.0, fps=100.0):
     q[:, 1], q[:, 3] = 0.4, 1.0 + 0.5 * np.sin(np.pi * t)
     qd = np.zeros_like(q)
     qd[:, 3] = 0.5 * np.pi * np.cos(np.pi * t)
-    return _Clip(fps, q, qd, "elbow")
+    return Clip(fps, q, qd, name="elbow")
 
 
 def make_task(n=3, clips=None, **over):
@@ -57,13 +52,14 @@ def test_step_reward_and_observation_match_numpy():
     q_ref = task.motions.q_h.numpy().astype(np.float64)
     qd_ref = task.motions.qd_h.numpy().astype(np.float64)
     frame0 = task.frame.clone()
-    a = torch.rand(2, 24, generator=torch.Generator().manual_seed(1)) * 1.4 - 0.2  # some outside [0, 1]
+    a = torch.rand(2, 24, generator=torch.Generator().manual_seed(1)) * 3.0 - 1.5  # some outside [0, 1] after squashing
     sig_p, sig_v = float(task.sigma_p), float(task.sigma_v)
     obs, reward, term, tout, _ = task.step(a)
-    ac = np.clip(a.numpy().astype(np.float64), 0, 1)
+    c = task.cfg
+    ac = np.clip(c.action_offset + c.action_scale * a.numpy().astype(np.float64), 0, 1)
     for w in range(2):
         d = task.backend.worlds[w].mjd
-        np.testing.assert_allclose(d.ctrl, ac[w], atol=1e-7)  # squash = clip(x, 0, 1)
+        np.testing.assert_allclose(d.ctrl, ac[w], atol=1e-7)  # squash = clip(offset + scale x, 0, 1)
         f = int(frame0[w]) + 1
         e_p = d.qpos - G @ q_ref[f]
         e_v = d.qvel - G @ qd_ref[f]
@@ -105,7 +101,7 @@ def test_early_termination_and_time_out():
     assert term.all() and not tout.any()
     assert (task.episode_length == 0).all()  # reset happened
     # a 4-frame clip started at frame 0 times out after 3 steps (the last frame is reached)
-    short = _Clip(100.0, np.tile([0.0, 0.4, 0.0, 1.0], (4, 1)), np.zeros((4, 4)), "short")
+    short = Clip(100.0, np.tile([0.0, 0.4, 0.0, 1.0], (4, 1)), np.zeros((4, 4)), name="short")
     task = make_task(n=2, clips=[short], terminate_err_rad=10.0)
     task.reset_worlds(torch.ones(2, dtype=torch.bool), frame=torch.zeros(2, dtype=torch.long))
     outs = [task.step(torch.zeros(2, 24))[3].clone() for _ in range(3)]

@@ -10,6 +10,7 @@ from tensordict import TensorDict
 
 from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
 from atp_warp.sim import myoarm
+from atp_warp.tasks.motions import Clip
 from atp_warp.sim.backends import BackendConfig, LoopBackend
 from atp_warp.tasks.imitation import OBS_DIM, ImitationTask, TaskConfig
 
@@ -30,12 +31,6 @@ def jit_policy():
     return torch.jit.script(actor.as_jit())
 
 
-@dataclasses.dataclass
-class _Clip:
-    fps: float
-    qpos: np.ndarray
-    qvel: np.ndarray
-    name: str = "hold"
 
 
 def test_numpy_policy_matches_torchscript(jit_policy):
@@ -48,7 +43,7 @@ def test_numpy_policy_matches_torchscript(jit_policy):
 def test_same_observation_and_torque_as_task(jit_policy):
     cfg = TaskConfig.from_yaml()
     q = np.tile([0.3, 0.6, 0.2, 1.2], (50, 1))
-    clip = _Clip(100.0, q, np.zeros_like(q))
+    clip = Clip(100.0, q, np.zeros_like(q), name="hold")
     task = ImitationTask(LoopBackend(BackendConfig(nworld=1, nsubsteps=cfg.nsubsteps)), [clip], cfg, rsi=False)
     tr = TorqueReference(jit_policy, cfg)
     tr.reset(q[0])

@@ -11,6 +11,7 @@ zero, checked in :func:`coupling_matrix`), so the 15-joint pose follows exactly 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import warnings
@@ -62,8 +63,7 @@ def build_spec(keep_contacts: bool = False) -> mujoco.MjSpec:
     """
     from myo_sim.build.compose import build_spec as _myo_build_spec
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "Attaching a spec with an empty prefix ..."
+    with quiet_mujoco():  # "Attaching a spec with an empty prefix ..." (harmless; we never save the XML)
         spec = _myo_build_spec("myoarm_r")
     for act in list(spec.actuators):
         if act.name not in MUSCLES:
@@ -71,7 +71,8 @@ def build_spec(keep_contacts: bool = False) -> mujoco.MjSpec:
             spec.delete(act)
             if tendon is not None:
                 spec.delete(tendon)
-    model = spec.compile()
+    with quiet_mujoco():
+        model = spec.compile()
     keep_joints = _shoulder_elbow_joint_names(model)
     for i in range(model.njnt):
         name = model.joint(i).name
@@ -80,6 +81,19 @@ def build_spec(keep_contacts: bool = False) -> mujoco.MjSpec:
     if not keep_contacts:
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     return spec
+
+
+@contextlib.contextmanager
+def quiet_mujoco():
+    """Silence MuJoCo's C warnings (stderr and MUJOCO_LOG.TXT) and Python UserWarnings while building."""
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda msg: None)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
 
 
 def _shoulder_elbow_joint_names(model: mujoco.MjModel) -> set[str]:
@@ -92,7 +106,9 @@ def _shoulder_elbow_joint_names(model: mujoco.MjModel) -> set[str]:
 @functools.lru_cache(maxsize=4)
 def build_model(keep_contacts: bool = False) -> mujoco.MjModel:
     """Compiled MyoArm-24 (cached; treat it as read-only, copy it before changing parameters)."""
-    model = build_spec(keep_contacts).compile()
+    spec = build_spec(keep_contacts)
+    with quiet_mujoco():
+        model = spec.compile()
     if (model.nq, model.nu, model.neq) != (NQ, NU, NEQ):
         raise RuntimeError(f"MyoArm-24 build gave nq={model.nq}, nu={model.nu}, neq={model.neq}")
     return model

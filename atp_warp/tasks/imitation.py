@@ -7,9 +7,11 @@ State (eqn:RLstate), per world, in this order (162 numbers):
     l [24], l̇ [24], f [24]    muscle tendon length, velocity, force (force / peak isometric force F_max)
 Fixed scales from ``configs/task.yaml`` (``obs_scale``) bring them to O(1); rsl-rl's empirical normaliser runs on top.
 
-Action: 24 muscle excitations. The Gaussian policy's sample x is squashed by ``a = clip(x, 0, 1)``: an exact
-zero (relaxed muscle) and an exact one are reachable, the PPO log-probability stays that of x, and the muscle
-activation dynamics of MuJoCo (τ_act 10 ms, τ_deact 40 ms) smooth the clipped signal.
+Action: 24 muscle excitations in [0, 1]. The Gaussian policy's sample x is squashed by
+``a = clip(offset + scale·x, 0, 1)`` with offset = scale = 0.5 (``configs/task.yaml``): x ∈ [−1, 1] spans the
+excitation range, x = 0 (the untrained mean) is half excitation, an exact zero (relaxed muscle) and an exact one
+are reachable, the PPO log-probability stays that of x, and MuJoCo's muscle activation dynamics
+(τ_act 10 ms, τ_deact 40 ms) smooth the clipped signal.
 
 Reward (paper): r = r_track + r_energy,
     r_track  = exp(−mean(e_p²)/σ_p) + exp(−mean(e_ṗ²)/σ_ṗ)
@@ -36,7 +38,7 @@ import math
 import numpy as np
 import torch
 
-from atp_warp.config import load_config
+from atp_warp.config import BadInput, load_config
 from atp_warp.sim import myoarm
 
 
@@ -87,39 +89,27 @@ OBS_DIM = 6 * myoarm.NQ + 3 * myoarm.NU  # 162
 class MotionBuffer:
     """All clips resampled to the control rate and concatenated on the task's device.
 
-    ``q_h`` [F, 4] and ``qd_h`` [F, 4] hold the frames, ``p_r``/``pd_r`` [F, 15] their expansion G q_h;
-    clip c occupies frames ``start[c] : start[c] + length[c]``.
+    ``q_h`` [F, 4] and ``qd_h`` [F, 4] hold the frames, ``p_r``/``pd_r`` [F, 15] their expansion G q_h
+    (``Clip.reference``); clip c occupies frames ``start[c] : start[c] + length[c]``.
     """
 
     def __init__(self, clips, control_dt: float, device):
-        G = myoarm.info().G
-        qs, qds, starts, lengths, self.names = [], [], [], [], []
+        qs, qds, prs, pdrs, starts, lengths, self.names = [], [], [], [], [], [], []
         offset = 0
         for clip in clips:
-            q, qd = resample(clip.qpos, clip.qvel, clip.fps, 1.0 / control_dt)
-            if len(q) < 3:
-                raise ValueError(f"clip {getattr(clip, 'name', '?')} is shorter than 3 control steps")
-            qs.append(q), qds.append(qd), starts.append(offset), lengths.append(len(q))
-            self.names.append(getattr(clip, "name", f"clip{len(self.names)}"))
-            offset += len(q)
-        q, qd = np.concatenate(qs), np.concatenate(qds)
-        t = lambda a: torch.as_tensor(a, dtype=torch.float32, device=device)  # noqa: E731
-        self.q_h, self.qd_h, self.p_r, self.pd_r = t(q), t(qd), t(q @ G.T), t(qd @ G.T)
+            c = clip.resample(1.0 / control_dt)
+            if c.num_frames < 3:
+                raise BadInput(f"clip {c.name or '?'}: shorter than 3 control steps of {control_dt:g} s")
+            p_r, pd_r = c.reference()
+            qs.append(c.qpos), qds.append(c.qvel), prs.append(p_r), pdrs.append(pd_r)
+            starts.append(offset), lengths.append(c.num_frames), self.names.append(c.name)
+            offset += c.num_frames
+        t = lambda a: torch.as_tensor(np.concatenate(a), dtype=torch.float32, device=device)  # noqa: E731
+        self.q_h, self.qd_h, self.p_r, self.pd_r = t(qs), t(qds), t(prs), t(pdrs)
         self.start = torch.as_tensor(starts, device=device)
         self.length = torch.as_tensor(lengths, device=device)
         self.num_clips = len(starts)
         self.seconds = float(sum(lengths) * control_dt)
-
-
-def resample(qpos: np.ndarray, qvel: np.ndarray, fps: float, rate: float) -> tuple[np.ndarray, np.ndarray]:
-    """Linear interpolation of positions and velocities from ``fps`` to ``rate`` (same start and duration)."""
-    T = len(qpos)
-    duration = (T - 1) / fps
-    n = int(math.floor(duration * rate + 1e-9)) + 1
-    t_src, t_dst = np.arange(T) / fps, np.arange(n) / rate
-    q = np.stack([np.interp(t_dst, t_src, qpos[:, k]) for k in range(qpos.shape[1])], 1)
-    qd = np.stack([np.interp(t_dst, t_src, qvel[:, k]) for k in range(qvel.shape[1])], 1)
-    return q, qd
 
 
 def fill_observation(out, c: TaskConfig, p, pd, p_r, pd_r, ten_l, ten_v, force_rel) -> None:

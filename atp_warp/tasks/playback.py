@@ -17,7 +17,7 @@ import torch
 from atp_warp.sim import myoarm
 from atp_warp.sim.backends import BackendConfig, BatchedBackend, SingleBackend
 from atp_warp.control.torque_ref import TorqueReference
-from atp_warp.tasks.imitation import ImitationTask, TaskConfig, resample
+from atp_warp.tasks.imitation import ImitationTask, TaskConfig
 
 
 def make_eval_task(clip, backend: str, task_cfg: TaskConfig | None = None) -> ImitationTask:
@@ -37,7 +37,8 @@ def track(clip, policy, backend: str = "cpu", seconds: float | None = None, logg
     """
     cfg = task_cfg or TaskConfig.from_yaml()
     rate = 1.0 / cfg.control_dt
-    q_all, qd_all = resample(clip.qpos, clip.qvel, clip.fps, rate)
+    c = clip.resample(rate)
+    q_all, qd_all = c.qpos, c.qvel
     n_steps = len(q_all) - 1
     if seconds is not None:
         n_steps = min(n_steps, max(1, int(round(seconds * rate))))

@@ -9,6 +9,7 @@ checkpoints are written atomically.
 from __future__ import annotations
 
 import copy
+import json
 import dataclasses
 import os
 import shutil
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import torch
 
-from atp_warp.config import BadInput, load_config
+from atp_warp.config import BadInput, atomic_write, load_config
 from atp_warp.sim import myoarm
 from atp_warp.sim.backends import BackendConfig, make_backend
 from atp_warp.tasks.imitation import OBS_DIM, ImitationTask, TaskConfig
@@ -157,6 +158,7 @@ def train(args: TrainArgs, log=print) -> dict:
         out_of_time = args.max_minutes is not None and rec["wall_s"] > 60 * args.max_minutes
         if (it + 1) % cfg["save_interval"] == 0 or it == start_it + args.max_iterations - 1 or out_of_time:
             _save(runner, env, it, log_dir / "model_latest.pt")
+            atomic_write(log_dir / "history.json", json.dumps(history) + "\n")
         if out_of_time:
             break
     paths = export_policy(runner, log_dir / "exported")

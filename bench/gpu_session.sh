@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# One GPU session of issue 10, run on the device machine after the bundle (../shared/device/make-bundle.sh) is in:
+#   bash bench/gpu_session.sh bench     # physics + env + training-throughput benches  (~4 min)
+#   bash bench/gpu_session.sh train     # train on synthetic:train for $TRAIN_MIN minutes, evaluate on synthetic:heldout
+# Everything lands in $OUT (at most 8 files come back): session.log and the JSON / checkpoint files named below.
+set -uo pipefail
+source /tmp/atp-env.sh
+export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
+OUT=${OUT:-out/gpu}; mkdir -p "$OUT"
+log="$OUT/session.log"
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >> "$log" 2>&1
+case "${1:-bench}" in
+  bench)
+    timeout 240 python bench/physics.py --device cuda:0 --nworld 1024 8192 32768 --steps 100 \
+      --rollout-worlds 256 --rollout-steps 100 --out "$OUT/physics_gpu.json" >> "$log" 2>&1
+    timeout 300 python bench/env_step.py --device cuda:0 --nworld 1024 4096 8192 --steps 30 --train-iters 4 \
+      --out "$OUT/env_gpu.json" >> "$log" 2>&1
+    ;;
+  train)
+    timeout $(( ${TRAIN_MIN:-7} * 60 + 90 )) python train.py --device cuda --num-envs ${NUM_ENVS:-8192} \
+      --max-iterations 100000 --max-minutes ${TRAIN_MIN:-7} --motions synthetic:train --log-dir "$OUT/run" \
+      ${TRAIN_ARGS:-} >> "$log" 2>&1
+    rm -rf "$OUT/run/exported"   # re-exported on the CPU from the checkpoint (keeps the file count low)
+    timeout 120 python play.py --motion synthetic:heldout --checkpoint "$OUT/run/model_latest.pt" \
+      --json "$OUT/play_heldout.json" >> "$log" 2>&1
+    ;;
+esac
+tail -c 3000 "$log"
