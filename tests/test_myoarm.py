@@ -71,11 +71,16 @@ def test_masked_reset_only_touches_chosen_worlds(batched4):
     before = b.qpos.clone()
     act_before = b.act.clone()
     mask = torch.tensor([False, True, False, True])
-    new_q = torch.zeros(2, 15)
+    new_q = torch.zeros(4, 15)
     new_q[:, 14] = 1.0  # elbow at 1 rad (coupling-consistent: elbow is independent)
     b.reset(mask, qpos=new_q)
     assert torch.equal(b.qpos[~mask], before[~mask]) and torch.equal(b.act[~mask], act_before[~mask])
-    assert torch.allclose(b.qpos[mask], new_q) and torch.all(b.act[mask] == 0)
+    assert torch.allclose(b.qpos[mask], new_q[mask]) and torch.all(b.act[mask] == 0)
+    # the outputs of the reset worlds are recomputed at the new state: compare with mujoco C
+    s = SingleBackend()
+    s.reset(qpos=new_q[1].numpy())
+    np.testing.assert_allclose(b.ten_length[1].numpy(), s.ten_length[0].numpy(), rtol=1e-5)
+    np.testing.assert_allclose(b.actuator_force[1].numpy(), s.actuator_force[0].numpy(), rtol=2e-3, atol=1e-3)  # float32
 
 
 def test_muscle_strength_scales_force(batched4):

@@ -65,7 +65,7 @@ class SingleBackend:
             mujoco.mj_step(self.mjm, self.mjd)
 
     def reset(self, mask=None, qpos=None, qvel=None, act=None) -> None:
-        """Reset (mask is ignored unless it is all False), then set the given state and recompute outputs."""
+        """Reset (unless ``mask`` is given and False), set the given state ([n] or [1, n]), recompute outputs."""
         if mask is not None and not bool(np.asarray(mask).any()):
             return
         mujoco.mj_resetData(self.mjm, self.mjd)
@@ -111,9 +111,10 @@ class LoopBackend:
         self._gather()
 
     def reset(self, mask=None, qpos=None, qvel=None, act=None) -> None:
+        """Reset the worlds where ``mask`` [N] is True (all when None); state rows are [N, n], masked rows used."""
         idx = range(self.nworld) if mask is None else np.nonzero(np.asarray(mask))[0]
-        for k, w in enumerate(idx):
-            rows = [None if v is None else np.asarray(v)[k] for v in (qpos, qvel, act)]
+        for w in idx:
+            rows = [None if v is None else np.asarray(v)[w] for v in (qpos, qvel, act)]
             self.worlds[w].reset(None, *rows)
         self._gather(idx)
 
@@ -152,14 +153,28 @@ class BatchedBackend:
         self._mask_t = wp.to_torch(self._reset_mask)
         self.torch_device = self.qpos.device
         use_graph = self.cfg.graph if self.cfg.graph is not None else self.device.is_cuda
-        self._graph = None
+        self._graph = self._graph_reset = self._graph_outputs = None
         self._forward()  # compile (or load from ~/.cache/warp) before any capture
         self._substeps()
-        self.reset()
+        self._reset_kernels()
+        self._outputs()
         if use_graph:
-            with wp.ScopedDevice(self.device), wp.ScopedCapture() as cap:
-                self._substeps()
-            self._graph = cap.graph
+            self._graph = self._capture(self._substeps)
+            self._graph_reset = self._capture(self._reset_kernels)
+            self._graph_outputs = self._capture(self._outputs)
+        self.reset()
+
+    def _capture(self, fn):
+        with self._wp.ScopedDevice(self.device), self._wp.ScopedCapture() as cap:
+            fn()
+        return cap.graph
+
+    def _launch(self, graph, fn) -> None:
+        if graph is not None:
+            self._wp.capture_launch(graph)
+        else:
+            with self._wp.ScopedDevice(self.device):
+                fn()
 
     def _substeps(self) -> None:
         with self._wp.ScopedDevice(self.device):
@@ -170,33 +185,40 @@ class BatchedBackend:
         with self._wp.ScopedDevice(self.device):
             self._mjw.forward(self.m, self.d)
 
+    def _reset_kernels(self) -> None:
+        self._mjw.reset_data(self.m, self.d, reset=self._reset_mask)
+
+    def _outputs(self) -> None:
+        """Recompute what the observation reads (tendon lengths and velocities, actuator forces, qfrc_actuator)
+        after a reset: position, velocity and actuation stages of forward, without the constraint solve."""
+        mjw = self._mjw
+        mjw.fwd_position(self.m, self.d)
+        mjw.fwd_velocity(self.m, self.d)
+        mjw.fwd_actuation(self.m, self.d)
+
     def step(self, ctrl: torch.Tensor | None = None) -> None:
         """Advance ``nsubsteps`` physics steps in every world holding ``ctrl`` [N, 24]."""
         if ctrl is not None:
             self.ctrl.copy_(ctrl)
-        if self._graph is not None:
-            self._wp.capture_launch(self._graph)
-        else:
-            self._substeps()
+        self._launch(self._graph, self._substeps)
 
     def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None, act=None) -> None:
-        """Reset the worlds where ``mask`` [N] is True (all when None) and write the given state rows.
+        """Reset the worlds where ``mask`` [N] is True (all when None) and write the given state.
 
-        qpos / qvel / act are [n_reset, n] rows for the masked worlds in order (or [N, n] when mask is None).
-        The outputs (tendon lengths, forces, ...) are recomputed by one forward pass.
+        qpos / qvel / act are full [N, n] tensors (rows of unmasked worlds are ignored), so that no host sync
+        is needed; the outputs the observation reads are recomputed (see :meth:`_outputs`).
         """
-        wp = self._wp
         if mask is None:
             mask = torch.ones(self.nworld, dtype=torch.bool, device=self.torch_device)
         mask = mask.to(self.torch_device, torch.bool)
         self._mask_t.copy_(mask)
-        with wp.ScopedDevice(self.device):
-            self._mjw.reset_data(self.m, self.d, reset=self._reset_mask)
+        self._launch(self._graph_reset, self._reset_kernels)
         for name, value in (("qpos", qpos), ("qvel", qvel), ("act", act)):
             if value is not None:
                 t = getattr(self, name)
-                t[mask] = torch.as_tensor(value, dtype=t.dtype, device=t.device)
-        self._forward()
+                v = torch.as_tensor(value, dtype=t.dtype, device=t.device).expand_as(t)
+                t.copy_(torch.where(mask[:, None], v, t))
+        self._launch(self._graph_outputs, self._outputs)
 
     def set_muscle_strength(self, scale) -> None:
         """Per-world scale of every muscle's peak isometric force: scalar, [N] or [N, 24]."""

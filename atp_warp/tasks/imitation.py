@@ -168,22 +168,25 @@ class ImitationTask:
 
     # ----------------------------------------------------------------------------------------------- reset
     def reset_worlds(self, mask: torch.Tensor, clip: torch.Tensor | None = None, frame: torch.Tensor | None = None):
-        """Reference-state initialisation of the worlds in ``mask`` (random clip and phase unless given)."""
-        n = int(mask.sum())
-        if n == 0:
+        """Reference-state initialisation of the worlds in ``mask`` [N] (random clip and phase unless given [N]).
+
+        Works on full [N] tensors with ``torch.where`` (one host sync: whether any world is masked at all)."""
+        if not bool(mask.any()):
             return
-        m = self.motions
+        m, N, dev = self.motions, self.N, self.device
         if clip is None:
-            clip = torch.randint(0, m.num_clips, (n,), generator=self.gen, device=self.device)
+            clip = torch.randint(0, m.num_clips, (N,), generator=self.gen, device=dev)
         if frame is None:
             if self.rsi:
-                u = torch.rand(n, generator=self.gen, device=self.device)
+                u = torch.rand(N, generator=self.gen, device=dev)
                 frame = (u * (m.length[clip] - 2).float()).long()
             else:
-                frame = torch.zeros(n, dtype=torch.long, device=self.device)
-        self.clip[mask], self.frame[mask], self.episode_length[mask] = clip, frame, 0
-        g = m.start[clip] + frame
-        self.backend.reset(mask, qpos=m.p_r[g], qvel=m.pd_r[g], act=torch.zeros(n, myoarm.NU, device=self.device))
+                frame = torch.zeros(N, dtype=torch.long, device=dev)
+        self.clip = torch.where(mask, clip, self.clip)
+        self.frame = torch.where(mask, frame, self.frame)
+        self.episode_length = torch.where(mask, torch.zeros_like(self.episode_length), self.episode_length)
+        g = m.start[self.clip] + self.frame
+        self.backend.reset(mask, qpos=m.p_r[g], qvel=m.pd_r[g], act=torch.zeros(N, myoarm.NU, device=dev))
 
     # ----------------------------------------------------------------------------------------------- step
     def _target_index(self) -> torch.Tensor:
