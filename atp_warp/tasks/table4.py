@@ -1,0 +1,99 @@
+"""The paper's Table IV (tab:performance): one policy trained jointly on the whole library against policies
+trained separately per clip family; RMSE per joint per family and their ratio.
+
+    python -m atp_warp.tasks.table4 --out runs/table4                      # small CPU scale (minutes)
+    python -m atp_warp.tasks.table4 --device cuda --num-envs 4096 --iterations 300 --eval-seconds 60 --out DIR
+
+Each family is evaluated on its own clips (deterministic policy, first ``--eval-seconds`` of every clip); the
+table shows mean(std over clips) per joint; Ratio = mean RMSE of the joint policy / mean RMSE of the separate
+policies (lower is better, as in the paper), with the retention 1/ratio in percent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from atp_warp.cli import guarded
+from atp_warp.config import BadInput, atomic_write
+from atp_warp.sim import myoarm
+from atp_warp.tasks.motions import FAMILIES, resolve_motions
+from atp_warp.tasks.playback import track
+from atp_warp.tasks.training import TrainArgs, train
+
+
+def evaluate(policy, clips, seconds: float, backend: str) -> np.ndarray:
+    """RMSE [n_clips, 4] of the deterministic policy on each clip."""
+    return np.array([[track(c, policy, backend, seconds=seconds)["rmse_rad"][n] for n in myoarm.INDEPENDENT]
+                     for c in clips])
+
+
+def _policy(res) -> torch.nn.Module:
+    return torch.jit.load(res["exported"]["policy.pt"], map_location="cpu")
+
+
+def run(families, iterations: int, num_envs: int, device: str, eval_seconds: float, out: Path, seed: int,
+        log=print) -> dict:
+    fam_clips = {f: resolve_motions(f"synthetic/{f}") for f in families}
+    all_clips = [c for cs in fam_clips.values() for c in cs]
+    common = dict(num_envs=num_envs, device=device, max_iterations=iterations, seed=seed, quiet=True)
+    log(f"joint policy on {len(all_clips)} clips ...")
+    joint = _policy(train(TrainArgs(motions=all_clips, log_dir=str(out / "joint"), **common)))
+    rows = {}
+    for f, clips in fam_clips.items():
+        log(f"separate policy on {f} ({len(clips)} clips) ...")
+        sep = _policy(train(TrainArgs(motions=clips, log_dir=str(out / f"sep_{f}"), **common)))
+        rj, rs = evaluate(joint, clips, eval_seconds, "cpu"), evaluate(sep, clips, eval_seconds, "cpu")
+        rows[f] = {"minutes": sum(c.duration for c in clips) / 60, "joint_mean": rj.mean(0).tolist(),
+                   "joint_std": rj.std(0).tolist(), "separate_mean": rs.mean(0).tolist(),
+                   "separate_std": rs.std(0).tolist(), "ratio": float(rj.mean() / rs.mean())}
+    return {"iterations": iterations, "num_envs": num_envs, "device": device, "eval_seconds": eval_seconds,
+            "families": rows}
+
+
+def format_table(res: dict) -> str:
+    L = myoarm.PAPER_LABELS
+    head = (f"{'Dataset':16s} {'min':>5s} | " + " ".join(f"{l:>11s}" for l in L) + " | "
+            + " ".join(f"{l:>11s}" for l in L) + " | Ratio")
+    lines = [f"{'':22s} | {'Jointly trained policy':^47s} | {'Separately trained policy':^47s} |", head, "-" * len(head)]
+    for f, r in res["families"].items():
+        cell = lambda m, s: " ".join(f"{a:.3f}({int(round(b * 1000)):d})".rjust(11) for a, b in zip(m, s))  # noqa: E731
+        lines.append(f"{f[:16]:16s} {r['minutes']:5.1f} | {cell(r['joint_mean'], r['joint_std'])} | "
+                     f"{cell(r['separate_mean'], r['separate_std'])} | {r['ratio']:.2f}({100 / r['ratio']:.1f}%)")
+    lines.append("RMSE in rad, mean(std in thousandths) over the family's clips; Ratio = joint / separate.")
+    return "\n".join(lines)
+
+
+@guarded
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--families", nargs="+", default=list(FAMILIES), help="clip families (default: all)")
+    ap.add_argument("--iterations", type=int, default=3, help="PPO iterations per policy")
+    ap.add_argument("--num-envs", type=int, default=8)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--eval-seconds", type=float, default=2.0, help="evaluate the first seconds of every clip")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", required=True, help="folder for the policies, table4.json and table4.txt")
+    args = ap.parse_args(argv)
+    unknown = [f for f in args.families if f not in FAMILIES]
+    if unknown:
+        raise BadInput(f"unknown family {unknown[0]!r} (known: {', '.join(FAMILIES)})")
+    if args.iterations < 1 or args.num_envs < 1 or args.eval_seconds <= 0:
+        raise BadInput("--iterations, --num-envs and --eval-seconds must be positive")
+    torch.set_num_threads(1)
+    out = Path(args.out)
+    res = run(args.families, args.iterations, args.num_envs, args.device, args.eval_seconds, out, args.seed)
+    table = format_table(res)
+    print(table)
+    atomic_write(out / "table4.json", json.dumps(res, indent=2) + "\n")
+    atomic_write(out / "table4.txt", table + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
