@@ -41,6 +41,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", default=None, help="checkpoint model_latest.pt to continue from")
     ap.add_argument("--log-dir", default="runs/muscle")
+    ap.add_argument("--export-only", metavar="CKPT", default=None,
+                    help="no training: export CKPT's actor to LOG_DIR/exported/policy.{pt,onnx}")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 avoids oversubscription)")
     ap.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override configs/ppo.yaml, e.g. --set algorithm.num_learning_epochs=1")
@@ -54,7 +56,14 @@ def main(argv=None):
 
     torch.set_num_threads(args.threads)
     from atp_warp.tasks.motions import resolve_motions
-    from atp_warp.tasks.training import TrainArgs, train
+    from atp_warp.tasks.training import TrainArgs, actor_from_checkpoint, export_policy, train
+
+    if args.export_only:
+        from pathlib import Path
+
+        paths = export_policy(actor_from_checkpoint(args.export_only), Path(args.log_dir) / "exported")
+        print(f"exported {paths['policy.pt']} and {paths['policy.onnx']}")
+        return 0
 
     clips = resolve_motions(args.motions)
     res = train(TrainArgs(motions=clips, num_envs=args.num_envs, device=args.device, physics=args.physics,

@@ -16,7 +16,7 @@ from atp_warp.tasks.imitation import OBS_DIM, ImitationTask, TaskConfig
 
 
 @pytest.fixture(scope="module")
-def jit_policy():
+def actor():
     from rsl_rl.models import MLPModel
 
     from atp_warp.tasks.training import ppo_config
@@ -28,7 +28,36 @@ def jit_policy():
     actor = MLPModel(obs, {"actor": ["policy"]}, "actor", myoarm.NU, **cfg)
     actor.obs_normalizer._mean.uniform_(-0.5, 0.5)  # a non-trivial normaliser
     actor.obs_normalizer._std.uniform_(0.5, 2.0)
+    return actor
+
+
+@pytest.fixture(scope="module")
+def jit_policy(actor):
     return torch.jit.script(actor.as_jit())
+
+
+def test_export_torchscript_and_onnx_agree(actor, tmp_path):
+    """The exported files give the actor's deterministic output; a checkpoint of the wrong shape is BadInput."""
+    import onnx
+    from onnx.reference import ReferenceEvaluator
+
+    from atp_warp.config import BadInput
+    from atp_warp.tasks.policy_io import load_policy
+    from atp_warp.tasks.training import export_policy
+
+    paths = export_policy(actor, tmp_path / "exported")
+    assert sorted(p.name for p in (tmp_path / "exported").iterdir()) == ["policy.onnx", "policy.pt"]
+    x = torch.randn(3, OBS_DIM)
+    with torch.no_grad():
+        ref = actor.as_jit()(x).numpy()
+    np.testing.assert_allclose(load_policy(paths["policy.pt"])(x).detach().numpy(), ref, rtol=1e-5, atol=1e-5)
+    model = onnx.load(str(paths["policy.onnx"]))  # self-contained: no external data file
+    out = ReferenceEvaluator(model).run(None, {model.graph.input[0].name: x.numpy()})[0]
+    np.testing.assert_allclose(out, ref, rtol=1e-4, atol=1e-5)
+    bad = {"actor_state_dict": {"mlp.0.weight": torch.zeros(3, 3)}, "obs_dim": OBS_DIM}
+    torch.save(bad, tmp_path / "bad.pt")
+    with pytest.raises(BadInput, match="wrong shape"):
+        load_policy(tmp_path / "bad.pt")
 
 
 

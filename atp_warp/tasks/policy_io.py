@@ -35,25 +35,6 @@ def load_policy(path: str | Path | None = None, device: str = "cpu") -> torch.nn
 
 
 def _from_checkpoint(p: Path, device: str) -> torch.nn.Module:
-    from rsl_rl.models import MLPModel
-    from tensordict import TensorDict
+    from atp_warp.tasks.training import actor_from_checkpoint
 
-    from atp_warp.tasks.training import ppo_config
-
-    try:
-        ckpt = torch.load(str(p), map_location=device, weights_only=False)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is bad input here
-        raise BadInput(f"{p}: not a TorchScript policy nor a training checkpoint ({type(e).__name__})") from None
-    if not isinstance(ckpt, dict) or "actor_state_dict" not in ckpt:
-        raise BadInput(f"{p}: not a training checkpoint (no actor_state_dict)")
-    if ckpt.get("obs_dim") not in (None, OBS_DIM):
-        raise BadInput(f"{p}: checkpoint observation size {ckpt.get('obs_dim')} != {OBS_DIM}")
-    cfg = ppo_config()["actor"]
-    cfg.pop("class_name")
-    obs = TensorDict({"policy": torch.zeros(1, OBS_DIM)}, batch_size=[1])
-    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", myoarm.NU, **cfg)
-    try:
-        actor.load_state_dict(ckpt["actor_state_dict"])
-    except RuntimeError as e:
-        raise BadInput(f"{p}: checkpoint of the wrong shape ({str(e).splitlines()[1].strip()})") from None
-    return actor.as_jit().to(device)
+    return torch.jit.script(actor_from_checkpoint(p, device).as_jit()).to(device)

@@ -75,13 +75,23 @@ def _atomic_torch_save(obj, path: Path) -> None:
             os.unlink(tmp)
 
 
-def export_policy(runner, out_dir: Path) -> dict[str, Path]:
-    """TorchScript ``policy.pt`` and ONNX ``policy.onnx`` of the deterministic actor (normaliser included)."""
-    tmp = Path(tempfile.mkdtemp(dir=out_dir.parent if out_dir.parent.exists() else None, prefix=".export."))
+def export_policy(actor, out_dir: Path) -> dict[str, Path]:
+    """TorchScript ``policy.pt`` and single-file ONNX ``policy.onnx`` of the deterministic actor (an rsl-rl
+    ``MLPModel``; its observation normaliser is included). Written to a temp folder, then moved."""
+    import onnx
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out_dir, prefix=".export."))
     try:
-        runner.export_policy_to_jit(str(tmp), "policy.pt")
-        runner.export_policy_to_onnx(str(tmp), "policy.onnx")
-        out_dir.mkdir(parents=True, exist_ok=True)
+        actor = copy.deepcopy(actor).to("cpu").eval()
+        torch.jit.script(actor.as_jit()).save(str(tmp / "policy.pt"))
+        onnx_model = actor.as_onnx(verbose=False).eval()
+        torch.onnx.export(onnx_model, onnx_model.get_dummy_inputs(), str(tmp / "raw.onnx"), export_params=True,
+                          opset_version=18, input_names=onnx_model.input_names,
+                          output_names=onnx_model.output_names)
+        # the exporter may put the weights in a side file: fold them into one self-contained file
+        onnx.save_model(onnx.load(str(tmp / "raw.onnx")), str(tmp / "policy.onnx"), save_as_external_data=False)
         paths = {}
         for name in ("policy.pt", "policy.onnx"):
             os.replace(tmp / name, out_dir / name)
@@ -89,6 +99,30 @@ def export_policy(runner, out_dir: Path) -> dict[str, Path]:
         return paths
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def actor_from_checkpoint(path: str | Path, device: str = "cpu"):
+    """The rsl-rl actor (``MLPModel``) of a ``train.py`` checkpoint; wrong shapes are :class:`BadInput`."""
+    from rsl_rl.models import MLPModel
+    from tensordict import TensorDict
+
+    try:
+        ckpt = torch.load(str(path), map_location=device, weights_only=False)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is bad input here
+        raise BadInput(f"{path}: not a training checkpoint ({type(e).__name__})") from None
+    if not isinstance(ckpt, dict) or "actor_state_dict" not in ckpt:
+        raise BadInput(f"{path}: not a training checkpoint (no actor_state_dict)")
+    if ckpt.get("obs_dim") not in (None, OBS_DIM):
+        raise BadInput(f"{path}: checkpoint observation size {ckpt.get('obs_dim')} != {OBS_DIM}")
+    cfg = ppo_config()["actor"]
+    cfg.pop("class_name")
+    obs = TensorDict({"policy": torch.zeros(1, OBS_DIM)}, batch_size=[1])
+    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", myoarm.NU, **cfg)
+    try:
+        actor.load_state_dict(ckpt["actor_state_dict"])
+    except RuntimeError as e:
+        raise BadInput(f"{path}: checkpoint of the wrong shape ({str(e).splitlines()[-1].strip()})") from None
+    return actor.to(device)
 
 
 def train(args: TrainArgs, log=print) -> dict:
@@ -161,7 +195,7 @@ def train(args: TrainArgs, log=print) -> dict:
             atomic_write(log_dir / "history.json", json.dumps(history) + "\n")
         if out_of_time:
             break
-    paths = export_policy(runner, log_dir / "exported")
+    paths = export_policy(runner.alg.get_policy(), log_dir / "exported")
     return {"history": history, "log_dir": str(log_dir), "checkpoint": str(log_dir / "model_latest.pt"),
             "exported": {k: str(v) for k, v in paths.items()}, "env": env, "runner": runner}
 
