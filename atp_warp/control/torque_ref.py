@@ -22,27 +22,39 @@ class NumpyPolicy:
     """Deterministic MLP policy (rsl-rl MLPModel export: normaliser → Linear/ELU … → Linear) in numpy."""
 
     def __init__(self, jit_module):
-        sd = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in jit_module.state_dict().items()}
-        self.mean = sd.get("obs_normalizer._mean", np.zeros((1, OBS_DIM)))
-        std = sd.get("obs_normalizer._std", np.ones((1, OBS_DIM)))
+        sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in jit_module.state_dict().items()}
+        self.mean = sd.get("obs_normalizer._mean", np.zeros((1, OBS_DIM), np.float32))
+        std = sd.get("obs_normalizer._std", np.ones((1, OBS_DIM), np.float32))
         eps = float(getattr(jit_module.obs_normalizer, "eps", 0.0)) if "obs_normalizer._std" in sd else 0.0
         self.inv_std = 1.0 / (std + eps)
         idx = sorted({int(k.split(".")[1]) for k in sd if k.startswith("mlp.") and k.endswith(".weight")})
         self.layers = [(sd[f"mlp.{i}.weight"].T.copy(), sd[f"mlp.{i}.bias"]) for i in idx]
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = (obs - self.mean) * self.inv_std
+        """float32 forward pass (the policy was trained in float32)."""
+        x = ((obs - self.mean) * self.inv_std).astype(np.float32)
+        last = len(self.layers) - 1
         for i, (W, b) in enumerate(self.layers):
             x = x @ W + b
-            if i < len(self.layers) - 1:
-                x = np.where(x > 0, x, np.expm1(np.minimum(x, 0.0)))  # ELU
-        return x
+            if i < last:
+                x = np.maximum(x, 0.0) + np.expm1(np.minimum(x, 0.0))  # ELU
+        return x.astype(np.float64)
+
+
+def single_thread_blas() -> None:
+    """Limit BLAS to one thread for the rest of the process: on small matrices a multi-threaded BLAS spins
+    against the physics (measured 3.3x slower streaming on the 2-core dev box). The single-core paths
+    (play on CPU, hw) are one-core by design."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
 
 
 class TorqueReference:
     """Streaming τ_h from q_h (see module docstring)."""
 
     def __init__(self, policy, task_cfg: TaskConfig | None = None):
+        single_thread_blas()
         self.cfg = task_cfg or TaskConfig.from_yaml()
         self.policy = policy if isinstance(policy, NumpyPolicy) else NumpyPolicy(policy)
         self.sim = SingleBackend(BackendConfig(nsubsteps=self.cfg.nsubsteps, timestep=self.cfg.physics_dt))

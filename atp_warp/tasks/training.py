@@ -84,9 +84,8 @@ def export_policy(actor, out_dir: Path) -> dict[str, Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out_dir, prefix=".export."))
     try:
-        actor = copy.deepcopy(actor).to("cpu").eval()
-        torch.jit.script(actor.as_jit()).save(str(tmp / "policy.pt"))
-        onnx_model = actor.as_onnx(verbose=False).eval()
+        torch.jit.script(actor.as_jit().to("cpu")).save(str(tmp / "policy.pt"))  # as_jit/as_onnx copy the weights
+        onnx_model = actor.as_onnx(verbose=False).to("cpu").eval()
         torch.onnx.export(onnx_model, onnx_model.get_dummy_inputs(), str(tmp / "raw.onnx"), export_params=True,
                           opset_version=18, input_names=onnx_model.input_names,
                           output_names=onnx_model.output_names)
