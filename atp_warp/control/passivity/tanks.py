@@ -1,0 +1,104 @@
+"""The two virtual energy tanks of the passivity-based correction (paper: equ:F_cor, equ:q_cor, tab:passiv).
+
+Torque tank, port (q̇, −F_f), power P_f = q̇ᵀF_f; observer tank, port (q̂̇, F̄_f − τ_e), power P_o = q̂̇ᵀ(F̄_f − τ_e):
+
+    γ_f = 1 if P_f > 0 else 0           (torque controller passive)
+    γ_o = 1 if P_o < 0 else 0           (observer passive)
+    β   = 1 if H ≤ U else 0             (room left in the tank)
+    α   = 1 for H ≥ L + δ,  ½[1 − cos(π (H − L)/δ)] on [L, L + δ],  0 below L
+    Ḣ_f = t_f ṫ_f =  (β_f γ_f + α_f (1 − γ_f)) P_f                                       (t_f = √(2H_f))
+    Ḣ_o = t_o ṫ_o = −(β_o γ_o + α_o (1 − γ_o)) P_o
+    F̄_f = λ_f F_f,  q̂̇̄ = λ_o q̂̇,   λ = γ + α (1 − γ)                                    (equ:F_cor, equ:q_cor)
+
+We integrate H directly (Ḣ = t ṫ), which avoids the 1/t singularity of the paper's ṫ at an empty tank.
+
+Smooth γ (``eps_w`` > 0, our addition): the binary γ makes λ jump where the port power changes sign while the
+tank is low, which makes θ_d (through F̄_f and q̂̇̄) and hence the storage jump. We use a one-sided smoothstep
+that leaves the paper's value only on the passive side: γ_f = S(P_f/ε), γ_o = S(−P_o/ε) with S(x) = 0 for
+x ≤ 0, 3x² − 2x³ on [0, 1], 1 above. The tank-related term of tab:passiv is then R_f = −(1 − β_f) γ_f P_f ≤ 0
+and R_o = (1 − β_o) γ_o P_o ≤ 0 for every γ ∈ [0, 1] (γ > 0 only where the port is passive), so the table's
+passivity argument holds unchanged; ε = 0 gives the paper's hard switch exactly.
+
+Applied scale (our addition, ``tau_s``): the scale actually applied follows λ* through a first-order lag,
+λ̇ = (λ* − λ)/τ, so F̄_f and q̂̇̄ never jump and λ̇ is known exactly (the controller needs d/dt q̂̇̄: with
+λ = λ* its backward difference spikes and, through θ_d, closes a fast loop λ_o → u → τ_e → P_o → λ_o that
+chatters when the observer tank is low). The tanks are charged for the scale actually applied:
+
+    Ḣ_f = λ_f P_f · (β_f if P_f > 0 else 1),      Ḣ_o = −λ_o P_o · (β_o if P_o < 0 else 1)
+
+so tab:passiv's tank-related term is R = −(1 − β_f) λ_f max(P_f, 0) + (1 − β_o) λ_o min(P_o, 0) ≤ 0 for every
+applied λ ∈ [0, 1]. With ε = 0 and τ ≤ dt this is the paper's law exactly (γ = 1 ⇒ λ = 1, Ḣ = β P; γ = 0 ⇒
+λ = α, Ḣ = α P). During the lag a paying tank can dip below L (by about τ|P|); one at 0 stops paying.
+
+Tank state names (for reports): ``full`` H > U, ``normal`` L + δ ≤ H ≤ U, ``transition`` L ≤ H < L + δ,
+``empty`` H < L. Everything here is numpy (hardware path); :mod:`.controller_warp` has the Warp twins.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .gains import Tank
+
+STATES = ("empty", "transition", "normal", "full")
+
+
+def alpha(H, L: float, delta: float):
+    """α(H): 1 above L + δ, cosine transition on [L, L + δ], 0 below L."""
+    x = np.clip((np.asarray(H, float) - L) / delta, 0.0, 1.0)
+    return 0.5 * (1.0 - np.cos(np.pi * x))
+
+
+def beta(H, U: float):
+    """β(H) = 1 if H ≤ U else 0."""
+    return np.where(np.asarray(H, float) <= U, 1.0, 0.0)
+
+
+def smooth_step(x, eps: float):
+    """One-sided γ: 0 for x ≤ 0, 1 for x ≥ ε (smoothstep in between); ε = 0: the hard switch x > 0."""
+    x = np.asarray(x, float)
+    if eps <= 0:
+        return np.where(x > 0, 1.0, 0.0)
+    y = np.clip(x / eps, 0.0, 1.0)
+    return y * y * (3.0 - 2.0 * y)
+
+
+def torque_tank(P_f: float, H_f: float, t: Tank) -> dict[str, float]:
+    """γ_f, α_f, β_f and the paper's scale λ_f* = γ_f + α_f(1 − γ_f) (equ:F_cor) for P_f = q̇ᵀF_f."""
+    g = float(smooth_step(P_f, t.eps_w))
+    a = float(alpha(H_f, t.L, t.delta))
+    return {"gamma": g, "alpha": a, "beta": float(beta(H_f, t.U)), "target": g + a * (1.0 - g)}
+
+
+def observer_tank(P_o: float, H_o: float, t: Tank) -> dict[str, float]:
+    """γ_o, α_o, β_o and the paper's scale λ_o* = γ_o + α_o(1 − γ_o) (equ:q_cor) for P_o = q̂̇ᵀ(F̄_f − τ_e)."""
+    g = float(smooth_step(-P_o, t.eps_w))
+    a = float(alpha(H_o, t.L, t.delta))
+    return {"gamma": g, "alpha": a, "beta": float(beta(H_o, t.U)), "target": g + a * (1.0 - g)}
+
+
+def lam_rate(lam: float, target: float, tau_s: float, dt: float) -> float:
+    """λ̇ of the applied scale: (λ* − λ)/max(τ, dt) (reaches λ* in one sample when τ ≤ dt)."""
+    return (target - lam) / max(tau_s, dt)
+
+
+def torque_rate(lam_f: float, P_f: float, beta_f: float) -> float:
+    """Ḣ_f for the applied λ_f: λ_f β_f P_f while the port is passive (P_f > 0), λ_f P_f otherwise."""
+    return lam_f * P_f * (beta_f if P_f > 0 else 1.0)
+
+
+def observer_rate(lam_o: float, P_o: float, beta_o: float) -> float:
+    """Ḣ_o for the applied λ_o: −λ_o β_o P_o while the port is passive (P_o < 0), −λ_o P_o otherwise."""
+    return -lam_o * P_o * (beta_o if P_o < 0 else 1.0)
+
+
+def state_index(H, t: Tank):
+    """0 empty, 1 transition, 2 normal, 3 full (see :data:`STATES`), elementwise."""
+    H = np.asarray(H, float)
+    return np.where(H < t.L, 0, np.where(H < t.L + t.delta, 1, np.where(H <= t.U, 2, 3)))
+
+
+def time_in_states(H: np.ndarray, t: Tank, dt: float) -> dict[str, float]:
+    """Seconds spent in each tank state along a trajectory H[k] sampled every dt."""
+    idx = state_index(H, t)
+    return {name: float(np.count_nonzero(idx == i) * dt) for i, name in enumerate(STATES)}

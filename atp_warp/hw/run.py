@@ -1,0 +1,182 @@
+"""Run the ATP loop on the exoskeleton's CAN buses, or against the virtual device.
+
+    python -m atp_warp.hw.run --virtual --seconds 5 --out DIR
+
+starts the virtual device (virtual CAN buses), runs the 1 kHz read → update → write loop against it for the
+given wall-clock seconds with the single-instance ATP stack (torque reference on every IMU sample, refiner at
+100 Hz in its own process by default, passivity controller at 1 kHz), shuts the motors down and writes
+``DIR/hw_run.json``: loop timing (period jitter, start lateness, work time, overruns, missed cycles),
+frame counters (received, rejected by reason, duplicates, sent), torque (limits, max commanded torque per joint
+decoded from the sent frames, cycles clipped/rate-limited), assistance and tracking numbers, and the safety
+record (final mode, cycles per mode, watchdog reaction, faults). Without ``--virtual`` it opens the buses of
+``configs/hw.yaml`` (socketcan). ``--sim-clock`` (with ``--virtual``) runs in simulated lockstep time instead:
+deterministic, as fast as the CPU allows. ``--device thread`` runs the virtual device in its own thread
+instead of stepping it in the loop's thread (the default): with CPython's GIL the two threads share one core's
+worth of interpreter, and the device's ~0.6 ms per period plus the loop's ~1 ms do not fit 1 ms on the 2-core
+development box, so the starved device thread trips the watchdog (measured: SAFE for 98 % of a 5 s run, against
+RUN throughout when stepped inline). Bad input (flags, configs, calibration, gain conditions) is one line
+on stderr and exit 2; a device that cannot be opened is exit 1. SIGINT is an e-stop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import signal
+import sys
+import time
+from pathlib import Path
+
+from atp_warp.cli import guarded
+from atp_warp.config import BadInput, atomic_write
+
+from .hwconfig import load_hw
+from .safety import startup_checks
+
+
+def _cpu() -> str:
+    try:
+        names = [ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")]
+    except OSError:
+        names = []
+    return names[0] if names else (platform.processor() or "cpu")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m atp_warp.hw.run", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="The JSON keys are described in the module docstring and the README.")
+    p.add_argument("--virtual", action="store_true", help="run against the virtual device (virtual CAN buses)")
+    p.add_argument("--seconds", type=float, default=5.0, help="run length in seconds (default 5)")
+    p.add_argument("--out", required=True, help="output folder; the summary is OUT/hw_run.json")
+    p.add_argument("--config", default=None, help="hardware config (default configs/hw.yaml)")
+    p.add_argument("--assist", choices=("auto", "policy", "gravity", "zero"), default="auto",
+                   help="torque reference: the muscle-controller policy, the MyoArm gravity baseline, or zero; "
+                        "auto = policy if --policy or the shipped assets/policy/policy.pt exists, else gravity")
+    p.add_argument("--policy", default=None, help="policy file (TorchScript or train.py checkpoint)")
+    p.add_argument("--lane", choices=("process", "inline"), default=None,
+                   help="where the torque reference + refiner run (default: loop.lane of the config; inline "
+                        "with --sim-clock)")
+    p.add_argument("--sim-clock", action="store_true", help="simulated lockstep time (needs --virtual)")
+    p.add_argument("--device", choices=("inline", "thread"), default="inline",
+                   help="virtual device on the wall clock: one device period stepped in the loop's thread at each "
+                        "deadline, just before read() (default: no GIL hand-offs; its cost counts in the cycle and "
+                        "the virtual world slows down when cycles are missed), or in its own thread")
+    a = p.parse_args(argv)
+    if not (a.seconds > 0 and a.seconds <= 3600):
+        raise BadInput(f"--seconds must be in (0, 3600], got {a.seconds}")
+    if a.sim_clock and not a.virtual:
+        raise BadInput("--sim-clock needs --virtual (a real device runs on the wall clock)")
+    out = Path(a.out)
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"--out {out}: exists and is not a folder")
+    return a
+
+
+def _assist_spec(a):
+    from .stack import AssistSpec
+
+    kind, path = a.assist, a.policy
+    if kind in ("auto", "policy"):
+        from atp_warp.tasks.policy_io import SHIPPED_POLICY
+
+        p = Path(path) if path else SHIPPED_POLICY
+        if p.is_file():
+            return AssistSpec("policy", str(p))
+        if kind == "policy" or path:
+            raise BadInput(f"{p}: policy file not found")
+        kind = "gravity"
+    return AssistSpec(kind, None)
+
+
+def run(a) -> dict:
+    from atp_warp.control.passivity.gains import load_gains, load_tanks
+    from atp_warp.sim.exo.model import default_params
+
+    from .driver import Driver, RealClock, SimClock, open_buses
+    from .stack import AssistPipeline, FastController, InlineLane, ProcessLane, build_source
+    from .virtual_device import VirtualExo
+
+    from atp_warp.control.torque_ref import single_thread_blas
+
+    cfg = load_hw(a.config)
+    startup = startup_checks(cfg)  # refuses to start with one line (BadInput)
+    single_thread_blas()  # one-core path: a multi-threaded BLAS only spins on 5x5 matrices
+    spec = _assist_spec(a)
+    lane_kind = a.lane or ("inline" if a.sim_clock else cfg.lane)  # sim time: deterministic unless asked
+    gains = load_gains(cfg.controller_set, cfg.controller_config)
+    controller = FastController(default_params(), gains, load_tanks(cfg.tanks_config), cfg.period_s)
+    device, buses = None, {}
+    if a.virtual:
+        device = VirtualExo(cfg)
+        buses = open_buses(cfg, "virtual", device.channels)
+    else:
+        try:
+            buses = open_buses(cfg)
+        except Exception as e:  # noqa: BLE001 - python-can raises several types for a missing device
+            raise RuntimeError(f"cannot open the CAN buses of {cfg.path}: {str(e).splitlines()[0]}") from None
+    lane = None
+    try:
+        t_build = time.perf_counter()
+        if lane_kind == "process":
+            lane = ProcessLane(spec)
+        else:
+            lane = InlineLane(AssistPipeline(build_source(spec)), f"inline: {spec.label()}")
+        build_s = time.perf_counter() - t_build
+        driver = Driver(cfg, buses, controller, lane)
+        if a.sim_clock:
+            clock = SimClock(on_advance=device.advance_to)
+        elif device is not None and a.device == "inline":
+            clock = RealClock(cfg.spin_s, on_advance=lambda t: device.tick())  # one device period per cycle
+        else:
+            clock = RealClock(cfg.spin_s)
+            if device is not None:
+                device.start()
+        old = signal.signal(signal.SIGINT, lambda *_: (driver.safety.estop("SIGINT"), driver.stop()))
+        t0 = time.perf_counter()
+        try:
+            driver.run(a.seconds, clock)
+        finally:
+            signal.signal(signal.SIGINT, old)
+        wall = time.perf_counter() - t0
+        if device is not None:
+            device.stop()
+        summary = {
+            "virtual": bool(a.virtual), "clock": "sim" if a.sim_clock else "wall", "seconds": a.seconds,
+            "wall_s": round(wall, 3), "control_hz": cfg.control_hz, "config": str(cfg.path),
+            "virtual_device_runs": ("lockstep" if a.sim_clock else a.device) if a.virtual else None,
+            "device": {"cpu": _cpu(), "cores": os.cpu_count(), "python": platform.python_version()},
+            "assist_source": spec.label(), "lane": lane_kind, "lane_build_s": round(build_s, 3),
+            "gains": cfg.controller_set, "startup": startup, **driver.summary(),
+        }
+        if device is not None:
+            summary["virtual_device"] = {"ticks": device.ticks, "frames_sent": device.sent,
+                                         "frames_received": device.rx, "motion": cfg.virtual.get("motion")}
+        return summary
+    finally:
+        if lane is not None:
+            lane.close()
+        if device is not None:
+            device.close()
+        for b in buses.values():
+            b.shutdown()
+
+
+@guarded
+def main(argv=None) -> int:
+    a = parse_args(argv)
+    try:
+        summary = run(a)
+    except RuntimeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    text = json.dumps(summary, indent=2)
+    atomic_write(Path(a.out) / "hw_run.json", text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

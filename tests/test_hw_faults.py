@@ -1,0 +1,239 @@
+"""Fault injection on the virtual bus, in simulated lockstep time: dropped, delayed, duplicated and corrupted
+frames, sensor spikes, a motor that stops answering, motor errors, e-stop and absurd controller commands.
+
+Every scenario ends safe (asserted on the mode and on the wire), and every torque frame the driver puts on the
+bus, decoded back by an independent monitor, stays within its limit; in RUN the rate limit holds frame to frame.
+"""
+
+import numpy as np
+import pytest
+
+from atp_warp.hw import ak80
+from atp_warp.hw.faults import FaultInjector, Rule
+from atp_warp.hw.hwconfig import JOINTS, load_hw
+from atp_warp.hw.rig import Rig
+
+ZERO_T = ak80.uint_to_float(2047, ak80.T_MIN, ak80.T_MAX, 12)  # what a 0 N m MIT command decodes to (-0.035)
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_hw()
+
+
+def run_rig(cfg, seconds, injector=None, controller="default", setup=None):
+    rig = Rig(cfg, controller=controller, injector=injector)
+    if setup is not None:
+        setup(rig)
+    try:
+        rig.run(seconds)
+    finally:
+        rig.close()
+    return rig
+
+
+def assert_limits_on_wire(rig):
+    """Every torque frame within its limit; in RUN (both cycles) consecutive frames within the rate limit."""
+    lim = dict(zip(JOINTS, rig.cfg.torque_limit_nm))
+    step = dict(zip(JOINTS, rig.cfg.rate_limit_nm_s * rig.cfg.period_s))
+    frames = rig.monitor.frames
+    assert frames, "the driver sent nothing"
+    for f in frames:
+        assert abs(f.torque_nm) <= lim[f.joint], f
+        if f.kind == "mit":
+            assert f.kp == 0.0 and f.kd <= rig.cfg.safe_ak80_kd + 5.0 / 4095
+    modes = dict(rig.modes)
+    for j in JOINTS:
+        tq = rig.monitor.torque(j)
+        for (t0, a), (t1, b) in zip(tq[:-1], tq[1:]):
+            if modes.get(t0) == "RUN" and modes.get(t1) == "RUN" and b != 0 and abs(b - ZERO_T) > 1e-9:
+                assert abs(b - a) <= step[j] + ak80.T_LSB + 1e-9, (j, t0, a, b)
+
+
+def zero_after(rig, t0, t1=np.inf):
+    """All torque frames sent in [t0, t1) command zero (AK80: the 0-code, -0.035 N m; direct drive: 0)."""
+    fr = [f for f in rig.monitor.frames if t0 - 1e-9 <= f.t < t1 and f.kind in ("mit", "dd")]
+    assert fr
+    return all((f.torque_nm == pytest.approx(ZERO_T) if f.kind == "mit" else f.torque_nm == 0.0) for f in fr)
+
+
+def first_zero_time(rig, after):
+    """Time of the first cycle after ``after`` whose torque frames are all zero."""
+    for t, sent in rig.sent:
+        if t > after and np.all(sent[:2] == 0) and np.all(np.abs(sent[2:] - ZERO_T) < 1e-9):
+            return t
+    return None
+
+
+# ---------------------------------------------------------------------------------------------------------
+def test_motor_stops_answering(cfg):
+    rig = run_rig(cfg, 0.35, setup=lambda r: r.device.silence("J4", 0.2))
+    sf = rig.driver.safety
+    assert rig.mode_at(0.19) == "RUN" and rig.modes[-1][1] == "SAFE"
+    assert sf.faults[0].kind == "watchdog" and "motor:J4" in sf.faults[0].detail
+    # last reply from J4 at the tick ending 0.200 s; zero torque on every joint within timeout + 2 ms
+    t_zero = first_zero_time(rig, 0.2)
+    assert t_zero is not None and t_zero - 0.2 <= cfg.watchdog_timeout_s + 0.002 + 1e-9
+    assert zero_after(rig, t_zero)
+    assert max(sf.fault_to_zero_s) <= cfg.period_s + 1e-9  # zero in the first cycle after the timeout
+    safe = [f for f in rig.monitor.frames if f.t > t_zero and f.kind == "mit"]
+    assert all(f.kp == 0.0 and f.kd == 0.0 for f in safe)  # safe mode: MIT command with zero gains
+    assert_limits_on_wire(rig)
+
+
+def test_dropped_frames_trip_then_recover(cfg):
+    enc_j4 = cfg.encoders[1].frame.can_id
+    inj = FaultInjector([Rule("drop", can_id=enc_j4, t_start=0.15, t_end=0.17)])
+    rig = run_rig(cfg, 0.33, injector=inj)
+    assert inj.applied["drop:%d" % enc_j4] == 20
+    assert rig.mode_at(0.149) == "RUN" and rig.mode_at(0.16) == "SAFE"
+    t_zero = first_zero_time(rig, 0.15)
+    assert t_zero - 0.15 <= cfg.watchdog_timeout_s + 0.002 + 1e-9 and zero_after(rig, t_zero, 0.26)
+    # fresh again from 0.171 s: back to RUN after recover_s = 0.1 s, torque ramping up from zero
+    assert rig.mode_at(0.26) == "SAFE" and rig.mode_at(0.28) == "RUN" and rig.modes[-1][1] == "RUN"
+    assert rig.driver.safety.recover_epoch == 1 and len(rig.driver.safety.faults) == 1
+    assert_limits_on_wire(rig)
+
+
+def test_random_drops_never_exceed_limits(cfg):
+    inj = FaultInjector([Rule("drop", prob=0.05)], seed=3)
+    rig = run_rig(cfg, 0.3, injector=inj)
+    assert 100 < inj.applied["drop:*"] < 250  # 5 % of ~3000 device frames
+    assert rig.modes[-1][1] in ("RUN", "SAFE")
+    assert_limits_on_wire(rig)
+
+
+def test_delayed_frames(cfg):
+    ts = cfg.torque_sensors[0].frame.can_id
+    enc = [e.frame.can_id for e in cfg.encoders]
+    # torque frames held for 10 ms from 0.15 s on (> 3 ms timeout); encoders always 2 ms late (< timeout)
+    inj = FaultInjector([Rule("delay", can_id=ts, t_start=0.15, delay_s=0.010)]
+                        + [Rule("delay", can_id=c, delay_s=0.002) for c in enc])
+    rig = run_rig(cfg, 0.33, injector=inj)
+    sf = rig.driver.safety
+    assert rig.mode_at(0.14) == "RUN" and rig.mode_at(0.155) == "SAFE"
+    assert len(sf.faults) == 1 and "torque:tau_a" in sf.faults[0].detail  # the 2 ms encoder latency never trips
+    assert rig.mode_at(0.27) == "RUN"  # late but regular frames are fresh again: recovered after recover_s
+    assert_limits_on_wire(rig)
+
+
+def test_duplicated_frames_change_nothing(cfg):
+    clean = run_rig(cfg, 0.2)
+    inj = FaultInjector([Rule("duplicate", t_start=0.02)])  # from the start, pairs would also speed up seeding
+    dup = run_rig(cfg, 0.2, injector=inj)
+    a = np.array([s for _, s in clean.sent])
+    b = np.array([s for _, s in dup.sent])
+    np.testing.assert_array_equal(a, b)  # the latest value wins and it is the same value
+    assert dup.driver.router.duplicates == inj.applied["duplicate:*"] > 1500
+    assert dup.driver.safety.faults == [] and dup.modes[-1][1] == "RUN"
+    assert_limits_on_wire(dup)
+
+
+def test_corrupted_frames_rejected_and_counted(cfg):
+    e3 = cfg.encoders[0].frame.can_id
+    tb = cfg.torque_sensors[1].frame.can_id
+    inj = FaultInjector([
+        Rule("corrupt", can_id=e3, every=10, how="dlc", t_start=0.05),
+        Rule("corrupt", can_id=tb, every=7, how="unknown_id", t_start=0.05),
+        Rule("corrupt", can_id=cfg.ak80_reply_id, bus="arm", every=9, how="flip", bit=0, t_start=0.05),
+        Rule("corrupt", can_id=cfg.imu.frame.can_id, every=4, how="garbage", t_start=0.05),
+    ])
+    rig = run_rig(cfg, 0.25, injector=inj)
+    rej = rig.driver.router.rejected
+    assert rej["bad_dlc"] == inj.applied[f"corrupt:{e3}"] == 20
+    # bit 0 of DATA[0] turns motor id 3 <-> 2 (unknown), 4 -> 5 and 5 -> 4 (a valid id: a spike or accepted)
+    flips = inj.applied[f"corrupt:{cfg.ak80_reply_id}"]
+    assert rej["unknown_id"] >= inj.applied[f"corrupt:{tb}"] + flips // 3 - 1
+    assert rej["spike"] >= inj.applied[f"corrupt:{cfg.imu.frame.can_id}"] - 1  # 0xFF.. = -1e-4 rad: a jump
+    assert rig.driver.safety.faults == [] and rig.modes[-1][1] == "RUN"  # isolated losses never trip 3 ms
+    assert_limits_on_wire(rig)
+
+
+def test_sensor_spikes(cfg):
+    def setup(r):
+        r.device.spike("tau_e", "J2", 0.15, 30.0)  # in range, 2x the plausible step: spike
+        r.device.spike("encoder", "J3", 0.20, 0.5)  # 0.5 rad jump in one frame: spike
+        r.device.spike("imu", "elbow_flexion", 0.205, 1.0)
+
+    ta = cfg.torque_sensors[0].frame.can_id
+    # J4 raw 0x7D00 = 32000 -> 160 N m, beyond the field's limits of 150 N m: out of range
+    inj = FaultInjector([Rule("corrupt", can_id=ta, how="set", patch={6: 0x00, 7: 0x7D}, t_start=0.1, t_end=0.1005)])
+    rig = run_rig(cfg, 0.25, injector=inj, setup=setup)
+    rej = rig.driver.router.rejected
+    assert inj.applied[f"corrupt:{ta}"] == 1
+    assert rej["out_of_range"] == 1 and rej["spike"] == 3
+    assert rig.driver.safety.faults == [] and rig.modes[-1][1] == "RUN"
+    assert_limits_on_wire(rig)
+
+
+def test_motor_error_latches_safe(cfg):
+    rig = run_rig(cfg, 0.3, setup=lambda r: r.device.set_error("J5", 0.15, 5))
+    sf = rig.driver.safety
+    assert rig.mode_at(0.149) == "RUN" and rig.modes[-1][1] == "SAFE"  # latched although all data are fresh
+    assert sf.faults[0].kind == "motor_error" and "over_temp_fet" in sf.faults[0].detail and sf.faults[0].latched
+    assert zero_after(rig, 0.152)
+    assert_limits_on_wire(rig)
+
+
+def test_estop_frame(cfg):
+    def setup(r):
+        import can
+
+        bus = r.device.buses[cfg.estop_bus]
+        r.hooks.append(lambda k, t, rr: k == 150 and bus.send(can.Message(arbitration_id=cfg.estop_id, data=b"\x01",
+                                                                          is_extended_id=False)))
+
+    rig = run_rig(cfg, 0.3, setup=setup)
+    assert rig.mode_at(0.15) == "RUN" and rig.modes[-1][1] == "ESTOP"
+    after = [f for f in rig.monitor.frames if f.t > 0.1505]
+    # one cycle of zero commands, then exit / disable frames, then silence (the monitor reads bus by bus)
+    assert [f.kind for f in after] == ["mit"] * 3 + ["special"] * 3 + ["dd"] * 2 + ["dd_raw"] * 2
+    assert len({f.t for f in after}) == 1
+    assert all(f.data == ak80.EXIT for f in after if f.kind == "special")
+    assert all(f.torque_nm == pytest.approx(ZERO_T) for f in after if f.kind == "mit")
+    assert rig.driver.safety.faults[0].kind == "estop"
+    assert_limits_on_wire(rig)
+
+
+class Absurd:
+    """A controller that asks for everything a broken one could: huge, NaN, alternating steps."""
+
+    def __init__(self):
+        self.k = 0
+
+    def reset(self):
+        pass
+
+    def step(self, st, tau_d):
+        self.k += 1
+        k = self.k
+        if k % 50 == 0:
+            return np.array([np.nan, np.inf, -np.inf, 1.0, np.nan])
+        if k < 100:  # sustained: the torque ramps into the limit
+            return np.array([1e6, -1e6, 1e6, -1e6, 1e6])
+        if k % 2:
+            return np.array([1e6, -1e6, 1e6, -1e6, 1e6])
+        return np.array([-1e6, 40.0, -3.0, 1e6, 0.0])
+
+
+def test_absurd_commands_are_limited_at_the_last_stage(cfg):
+    ctl = Absurd()
+    rig = run_rig(cfg, 0.2, controller=ctl)
+    sf = rig.driver.safety
+    assert ctl.k > 150 and sf.nonfinite == ctl.k // 50  # every NaN/Inf command became a finite one
+    np.testing.assert_allclose(sf.max_sent_nm, cfg.torque_limit_nm, atol=ak80.T_LSB)
+    tq = rig.monitor.torque("J1")
+    run = [b for (t, b) in tq if rig.mode_at(t) == "RUN"]
+    steps = np.array([abs(b - a) for a, b in zip(run[:-1], run[1:]) if b != 0.0])  # a drop to 0 is exempt
+    assert steps.max() <= cfg.rate_limit_nm_s[0] * cfg.period_s + 1e-9 and steps.max() > 3.9  # 4 N m per ms
+    assert_limits_on_wire(rig)
+
+
+def test_device_silent_at_start(cfg):
+    short = cfg.replace(startup_timeout_s=0.05)
+    rig = run_rig(short, 0.1, setup=lambda r: r.device.silence("J2", 0.0))
+    sf = rig.driver.safety
+    assert rig.mode_at(0.049) == "INIT" and rig.modes[-1][1] == "SAFE"
+    assert sf.faults[0].kind == "startup" and "dd:J2" in sf.faults[0].detail and sf.faults[0].latched
+    assert zero_after(rig, 0.0)  # nothing but zero torque was ever commanded
+    assert_limits_on_wire(rig)

@@ -1,0 +1,178 @@
+"""Passivity of the interaction controller, shown by the energy balance (paper equ:wholeH, tab:passiv).
+
+Every control step the storage H̄ of equ:wholeH (tanks included) is evaluated and the port energy
+W = ∫ q̇ᵀτ_e dt integrated; passivity means H̄(t) − H̄(0) ≤ W(t) at all t. Checked over randomised single-joint
+SEA scenarios (random gains satisfying the conditions, random plant, contact motion and τ_d) on the batched
+Warp path, on the numpy path for the configured scenarios, and shown to FAIL without the tanks where the
+command makes the joint do work on the surface (the ablation). Tank formulas against hand computations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import numpy as np
+import pytest
+
+from atp_warp.config import load_config
+from atp_warp.control.passivity import conditions, sea1d as S, tanks as T
+from atp_warp.control.passivity.gains import Tank, load_gains, load_tanks
+
+DT = 1e-3
+TOL_J = 0.01  # J: the numerical residual (float32, Euler, the θ_d-filter lag coupling) stays below ~5 mJ
+
+
+# --- hand computations -----------------------------------------------------------------------------------
+
+def test_alpha_beta_gamma_hand_values():
+    L, d, U = 0.01, 0.04, 1.0
+    assert T.alpha(0.0, L, d) == 0.0 and T.alpha(L, L, d) == 0.0
+    assert T.alpha(L + d / 2, L, d) == pytest.approx(0.5)  # ½(1 − cos(π/2))
+    assert T.alpha(L + d / 4, L, d) == pytest.approx(0.5 * (1 - np.cos(np.pi / 4)))
+    assert T.alpha(L + d, L, d) == pytest.approx(1.0) and T.alpha(2.0, L, d) == 1.0
+    assert T.beta(U, U) == 1.0 and T.beta(U + 1e-9, U) == 0.0
+    assert T.smooth_step(-1e-3, 0.0) == 0.0 and T.smooth_step(1e-9, 0.0) == 1.0
+    assert T.smooth_step(0.025, 0.05) == pytest.approx(0.5) and T.smooth_step(-0.01, 0.05) == 0.0
+    tk = Tank(U, L, d, 0.5, 0.0)
+    # torque tank, passive port (P_f > 0, γ = 1): full F_f, the tank stores β P_f
+    r = T.torque_tank(0.2, 0.5, tk)
+    assert (r["gamma"], r["target"]) == (1.0, 1.0) and T.torque_rate(1.0, 0.2, r["beta"]) == pytest.approx(0.2)
+    # non-passive port (P_f < 0, γ = 0) with the tank in its transition: λ = α, the tank pays α P_f
+    r = T.torque_tank(-0.2, L + d / 2, tk)
+    assert r["gamma"] == 0.0 and r["target"] == pytest.approx(0.5)
+    assert T.torque_rate(r["target"], -0.2, r["beta"]) == pytest.approx(-0.1)
+    # observer tank: passive port is P_o < 0
+    r = T.observer_tank(-0.3, 1.5, tk)  # full tank (β = 0): keeps λ = 1 but stores nothing
+    assert (r["gamma"], r["beta"], r["target"]) == (1.0, 0.0, 1.0) and T.observer_rate(1.0, -0.3, 0.0) == 0.0
+    r = T.observer_tank(0.3, 0.0, tk)  # empty tank, non-passive port: observer stopped (λ = 0)
+    assert r["target"] == 0.0 and T.observer_rate(0.0, 0.3, r["beta"]) == 0.0
+
+
+@pytest.mark.parametrize("eps", [0.0, 0.05])
+def test_tab_passiv_tank_term_nonpositive(eps):
+    """tab:passiv: R = −q̇ᵀF̄_f + Ḣ_f(port part) + q̂̇̄ᵀ(F̄_f − τ_e) + Ḣ_o(port part) ≤ 0 in every (γ_f, γ_o)
+    case, for the paper's λ* and for any applied λ ∈ [0, 1] (our lagged scale)."""
+    tk = Tank(1.0, 0.01, 0.05, 0.5, eps)
+    worst = -np.inf
+    for P_f, P_o, H_f, H_o, lf, lo in itertools.product([-0.3, -0.01, 0.0, 0.02, 0.4], [-0.4, -0.02, 0.0, 0.01, 0.3],
+                                                      [0.0, 0.02, 0.5, 1.2], [0.0, 0.03, 0.5, 1.2],
+                                                      [None, 0.0, 0.3, 1.0], [None, 0.0, 0.7, 1.0]):
+        f, o = T.torque_tank(P_f, H_f, tk), T.observer_tank(P_o, H_o, tk)
+        lam_f = f["target"] if lf is None else lf
+        lam_o = o["target"] if lo is None else lo
+        R = -lam_f * P_f + T.torque_rate(lam_f, P_f, f["beta"]) + lam_o * P_o + T.observer_rate(lam_o, P_o, o["beta"])
+        worst = max(worst, R)
+    assert worst <= 1e-15
+
+
+# --- randomised energy balance on the batched path -----------------------------------------------------------
+
+def _random_worlds(n: int, seed: int, release: bool):
+    """n random (gains, plant, command, tanks) satisfying the conditions; ``release``: τ_d in anti-phase with
+    the surface velocity (the joint pushes harder while following the receding surface: net work out)."""
+    cfg = load_config("sea1d")
+    g0 = load_gains("paper_single_joint")
+    p0 = S.plant_from_config(cfg, g0)
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        sc = lambda lo=0.7, hi=1.5: rng.uniform(lo, hi)  # noqa: E731
+        B = rng.uniform(0.03, 0.1)
+        g = g0.replace(K_p=0.5 * sc(), K_d=0.05 * sc(), K_v=5 * sc(), K_s=2 * sc(), K_theta=1 * sc(), K_e=4 * sc(), B=B)
+        g = dataclasses.replace(g, alpha_theta=5 * sc(), beta_e=30 * sc())
+        if not all(c.ok for c in conditions.evaluate(g)):
+            continue
+        f = rng.uniform(0.4, 0.7)
+        pl = dataclasses.replace(p0, M=rng.uniform(0.04, 0.1), B=B, k_c=rng.uniform(1.5, 3.0), b_c=rng.uniform(6, 12),
+                                 surf_amp=rng.uniform(0.1, 0.2), surf_freq=f)
+        phase = np.pi + rng.uniform(-0.4, 0.4) if release else rng.uniform(0, 2 * np.pi)
+        cmd = S.Command(rng.uniform(-0.7, -0.4), rng.uniform(0.2, 0.3), phase, f,
+                        ((rng.uniform(0, 0.08), 2 * f, rng.uniform(0, 2 * np.pi)),))
+        tk = load_tanks(torque={"H0": rng.uniform(0.02, 0.15)}, observer={"H0": rng.uniform(0.02, 0.15)})
+        out.append((g, pl, cmd, tk))
+    return out
+
+
+@pytest.fixture(scope="module")
+def batch():
+    pytest.importorskip("warp")
+    from atp_warp.control.passivity.sea1d_warp import run_batch
+
+    worlds = _random_worlds(6, 11, release=True) + _random_worlds(6, 12, release=False)
+    args = [[w[k] for w in worlds] for k in (1, 2, 0)]
+    with_tanks = run_batch(*args, [w[3] for w in worlds], 8.0, DT, device="cpu")
+    no_tanks = run_batch(*args, [dataclasses.replace(w[3], enabled=False) for w in worlds], 8.0, DT, device="cpu")
+    return with_tanks, no_tanks
+
+
+def test_storage_never_exceeds_port_energy_with_tanks(batch):
+    """H̄(t) − H̄(0) ≤ ∫ q̇ᵀτ_e dt + TOL_J at every step, all 12 random worlds (6 of them releasing energy)."""
+    r, _ = batch
+    assert np.all(r.flags == 0)
+    assert np.all(r.viol_max <= TOL_J), r.viol_max
+    assert np.all(r.lam_min[:6, 0] < 0.5), r.lam_min  # the torque tank acted (it ran low) in every release world
+
+
+def test_ablation_without_tanks_violates_passivity(batch):
+    """Same releasing worlds without tanks: the joint does net work on the surface, so the storage (which
+    stays bounded) exceeds the port energy by far more than the tolerance; with tanks the joint's net work
+    out is at most the initial tank energies."""
+    r, r0 = batch
+    assert np.all(r0.flags == 0)
+    assert np.all(r0.viol_end[:6] > 5 * TOL_J), r0.viol_end
+    assert np.all(r0.W[:6] < -0.1), r0.W  # energy released into the environment over 8 s
+    assert np.all(r.W[:6] > r0.W[:6] + 0.05)  # the tanks cut the release
+    # tracking still works without tanks (the violation is not a divergence)
+    assert np.all(r0.rmse < 0.1), r0.rmse
+
+
+def test_numpy_path_energy_balance_configured_scenarios():
+    """The hardware (numpy) path on the configured torque-tank scenario: the same inequality, and the net
+    work per surface cycle is ≥ −TOL once the tank is depleted, while the no-tank run releases energy."""
+    cfg = load_config("sea1d")
+    g = load_gains("paper_single_joint")
+    pl = S.plant_from_config(cfg, g)
+    sc = cfg["scenarios"]["ablation"]
+    cmd = S.command_from_config(sc["tau_d"], pl.surf_freq, "test")
+    res = {}
+    for enabled in (True, False):
+        tk = S.scenario_tanks(sc, "test", enabled)
+        L = S.simulate(pl, g, tk, cmd, 6.0, DT)
+        res[enabled] = S.summarize(L, pl, tk, DT)
+        v = L["H_bar"] - L["H_bar"][0] - L["W"]
+        if enabled:
+            assert v.max() <= TOL_J
+            assert L["H_f"].min() < tk.torque.L + tk.torque.delta  # the torque tank was activated
+        else:
+            assert v[-1] > 0.25  # ≈ 0.15 J released per cycle, 3 cycles
+    w1, w0 = res[True]["net_work_per_cycle_j"], res[False]["net_work_per_cycle_j"]
+    assert min(w1[1:]) > -TOL_J and max(w0[1:]) < -0.1
+    # storage hand check at the start (equilibrium, λ = 1): H̄(0) = H_f(0) + H_o(0)
+    assert res[True]["passivity"]["storage_initial_j"] == pytest.approx(0.2, abs=1e-9)
+
+
+def test_study_command_writes_json_and_plots(tmp_path):
+    """The documented study command (in-process): JSON numbers and PNGs of the tracking and ablation runs."""
+    import json
+    import subprocess
+    import sys
+
+    res = S.run_study(tmp_path, scenarios=("tracking", "ablation"), duration=4.0)
+    data = json.loads((tmp_path / "sea1d.json").read_text())
+    assert data["scenarios"].keys() == res["scenarios"].keys() == {"tracking", "ablation"}
+    tr = data["scenarios"]["tracking"]
+    assert tr["torque_rmse_nm"] < 0.03 and tr["flags"] == 0
+    assert tr["torque_tank"]["time_correction_active_s"] == 0.0 == tr["observer_tank"]["time_correction_active_s"]
+    ab = data["scenarios"]["ablation"]
+    assert ab["with_tanks"]["passivity"]["max_storage_minus_port_j"] <= TOL_J
+    assert ab["without_tanks"]["passivity"]["final_storage_minus_port_j"] > 0.15  # ≈ 0.107 + 0.138 J released
+    assert all(w < -0.1 for w in ab["without_tanks"]["net_work_per_cycle_j"][1:])
+    assert set(ab["with_tanks"]["torque_tank"]["time_in_state_s"]) == {"empty", "transition", "normal", "full"}
+    assert sum(ab["with_tanks"]["torque_tank"]["time_in_state_s"].values()) == pytest.approx(4.0, abs=2e-3)
+    for name in ("tracking", "ablation"):
+        png = (tmp_path / f"{name}.png").read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    h = subprocess.run([sys.executable, "-m", "atp_warp.control.passivity.sea1d", "--help"], capture_output=True,
+                       text=True, timeout=60)
+    assert h.returncode == 0 and "--out" in h.stdout
