@@ -45,3 +45,9 @@ warp:                       # batched Warp ADMM (OSQP-style) on the condensed QP
 # Tuning (float64 kernel vs proxsuite eps 1e-10, worst relative u_d error at 100 iterations, 256-512 random
 # instances with active T and U each): default weights 1.3e-5; |g| x3 3.1e-5; Q=10,R=1e-3 6.0e-6; R=1e-4 7.9e-9;
 # w_s=10,R=4e-3 4.4e-8 (rho_tau 0.1 left 1.0e-4 / 4.4e-4 in the first and third).
+
+safety:                     # input guards of SafeRefiner (the path hw and the pipeline use)
+  fallback_decay_s: 0.2     # a non-finite input: hold the last safe tau_d and decay it to 0 with this time constant
+  tau_r_factor: 2.0         # tau_r clipped into 2 x T before the QP (a target beyond T only pushes tau_d to T)
+  grad_max: 1000.0          # |df_a/dtau_e| entries clipped to this
+  s_max: 1000.0             # |s| clipped to this

@@ -228,3 +228,31 @@ def test_warp_batch_matches_proxsuite(warp_refiner_cpu, dtype):
     assert max(worst.values()) < 1e-4, worst
     with pytest.raises(ValueError):
         br.step(inputs=inp, outputs=out, dt=0.02)
+
+
+def test_safe_refiner_fuzz_and_fallback():
+    """Random inputs with NaN/Inf/huge values: outputs finite, in T, within dt*U of their start (issue 6.5);
+    a non-finite input holds the last safe torque and decays it to zero."""
+    import math
+
+    from atp_warp.control.refiner import SafeRefiner
+    from atp_warp.control.refiner.fuzz import fuzz
+
+    res = fuzz(3000, seed=1, p_bad=0.05)
+    assert res["counts"]["nonfinite_input"] > 100 and res["counts"]["ok"] > 1000
+    assert res["nonfinite_out"] == 0 and res["t_violation_nm"] <= 1e-9 and res["u_violation_nm_s"] <= 1e-6
+    ref = SafeRefiner()
+    cfg = ref.cfg
+    tau_r = np.tile(cfg.tau_max * 0.5, (cfg.horizon, 1))
+    for _ in range(100):  # converge towards the reference
+        held = ref.step(tau_r, 0.0, np.zeros(cfg.n_joints))
+    assert ref.flag == 0 and np.allclose(held, cfg.tau_max * 0.5, rtol=1e-3)
+    nan_seq = tau_r.copy()
+    nan_seq[3, 1] = np.nan
+    out = ref.step(nan_seq, 0.0, np.zeros(cfg.n_joints))
+    assert ref.flag == 1 and np.allclose(out, held * math.exp(-cfg.dt / cfg.safety.fallback_decay_s))
+    for _ in range(200):
+        out = ref.step(tau_r, float("inf"), np.zeros(cfg.n_joints))
+    assert np.abs(out).max() < 1e-3 * np.abs(held).max()  # decayed to zero
+    back = ref.step(tau_r, 0.0, np.zeros(cfg.n_joints))  # recovery obeys the rate limit
+    assert ref.flag == 0 and np.all(np.abs(back - out) <= cfg.u_max * cfg.dt + 1e-9)

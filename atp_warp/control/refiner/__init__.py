@@ -7,6 +7,7 @@ robot-side desired interaction torque is ``robot_side(tau_d) = -tau_d``.
 
 from .prox import RefinerSolution, TorqueRefiner
 from .qp import CondensedQP, FullQP, RefinerConfig, repair, robot_side, rollout
+from .safe import SafeRefiner
 
 __all__ = [
     "BatchedTorqueRefiner",
@@ -14,6 +15,7 @@ __all__ = [
     "FullQP",
     "RefinerConfig",
     "RefinerSolution",
+    "SafeRefiner",
     "TorqueRefiner",
     "repair",
     "robot_side",

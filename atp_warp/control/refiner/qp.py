@@ -74,6 +74,16 @@ class WarpSettings:
 
 
 @dataclass(frozen=True)
+class SafetySettings:
+    """Input guards of :class:`~atp_warp.control.refiner.safe.SafeRefiner` (``safety:`` in refiner.yaml)."""
+
+    fallback_decay_s: float = 0.2  # non-finite input: hold the last safe tau_d, decaying to 0 with this time constant
+    tau_r_factor: float = 2.0  # tau_r is clipped into factor * T before the QP (a target beyond T only pushes to T)
+    grad_max: float = 1.0e3  # |df_a/dtau_e| per entry is clipped to this
+    s_max: float = 1.0e3  # |s| is clipped to this
+
+
+@dataclass(frozen=True)
 class RefinerConfig:
     """Parameters of ``opt_all`` (configs/refiner.yaml); arrays are per joint, shape (n_joints,)."""
 
@@ -91,6 +101,7 @@ class RefinerConfig:
     u_max: np.ndarray
     prox: ProxSettings = field(default_factory=ProxSettings)
     warp: WarpSettings = field(default_factory=WarpSettings)
+    safety: SafetySettings = field(default_factory=SafetySettings)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "RefinerConfig":
@@ -101,6 +112,7 @@ class RefinerConfig:
             w_s, grad_sign = float(d.get("w_s", 1.0)), float(d.get("grad_sign", 1.0))
             prox = ProxSettings(**d.get("prox", {}))
             warp = WarpSettings(**d.get("warp", {}))
+            safety = SafetySettings(**d.get("safety", {}))
         except KeyError as e:
             raise BadInput(f"refiner config: missing key {e}") from None
         except (TypeError, ValueError) as e:
@@ -119,13 +131,15 @@ class RefinerConfig:
             raise BadInput("refiner config: warp.dtype must be float32|float64, iterations >= 1, adapt_every >= 0")
         if not (warp.rho_tau > 0 and warp.rho_u > 0 and warp.sigma > 0 and 0 < warp.alpha < 2):
             raise BadInput("refiner config: warp needs rho_tau, rho_u, sigma > 0 and 0 < alpha < 2")
+        if not (safety.fallback_decay_s > 0 and safety.tau_r_factor >= 1 and safety.grad_max > 0 and safety.s_max > 0):
+            raise BadInput("refiner config: safety needs fallback_decay_s > 0, tau_r_factor >= 1, grad_max, s_max > 0")
         cfg = cls(
             n_joints=n, dt=dt, horizon=horizon, lookahead=lookahead,
             Q=_per_joint(d, "Q", n, positive=True), R=_per_joint(d, "R", n, positive=True),
             w_s=w_s, grad_sign=grad_sign,
             tau_min=_per_joint(d, "tau_min_nm", n), tau_max=_per_joint(d, "tau_max_nm", n),
             u_min=_per_joint(d, "u_min_nm_s", n), u_max=_per_joint(d, "u_max_nm_s", n),
-            prox=prox, warp=warp,
+            prox=prox, warp=warp, safety=safety,
         )  # fmt: skip
         check_limits(cfg.tau_min, cfg.tau_max, cfg.u_min, cfg.u_max)
         return cfg
