@@ -204,3 +204,26 @@ def _save(runner, env: MyoArmVecEnv, it: int, path: Path) -> None:
     d.update(iter=it, obs_dim=OBS_DIM, num_actions=myoarm.NU, sigma_p=float(env.task.sigma_p),
              sigma_v=float(env.task.sigma_v), task=env.cfg["task"], clips=env.cfg["clips"])
     _atomic_torch_save(d, path)
+
+
+def evaluate_policy(policy, clips, num_envs: int = 32, steps: int = 50, seed: int = 0, task_cfg=None,
+                    physics: str = "loop", device: str = "cpu") -> torch.Tensor:
+    """RMSE [4] (rad) of the deterministic ``policy`` over ``num_envs`` episodes of ``steps`` control steps,
+    each started by reference-state initialisation at a random phase of a random clip (seeded), without early
+    termination: the tracking quality on the horizon the policy is trained on."""
+    cfg = dataclasses.replace(task_cfg or TaskConfig.from_yaml(), terminate_err_rad=float("inf"),
+                              max_episode_s=float("inf"))
+    env = make_env(clips, num_envs, device, physics, seed, cfg)
+    task = env.task
+    room = (task.motions.length[task.clip] - 1 - task.frame).min()
+    if int(room) < steps:  # keep every episode inside its clip: restart near the beginning
+        u = torch.rand(num_envs, generator=task.gen, device=task.device)
+        frame = (u * (task.motions.length[task.clip] - 1 - steps).clamp(min=0).float()).long()
+        task.reset_worlds(torch.ones(num_envs, dtype=torch.bool, device=task.device), clip=task.clip, frame=frame)
+    obs = task.observations()
+    env.reset_stats()
+    with torch.inference_mode():
+        for _ in range(steps):
+            obs, *_ = env.step(policy(obs))
+            obs = obs["policy"]
+    return env.rmse_per_joint()
