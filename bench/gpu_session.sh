@@ -20,7 +20,7 @@ case "${1:-bench}" in
   train)
     timeout $(( ${TRAIN_MIN:-7} * 60 + 90 )) python train.py --device cuda --num-envs ${NUM_ENVS:-8192} \
       --max-iterations 100000 --max-minutes ${TRAIN_MIN:-7} --motions synthetic:train --log-dir "$OUT/run" \
-      ${TRAIN_ARGS:-} >> "$log" 2>&1
+      ${TRAIN_ARGS:---set algorithm.num_learning_epochs=1} >> "$log" 2>&1
     rm -rf "$OUT/run/exported"   # re-exported on the CPU from the checkpoint (keeps the file count low)
     timeout 120 python play.py --motion synthetic:heldout --checkpoint "$OUT/run/model_latest.pt" \
       --json "$OUT/play_heldout.json" >> "$log" 2>&1
