@@ -5,6 +5,7 @@ Examples:
     python train.py                                   # shipped synthetic library, CPU, 64 envs
     python train.py --motions synthetic/elbow_flexion --num-envs 32 --max-iterations 200
     python train.py --device cuda --num-envs 8192 --max-iterations 1500 --log-dir runs/gpu
+    torchrun --nproc_per_node 2 train.py --device cuda --num-envs 8192   # one process per GPU, 8192 envs each
 Prints one line per iteration (dataset RMSE per coordinate in rad), writes atomic checkpoints
 LOG_DIR/model_latest.pt and the exported actor LOG_DIR/exported/policy.{pt,onnx}.
 """
@@ -70,7 +71,8 @@ def main(argv=None):
                           max_iterations=args.max_iterations, seed=args.seed, resume=args.resume,
                           log_dir=args.log_dir, max_minutes=args.max_minutes, ppo_overrides=parse_set(args.set),
                           task_overrides=parse_set(args.task_set)))
-    print(f"checkpoint {res['checkpoint']}; exported {res['exported']['policy.pt']} and {res['exported']['policy.onnx']}")
+    if res["rank"] == 0:
+        print(f"checkpoint {res['checkpoint']}; exported {res['exported']['policy.pt']} and {res['exported']['policy.onnx']}")
     return 0
 
 

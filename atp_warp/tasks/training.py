@@ -21,6 +21,7 @@ from pathlib import Path
 import torch
 
 from atp_warp.config import BadInput, atomic_write, load_config
+from atp_warp.dist import rank_info, rank_seed
 from atp_warp.sim import myoarm
 from atp_warp.sim.backends import BackendConfig, make_backend
 from atp_warp.tasks.imitation import OBS_DIM, ImitationTask, TaskConfig
@@ -128,6 +129,10 @@ def train(args: TrainArgs, log=print) -> dict:
     """Train; returns a summary with the per-iteration history and the paths written."""
     from rsl_rl.runners import OnPolicyRunner
 
+    rank = rank_info()
+    if rank.distributed:  # torchrun: one process per GPU, each with its own worlds and seed (rsl-rl's multi-GPU)
+        args = dataclasses.replace(args, device=rank.device, seed=rank_seed(args.seed, rank.rank),
+                                   quiet=args.quiet or rank.rank != 0)
     torch.manual_seed(args.seed)
     task_cfg = TaskConfig.from_yaml(**args.task_overrides)
     env = make_env(args.motions, args.num_envs, args.device, args.physics, args.seed, task_cfg)
@@ -155,6 +160,8 @@ def train(args: TrainArgs, log=print) -> dict:
     alg = runner.alg
     obs = env.get_observations().to(runner.device)
     alg.train_mode()
+    if rank.distributed:
+        alg.broadcast_parameters()  # every rank starts from rank 0's weights; update() all-reduces gradients
     history = []
     n_steps = cfg["num_steps_per_env"]
     t_train = time.perf_counter()
@@ -189,14 +196,15 @@ def train(args: TrainArgs, log=print) -> dict:
                 f" | σp {rec['sigma_p']:.4f} σv {rec['sigma_v']:.2f} | std {rec['std']:.3f} | nan {rec['nan_resets']}"
             )
         out_of_time = args.max_minutes is not None and rec["wall_s"] > 60 * args.max_minutes
-        if (it + 1) % cfg["save_interval"] == 0 or it == start_it + args.max_iterations - 1 or out_of_time:
+        if rank.rank == 0 and ((it + 1) % cfg["save_interval"] == 0 or it == start_it + args.max_iterations - 1
+                               or out_of_time):
             _save(runner, env, it, log_dir / "model_latest.pt")
             atomic_write(log_dir / "history.json", json.dumps(history) + "\n")
         if out_of_time:
             break
-    paths = export_policy(runner.alg.get_policy(), log_dir / "exported")
+    paths = export_policy(runner.alg.get_policy(), log_dir / "exported") if rank.rank == 0 else {}
     return {"history": history, "log_dir": str(log_dir), "checkpoint": str(log_dir / "model_latest.pt"),
-            "exported": {k: str(v) for k, v in paths.items()}, "env": env, "runner": runner}
+            "exported": {k: str(v) for k, v in paths.items()}, "env": env, "runner": runner, "rank": rank.rank}
 
 
 def _save(runner, env: MyoArmVecEnv, it: int, path: Path) -> None:
