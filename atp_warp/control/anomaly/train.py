@@ -1,0 +1,235 @@
+"""Train the anomaly score f_a and the intention predictor; report AUROC and RMSE as JSON.
+
+    python -m atp_warp.control.anomaly.train --out assets        # → assets/anomaly/, assets/intention/
+
+Steps (CPU, one thread; 4 min 45 s measured on the shared 2-core dev box: data 1.5 min, most of it the kinematic
+map, f_a training 2.6 min, intention training 0.4 min):
+
+1. Data (:mod:`.data`): transparent-mode recordings of the ``synthetic:train`` and ``synthetic:heldout`` clips,
+   collision episodes (with and without the obstacle) on the held-out clips, singularity episodes.
+2. Anomaly model (:mod:`.model`): both DDPM terms trained on normal training windows only; each error term is
+   calibrated by its ``reference_quantile`` on normal training windows; AUROC of held-out normal windows against
+   the anomalous windows of each scenario. Exported to ``OUT/anomaly/anomaly.pt`` (TorchScript, checked equal to
+   the eager model) with ``OUT/anomaly/metrics.json``.
+3. Intention predictor (:mod:`atp_warp.control.intention`): trained on the training recordings, RMSE on the
+   held-out recordings beside the constant-velocity baseline; ``OUT/intention/intention.pt`` + ``metrics.json``.
+
+``--cache DIR`` keeps the simulated recordings (npz) between runs. Bad input ⇒ one line on stderr, exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from atp_warp.config import BadInput, atomic_write, load_config
+
+from . import data as D
+from .model import AnomalyModel, ModelConfig, auroc, save_script
+
+SCENARIOS = ("collision", "reversal", "singularity")
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def build_recordings(dcfg: D.DataConfig, cache: str | None = None, log=_log) -> dict[str, D.Recording]:
+    """{'train', 'heldout', 'collision', 'reversal', 'singularity'} recordings (loaded from / saved to cache)."""
+    makers = {
+        "train": lambda: D.normal_recording(dcfg.motions_train, dcfg, 0, dcfg.train_speeds),
+        "heldout": lambda: D.normal_recording(dcfg.motions_heldout, dcfg, 1),
+        "collision": lambda: D.collision_recording(dcfg.motions_heldout, dcfg),
+        "reversal": lambda: D.collision_recording(dcfg.motions_heldout, dcfg, obstacle=False),
+        "singularity": lambda: D.singularity_recording(dcfg),
+    }
+    out = {}
+    for name, make in makers.items():
+        path = Path(cache) / f"{name}.npz" if cache else None
+        if path is not None and path.is_file():
+            z = np.load(path)
+            out[name] = D.Recording(z["x"], z["length"], z["label"], z["valid"])
+            continue
+        t = time.perf_counter()
+        out[name] = make()
+        log(f"data {name}: {out[name].x.shape[0]} episodes, {int(out[name].length.sum())} samples "
+            f"({time.perf_counter() - t:.0f} s)")
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            r = out[name]
+            np.savez(path, x=r.x, length=r.length, label=r.label, valid=r.valid)
+    return out
+
+
+def train_anomaly(mcfg: ModelConfig, tcfg: dict, train_w: np.ndarray, steps: int | None = None,
+                  log=_log) -> AnomalyModel:
+    """Fit both denoisers on normal windows [M, W, 21] and calibrate the score (``reference_quantile``)."""
+    torch.manual_seed(int(tcfg.get("seed", 0)))
+    X = torch.from_numpy(np.ascontiguousarray(train_w, np.float32))
+    model = AnomalyModel(mcfg)
+    model.set_normalisation(X[torch.randperm(len(X), generator=torch.Generator().manual_seed(0))[:50000]])
+    steps = int(tcfg.get("steps", 8000) if steps is None else steps)
+    batch, lr = int(tcfg.get("batch", 256)), float(tcfg.get("lr", 2e-3))
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=float(tcfg.get("weight_decay", 1e-5)))
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(steps, 1), pct_start=0.05)
+    g = torch.Generator().manual_seed(int(tcfg.get("seed", 0)))
+    T = mcfg.diffusion_steps
+    t0 = time.perf_counter()
+    model.train()
+    pb = int(tcfg.get("pose_batch", 4 * batch))
+    for it in range(steps):
+        idx, idx_p = torch.randint(len(X), (batch,), generator=g), torch.randint(len(X), (pb,), generator=g)
+        t_w, t_p = torch.randint(1, T + 1, (batch,), generator=g), torch.randint(1, T + 1, (pb,), generator=g)
+        loss = model.diffusion_loss(X[idx], t_w, torch.randn(batch, model.win.dim, generator=g),
+                                    X[idx_p], t_p, torch.randn(pb, model.pose.dim, generator=g))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        if log is not None and (it % 1000 == 0 or it == steps - 1):
+            log(f"anomaly step {it} loss {loss.item():.4f} ({time.perf_counter() - t0:.0f} s)")
+    model.eval()
+    sub = X[torch.randperm(len(X), generator=g)[:20000]]
+    rw, rp = raw_terms(model, sub)
+    q = mcfg.reference_quantile
+    model.win.ref.fill_(float(np.quantile(rw, q)))
+    model.pose.ref.fill_(float(np.quantile(rp, q)))
+    return model
+
+
+def raw_terms(model: torch.nn.Module, w, batch: int = 2048) -> tuple[np.ndarray, np.ndarray]:
+    """Uncalibrated (window, pose) errors of windows [M, W, 21], batched, no grad."""
+    X = torch.as_tensor(np.asarray(w, np.float32))
+    with torch.no_grad():
+        parts = [model.raw_terms(X[i:i + batch]) for i in range(0, len(X), batch)]
+    return torch.cat([p[0] for p in parts]).numpy(), torch.cat([p[1] for p in parts]).numpy()
+
+
+def scores(model: torch.nn.Module, w, batch: int = 2048) -> np.ndarray:
+    """s [M] of windows [M, W, 21] (eager or TorchScript model)."""
+    X = torch.as_tensor(np.asarray(w, np.float32))
+    with torch.no_grad():
+        return torch.cat([model(X[i:i + batch]) for i in range(0, len(X), batch)]).numpy()
+
+
+def evaluate_anomaly(model: torch.nn.Module, recs: dict[str, D.Recording], window: int, stride: int = 5) -> dict:
+    """AUROC of held-out normal windows vs each scenario's anomalous windows, score quantiles, counts."""
+    normal = scores(model, D.windows(recs["heldout"], D.window_ends(recs["heldout"], window, stride), window))
+    out = {"normal_heldout": {"windows": int(len(normal)),
+                              "s_quantiles_50_90_99": np.quantile(normal, [0.5, 0.9, 0.99]).round(4).tolist()}}
+    for name in SCENARIOS:
+        if name not in recs:
+            continue
+        r = recs[name]
+        s = scores(model, D.windows(r, D.window_ends(r, window, 1, anomalous=True), window))
+        out[name] = {"auroc": round(auroc(normal, s), 4), "windows": int(len(s)),
+                     "s_quantiles_10_50_90": np.quantile(s, [0.1, 0.5, 0.9]).round(4).tolist()}
+    return out
+
+
+def run_anomaly(cfg: dict, recs: dict[str, D.Recording], out_dir: Path, steps: int | None, log=_log) -> dict:
+    mcfg = ModelConfig.load(cfg)
+    tcfg = dict(cfg.get("train", {}) or {})
+    W = mcfg.window
+    tr = recs["train"]
+    train_w = D.windows(tr, D.window_ends(tr, W), W)
+    t0 = time.perf_counter()
+    model = train_anomaly(mcfg, tcfg, train_w, steps, log)
+    train_s = time.perf_counter() - t0
+    path = out_dir / "anomaly" / "anomaly.pt"
+    scripted = save_script(model, path)
+    check = D.windows(recs["heldout"], D.window_ends(recs["heldout"], W, 97), W)
+    diff = float(np.abs(scores(scripted, check) - scores(model, check)).max())
+    metrics = {
+        "model": str(path), "bytes": path.stat().st_size,
+        "parameters": int(sum(p.numel() for p in model.parameters())),
+        "config": dataclasses.asdict(mcfg), "train": {**tcfg, "steps": int(tcfg.get("steps", 8000) if steps is None else steps),
+                                                     "windows": int(len(train_w)), "seconds": round(train_s, 1)},
+        "rate_hz": float(D.DataConfig.load(cfg).rate_hz),
+        "reference": {"window": float(model.win.ref), "pose": float(model.pose.ref)},
+        "torchscript_max_abs_diff": diff,
+        "eval": evaluate_anomaly(scripted, recs, W, int(tcfg.get("eval_stride", 5))),
+    }
+    atomic_write(out_dir / "anomaly" / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    return metrics
+
+
+def run_intention(icfg_name: str, recs: dict[str, D.Recording], rate_hz: float, out_dir: Path, steps: int | None,
+                  log=_log) -> dict:
+    from atp_warp.control import intention as I
+
+    icfg = I.IntentionConfig.load(icfg_name)
+    tr, he = recs["train"], recs["heldout"]
+    inp, tgt = I.dataset(tr.x, tr.valid, icfg.window, icfg.horizons, icfg.stride)
+    t0 = time.perf_counter()
+    net = I.fit(icfg, rate_hz, inp, tgt, steps, log)
+    train_s = time.perf_counter() - t0
+    path = out_dir / "intention" / "intention.pt"
+    scripted = I.export(net, path)
+    hin, htgt = I.dataset(he.x, he.valid, icfg.window, icfg.horizons, icfg.stride)
+    pred = I.predict(scripted, hin)
+    cv = net.constant_velocity(torch.from_numpy(hin)).numpy()
+    learned, base = I.rmse(pred, htgt), I.rmse(cv, htgt)
+    metrics = {
+        "model": str(path), "bytes": path.stat().st_size,
+        "parameters": int(sum(p.numel() for p in net.parameters())),
+        "config": dataclasses.asdict(icfg), "train_windows": int(len(inp)), "train_seconds": round(train_s, 1),
+        "heldout_windows": int(len(hin)), "horizons_s": [h / rate_hz for h in icfg.horizons],
+        "rmse_rad_J1_J4": {"learned": learned, "constant_velocity": base},
+        "ratio_at_last_horizon": round(learned["last_horizon"] / base["last_horizon"], 4),
+        "torchscript_max_abs_diff": float(np.abs(pred - I.predict(net, hin)).max()),
+    }
+    atomic_write(out_dir / "intention" / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    return metrics
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # usage errors are bad input too: one line, exit 2
+        raise BadInput(f"{self.prog}: {message}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m atp_warp.control.anomaly.train", description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", required=True, help="output folder: OUT/anomaly/ and OUT/intention/ (assets to ship)")
+    p.add_argument("--config", default="anomaly", help="anomaly config name under configs/ (default: anomaly)")
+    p.add_argument("--intention-config", default="intention", help="intention config name (default: intention)")
+    p.add_argument("--only", choices=("both", "anomaly", "intention"), default="both")
+    p.add_argument("--steps", type=int, default=None, help="anomaly training steps (default: config)")
+    p.add_argument("--intention-steps", type=int, default=None, help="intention training steps (default: config)")
+    p.add_argument("--cache", default=None, help="folder keeping the simulated recordings between runs")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    torch.set_num_threads(1)
+    try:
+        args = build_parser().parse_args(argv)
+        cfg = load_config(args.config)
+        dcfg = D.DataConfig.load(cfg)
+        import warp as wp
+
+        wp.config.quiet = True
+        out_dir = Path(args.out)
+        recs = build_recordings(dcfg, args.cache)
+        report = {}
+        if args.only in ("both", "anomaly"):
+            report["anomaly"] = run_anomaly(cfg, recs, out_dir, args.steps)
+        if args.only in ("both", "intention"):
+            report["intention"] = run_intention(args.intention_config, recs, dcfg.rate_hz, out_dir,
+                                                args.intention_steps)
+    except BadInput as e:
+        print(str(e), file=sys.stderr)
+        return 2
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,364 @@
+"""The paper's anatomical-assistance scenarios on the whole ATP pipeline, closed loop in simulation.
+
+``python -m atp_warp.control.scenarios --scenario collision|singularity|refinement|all --out DIR --seconds S``
+writes ``DIR/scenarios.json`` and one PNG per scenario (atomic writes); parameters in ``configs/pipeline.yaml``.
+
+Loop (:func:`run_closed_loop`, 1 kHz): the simulated exoskeleton (:class:`~atp_warp.sim.exo.dynamics_warp.
+ExoBatch`, one world on Warp's CPU) is coupled to a wearer by the cuffs, τ_e = K_c (q_w − q) + D_c (q̇_w − q̇)
+(robot side; the wearer is a motion source q_w = f(q_h(t)), :func:`~atp_warp.control.anomaly.data.
+wearer_from_qh`); the passivity controller (:class:`~atp_warp.hw.stack.FastController`) tracks the robot-side
+−τ_d ramped by :class:`~atp_warp.hw.stack.TauSchedule`; :class:`~atp_warp.control.pipeline.ATPPipeline` is fed
+(q, q̇, θ, θ̇, τ_e) at the IMU rate.
+
+* **collision** (fig:anom_coli) — the wearer raises the arm and abruptly reverses against the cuff
+  (:func:`~atp_warp.control.anomaly.data.reversal_warp`); the same run with and without anomaly guidance;
+  metric: mean ‖τ_d‖ (J1..J4) over the window after the reversal, and the score's peak.
+* **singularity** (fig:anom_sing) — the arm is lowered towards J1 = J2 = 0 (shoulder_elv → 0), swept there and
+  raised; with and without guidance; metric: the corrective bias Δτ_d = τ_d,guided − τ_d,unguided inside the
+  singular region (σ_min(E_h) < threshold) and its projection on ∂σ_min/∂q_m (> 0: towards better conditioning).
+* **refinement** (fig:refinement) — a three-joint compound movement: raw τ_r vs the gravity compensation at the
+  measured pose vs τ_d, on J1, J2, J4: total variation per second Σ|Δτ|/T and the power fraction above
+  ``hf_cutoff_hz`` (FFT of the mean-removed 100 Hz signal).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from atp_warp.cli import guarded
+from atp_warp.config import BadInput, atomic_write, load_config
+
+SCENARIOS = ("collision", "singularity", "refinement")
+
+
+@dataclass
+class PlantState:
+    q: np.ndarray
+    qd: np.ndarray
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    tau_e: np.ndarray
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x**3 * (10 - 15 * x + 6 * x**2)
+
+
+def build_pipeline(cfg: dict, guidance: bool = True, scorer=None, predictor=None, source=None):
+    """An :class:`ATPPipeline` with the configured τ_h source (policy | gravity | zero)."""
+    from atp_warp.control.pipeline import ATPPipeline
+    from atp_warp.hw.stack import AssistSpec, build_source
+
+    if source is None:
+        kind = str(cfg.get("source", "policy"))
+        source = build_source(AssistSpec(kind=kind))
+    return ATPPipeline(source, scorer=scorer, predictor=predictor, guidance=guidance,
+                       predict_points=int(cfg.get("predict_points", 3)))
+
+
+def run_closed_loop(cfg: dict, q_h_traj: np.ndarray, rate_hz: float, pipeline, seconds: float | None = None) -> dict:
+    """Simulate exo + wearer + controller + pipeline along the wearer's q_h(t) [T, 4] sampled at rate_hz.
+
+    Returns the refiner-rate log of the pipeline plus the plant's q and τ_e at the same instants."""
+    from atp_warp.control.anomaly.data import wearer_from_qh
+    from atp_warp.control.passivity.gains import load_gains, load_tanks
+    from atp_warp.hw.stack import FastController, TauSchedule
+    from atp_warp.sim.exo.dynamics_warp import ExoBatch
+    from atp_warp.sim.exo.model import default_params
+
+    params = default_params()
+    dt = params.dt
+    qw, qdw = wearer_from_qh(q_h_traj, rate_hz)
+    T = len(q_h_traj) / rate_hz if seconds is None else min(float(seconds), len(q_h_traj) / rate_hz)
+    n = int(round(T / dt))
+    tt = np.arange(len(qw)) / rate_hz
+    K_c = np.asarray(cfg["cuff_stiffness_nm_rad"], float)
+    D_c = np.asarray(cfg["cuff_damping_nms_rad"], float)
+    plant = ExoBatch(params, 1, "cpu")
+    plant.set_state(qw[0], np.zeros(5), qw[0][2:], np.zeros(3))
+    u_v, te_v = plant.u.numpy(), plant.tau_e.numpy()
+    q_v, qd_v, th_v, thd_v = (a.numpy() for a in (plant.q, plant.qd, plant.theta, plant.theta_d))
+    ctrl = FastController(params, load_gains(str(cfg.get("controller_set", "exo"))), load_tanks(), dt)
+    sched = TauSchedule(pipeline.dt)
+    imu_every = max(1, int(round(1.0 / (float(cfg.get("imu_hz", 200.0)) * dt))))
+    mf = bool(cfg.get("model_friction", True))
+    log_q, log_te, log_qw = [], [], []
+    n_rec = 0
+    for k in range(n):
+        t = k * dt
+        q_w = np.array([np.interp(t, tt, qw[:, j]) for j in range(5)])
+        qd_w = np.array([np.interp(t, tt, qdw[:, j]) for j in range(5)])
+        q, qd = q_v[0].astype(float), qd_v[0].astype(float)
+        tau_e = K_c * (q_w - q) + D_c * (qd_w - qd)
+        st = PlantState(q, qd, th_v[0].astype(float), thd_v[0].astype(float), tau_e)
+        if k % imu_every == 0:
+            pipeline.step(t, st.q, st.qd, st.theta, st.theta_dot, st.tau_e)
+            if len(pipeline.records) > n_rec:
+                n_rec = len(pipeline.records)
+                sched.set(t, -pipeline.tau_d)
+                log_q.append(q.copy())
+                log_te.append(tau_e.copy())
+                log_qw.append(q_w.copy())
+        u = ctrl.step(st, sched.value(t))
+        u_v[0][:] = u
+        te_v[0][:] = tau_e
+        plant.step(model_friction=mf)
+        if not np.isfinite(q_v[0]).all():
+            raise RuntimeError(f"plant diverged at t = {t:.3f} s")
+    out = pipeline.record()
+    out.update(q=np.array(log_q), tau_e=np.array(log_te), q_w=np.array(log_qw))
+    return out
+
+
+# ------------------------------------------------------------------------------------------ metrics
+def total_variation(x: np.ndarray, duration_s: float) -> np.ndarray:
+    """Σ |Δx| / duration per column (N m/s)."""
+    return np.abs(np.diff(np.asarray(x, float), axis=0)).sum(axis=0) / duration_s
+
+
+def hf_fraction(x: np.ndarray, rate_hz: float, cutoff_hz: float) -> np.ndarray:
+    """Fraction of the (mean-removed) signal power above cutoff_hz, per column."""
+    x = np.asarray(x, float)
+    X = np.abs(np.fft.rfft(x - x.mean(axis=0), axis=0)) ** 2
+    f = np.fft.rfftfreq(len(x), 1.0 / rate_hz)
+    tot = X.sum(axis=0)
+    return np.where(tot > 0, X[f > cutoff_hz].sum(axis=0) / np.maximum(tot, 1e-300), 0.0)
+
+
+# ------------------------------------------------------------------------------------------ scenarios
+def collision_path(c: dict, seconds: float, rate: float = 100.0) -> tuple[np.ndarray, np.ndarray]:
+    from atp_warp.control.anomaly.data import reversal_warp
+
+    t = np.arange(int(round(seconds * rate))) / rate
+    s = reversal_warp(t, float(c["reversal_at_s"]), float(c["reversal_dur_s"]), float(c["reversal_gain"]),
+                      float(c["retreat_s"]))
+    a, b = np.asarray(c["start_qh"], float), np.asarray(c["end_qh"], float)
+    return t, a + (b - a) * _smoothstep(s / float(c["raise_s"]))[:, None]
+
+
+def singularity_path(c: dict, seconds: float, rate: float = 100.0) -> tuple[np.ndarray, np.ndarray]:
+    t = np.arange(int(round(seconds * rate))) / rate
+    a = np.asarray(c["start_qh"], float)
+    low = a.copy()
+    low[1] = float(c["low_elevation_rad"])
+    sweep = low.copy()
+    sweep[0] += float(c["plane_sweep_rad"])
+    d, w = float(c["descent_s"]), float(c["dwell_s"])
+    x1, x2, x3 = _smoothstep(t / d), _smoothstep((t - d) / w), _smoothstep((t - d - w) / d)
+    q = a + (low - a) * x1[:, None] + (sweep - low) * x2[:, None] + (a - sweep) * x3[:, None]
+    return t, q
+
+
+def _norm4(x):
+    return np.linalg.norm(np.asarray(x)[:, :4], axis=1)
+
+
+def guided_pair(cfg: dict, qh: np.ndarray, seconds: float, scorer=None, source=None) -> dict:
+    """The same closed-loop run with (key True) and without (key False) anomaly guidance."""
+    runs = {}
+    for g in (True, False):
+        pipe = build_pipeline(cfg, guidance=g, scorer=scorer, source=source)
+        runs[g] = run_closed_loop(cfg, qh, 100.0, pipe, seconds)
+        runs[g]["scorer"] = getattr(pipe.scorer, "name", type(pipe.scorer).__name__)
+    return runs
+
+
+def scenario_collision(cfg: dict, seconds: float, scorer=None, source=None) -> tuple[dict, dict]:
+    c = cfg["collision"]
+    _, qh = collision_path(c, seconds)
+    runs = guided_pair(cfg, qh, seconds, scorer, source)
+    t = runs[True]["t"]
+    t0 = float(c["reversal_at_s"])
+    win = (t >= t0) & (t <= t0 + float(c["window_s"]))
+    if not win.any():
+        raise BadInput(f"collision: --seconds {seconds} ends before the reversal at {t0} s")
+    ng, nu = _norm4(runs[True]["tau_d"])[win].mean(), _norm4(runs[False]["tau_d"])[win].mean()
+    res = {"scorer": runs[True]["scorer"], "window_s": [t0, t0 + float(c["window_s"])],
+           "mean_tau_d_norm_guided_nm": float(ng), "mean_tau_d_norm_unguided_nm": float(nu),
+           "drop_ratio": float(ng / nu) if nu > 0 else None,
+           "peak_s": float(runs[True]["s"].max()), "mean_s_before": float(runs[True]["s"][t < t0].mean()),
+           "mean_tau_e_norm_guided_nm": float(_norm4(runs[True]["tau_e"])[win].mean()),
+           "mean_tau_e_norm_unguided_nm": float(_norm4(runs[False]["tau_e"])[win].mean())}
+    return res, runs
+
+
+def scenario_singularity(cfg: dict, seconds: float, scorer=None, source=None) -> tuple[dict, dict]:
+    from atp_warp.sim.exo.kinmap import default_kinmap
+
+    c = cfg["singularity"]
+    _, qh = singularity_path(c, seconds)
+    runs = guided_pair(cfg, qh, seconds, scorer, source)
+    cond = runs[True]["conditioning"]
+    region = cond < float(c["threshold"])
+    km = default_kinmap()
+    bias = runs[True]["tau_d"] - runs[False]["tau_d"]
+    proj = []
+    for i in np.flatnonzero(region)[::5]:
+        q = runs[True]["q"][i]
+        gc = np.zeros(5)
+        for j in (0, 1):
+            e = np.zeros(5)
+            e[j] = 1e-3
+            gc[j] = (km.conditioning(km.inverse(q + e)) - km.conditioning(km.inverse(q - e))) / 2e-3
+        proj.append(float(bias[i] @ gc))
+    res = {"scorer": runs[True]["scorer"], "min_conditioning": float(np.nanmin(cond)),
+           "time_in_region_s": float(region.sum() * (runs[True]["t"][1] - runs[True]["t"][0])) if len(cond) > 1 else 0.0,
+           "mean_bias_in_region_nm": bias[region].mean(axis=0).tolist() if region.any() else None,
+           "mean_bias_along_conditioning_gradient": float(np.mean(proj)) if proj else None,
+           "peak_s": float(runs[True]["s"].max())}
+    return res, runs
+
+
+def scenario_refinement(cfg: dict, seconds: float, scorer=None, source=None) -> tuple[dict, dict]:
+    from atp_warp.sim.exo.gravity import MyoArmGravity
+    from atp_warp.tasks.motions import resolve_motions
+
+    c = cfg["refinement"]
+    clip = resolve_motions(str(c["motion"]))[0]
+    from atp_warp.tasks.motions.clip import resample
+
+    clip = resample(clip, 100.0) if float(clip.fps) != 100.0 else clip
+    qh = np.asarray(clip.qpos, float)[: int(round(seconds * 100.0)) + 1]
+    pipe = build_pipeline(cfg, guidance=True, scorer=scorer, source=source)
+    run = run_closed_loop(cfg, qh, 100.0, pipe, seconds)
+    grav = MyoArmGravity()
+    run["tau_g"] = np.array([grav.compensation_exo(q) for q in run["q"]])
+    js = list(c["joints"])
+    T = float(run["t"][-1] - run["t"][0])
+    rate = 1.0 / pipe.dt
+    res = {"motion": clip.name, "joints": [f"J{j + 1}" for j in js], "seconds": T,
+           "scorer": getattr(pipe.scorer, "name", "?")}
+    for key, name in (("tau_r", "raw_tau_r"), ("tau_g", "gravity"), ("tau_d", "refined_tau_d")):
+        x = run[key][:, js]
+        res[name] = {"total_variation_nm_s": total_variation(x, T).tolist(),
+                     "hf_power_fraction": hf_fraction(x, rate, float(c["hf_cutoff_hz"])).tolist(),
+                     "rms_nm": np.sqrt((x**2).mean(axis=0)).tolist()}
+    tv_r = np.sum(res["raw_tau_r"]["total_variation_nm_s"])
+    res["tv_ratio_refined_over_raw"] = float(np.sum(res["refined_tau_d"]["total_variation_nm_s"]) / tv_r) if tv_r else None
+    return res, {"run": run}
+
+
+# ------------------------------------------------------------------------------------------ plots
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    return buf.getvalue()
+
+
+def plot(name: str, res: dict, runs: dict, cfg: dict) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if name == "refinement":
+        r = runs["run"]
+        js = list(cfg["refinement"]["joints"])
+        fig, ax = plt.subplots(len(js), 1, figsize=(9, 2.4 * len(js)), sharex=True)
+        for a, j in zip(np.atleast_1d(ax), js):
+            a.plot(r["t"], r["tau_r"][:, j], lw=0.7, color="0.6", label="raw τ_r")
+            a.plot(r["t"], r["tau_g"][:, j], lw=1.0, color="tab:green", label="gravity comp.")
+            a.plot(r["t"], r["tau_d"][:, j], lw=1.2, color="tab:red", label="refined τ_d")
+            a.set_ylabel(f"J{j + 1} [N m]")
+        np.atleast_1d(ax)[0].legend(loc="upper right", fontsize=8)
+        np.atleast_1d(ax)[-1].set_xlabel("t [s]")
+        fig.suptitle(f"torque refinement ablation ({res['motion']})")
+    else:
+        g, u = runs[True], runs[False]
+        fig, ax = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+        ax[0].plot(g["t"], _norm4(g["tau_d"]), color="tab:red", label="τ_d with guidance")
+        ax[0].plot(u["t"], _norm4(u["tau_d"]), color="tab:blue", label="τ_d without guidance")
+        ax[0].plot(u["t"], _norm4(u["tau_r"]), color="0.7", lw=0.7, label="raw τ_r")
+        ax[0].set_ylabel("‖τ‖ J1..J4 [N m]")
+        ax[0].legend(fontsize=8)
+        ax[1].plot(g["t"], g["s"], color="k")
+        ax[1].set_ylabel("anomaly score s")
+        if name == "collision":
+            c = cfg["collision"]
+            for a in ax:
+                a.axvspan(float(c["reversal_at_s"]), float(c["reversal_at_s"]) + float(c["window_s"]), color="r", alpha=0.12)
+            ax[2].plot(g["t"], _norm4(g["tau_e"]), color="tab:red", label="‖τ_e‖ guided")
+            ax[2].plot(u["t"], _norm4(u["tau_e"]), color="tab:blue", label="‖τ_e‖ unguided")
+            ax[2].set_ylabel("cuff load [N m]")
+            ax[2].legend(fontsize=8)
+        else:
+            thr = float(cfg["singularity"]["threshold"])
+            reg = g["conditioning"] < thr
+            for a in ax:
+                a.fill_between(g["t"], 0, 1, where=reg, color="r", alpha=0.12, transform=a.get_xaxis_transform())
+            ax[2].plot(g["t"], g["conditioning"], color="k", label="σ_min(E_h)")
+            ax[2].axhline(thr, color="r", ls="--", lw=0.8)
+            ax2 = ax[2].twinx()
+            ax2.plot(g["t"], g["tau_d"][:, 1] - u["tau_d"][:, 1], color="tab:purple", label="bias Δτ_d J2")
+            ax2.set_ylabel("Δτ_d J2 [N m]")
+            ax[2].set_ylabel("conditioning")
+        ax[-1].set_xlabel("t [s]")
+        fig.suptitle(f"{name} (scorer: {res['scorer']})")
+    fig.tight_layout()
+    data = _png(fig)
+    plt.close(fig)
+    return data
+
+
+# ------------------------------------------------------------------------------------------ CLI
+RUNNERS = {"collision": scenario_collision, "singularity": scenario_singularity, "refinement": scenario_refinement}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # usage errors are bad input: one line, exit 2
+        raise BadInput(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m atp_warp.control.scenarios",
+                description="The ATP pipeline's paper scenarios (collision, singularity, refinement ablation) in "
+                            "closed-loop simulation; writes scenarios.json and PNG plots.")
+    p.add_argument("--scenario", default="all", choices=SCENARIOS + ("all",))
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--seconds", type=float, default=None,
+                   help="simulated seconds per scenario (default: collision 3, singularity 5.5, refinement 8)")
+    p.add_argument("--config", default="pipeline", help="config name under configs/ (default pipeline)")
+    return p
+
+
+DEFAULT_S = {"collision": 3.0, "singularity": 5.5, "refinement": 8.0}
+
+
+@guarded
+def main(argv: list[str] | None = None) -> int:
+    import torch
+
+    torch.set_num_threads(1)
+    a = build_parser().parse_args(argv)
+    if a.seconds is not None and not (math.isfinite(a.seconds) and 0.5 <= a.seconds <= 600):
+        raise BadInput(f"--seconds must lie in [0.5, 600], got {a.seconds}")
+    try:
+        cfg = load_config(a.config)
+    except (OSError, ValueError) as e:
+        raise BadInput(f"config {a.config!r}: {e}".splitlines()[0]) from None
+    from pathlib import Path
+
+    out = Path(a.out)
+    names = SCENARIOS if a.scenario == "all" else (a.scenario,)
+    results = {}
+    for name in names:
+        sec = DEFAULT_S[name] if a.seconds is None else a.seconds
+        res, runs = RUNNERS[name](cfg, sec)
+        atomic_write(out / f"{name}.png", plot(name, res, runs, cfg))
+        results[name] = res
+        print(f"{name}: done", file=sys.stderr)
+    atomic_write(out / "scenarios.json", json.dumps(results, indent=2) + "\n")
+    print(json.dumps(results, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

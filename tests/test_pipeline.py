@@ -1,0 +1,129 @@
+"""The whole ATP pipeline (atp_warp.control.pipeline) and its paper scenarios (atp_warp.control.scenarios).
+
+The default pipeline loads the shipped anomaly model and intention predictor (assets/anomaly, assets/intention).
+The collision test injects the analytic TorqueJumpScorer explicitly (its gradient is checked here against finite
+differences), so its threshold does not depend on the trained model.
+"""
+
+import numpy as np
+import pytest
+import torch
+
+from atp_warp.config import load_config
+from atp_warp.control import scenarios as S
+from atp_warp.control.pipeline import ATPPipeline, ConstantVelocityPredictor, TorqueJumpScorer, ZeroScorer
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return dict(load_config("pipeline"))
+
+
+@pytest.fixture(scope="module")
+def refinement(cfg):
+    """3 s of the compound movement, closed loop, policy τ_h, default (shipped) scorer and predictor."""
+    res, runs = S.scenario_refinement(cfg, 3.0)
+    return res, runs["run"]
+
+
+def test_tau_d_inside_T_and_U_over_a_run(refinement):
+    from atp_warp.control.refiner import RefinerConfig
+
+    _, run = refinement
+    c = RefinerConfig.load()
+    tau = run["tau_d"]
+    assert len(tau) >= 290 and np.isfinite(tau).all()
+    assert (tau >= c.tau_min - 1e-9).all() and (tau <= c.tau_max + 1e-9).all()
+    du = np.diff(np.vstack([np.zeros(5), tau]), axis=0)
+    assert (du >= c.u_min * c.dt - 1e-9).all() and (du <= c.u_max * c.dt + 1e-9).all()
+    assert (run["flag"] == 0).all()
+    assert np.abs(tau).max() > 1.0  # it does assist
+
+
+def test_refinement_lowers_total_variation_and_hf_power(refinement):
+    res, _ = refinement
+    # measured 0.73 alone and 0.85 after the anomaly tests (TorchScript's executor warms up differently and the
+    # closed loop amplifies the ulp differences); the high-frequency power is the stabler statement
+    assert res["tv_ratio_refined_over_raw"] < 0.92
+    for j in range(3):
+        assert res["refined_tau_d"]["hf_power_fraction"][j] < res["raw_tau_r"]["hf_power_fraction"][j]
+        assert res["gravity"]["total_variation_nm_s"][j] < res["raw_tau_r"]["total_variation_nm_s"][j]
+
+
+class _FixedTauH:
+    def __init__(self, tau_h):
+        self.v = np.asarray(tau_h, float)
+
+    def tau_h(self, t, q_h):
+        return self.v
+
+
+def test_tau_r_is_J_inverse_transpose_tau_h_power_balance():
+    """τ_rᵀ q̇_m = τ_hᵀ q̇_h with q̇_m = J q̇_h, for the pipeline's τ_r, away from the singularity."""
+    from atp_warp.sim.exo.kinmap import default_kinmap
+
+    km = default_kinmap()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q_h = np.array([rng.uniform(-0.2, 1.0), rng.uniform(0.5, 1.2), rng.uniform(-0.3, 0.5), rng.uniform(0.3, 1.5)])
+        tau_h = rng.normal(0, 3, 4)
+        qd_h = rng.normal(0, 1, 4)
+        pipe = ATPPipeline(_FixedTauH(tau_h), scorer=ZeroScorer(), predictor=ConstantVelocityPredictor([0.01]))
+        pipe.step(0.0, km.forward(q_h), np.zeros(5), np.zeros(3), np.zeros(3), np.zeros(5))
+        np.testing.assert_allclose(pipe.q_h, q_h, atol=1e-8)
+        qd_m = km.jacobian(q_h) @ qd_h
+        assert pipe.tau_r @ qd_m == pytest.approx(tau_h @ qd_h, rel=1e-6, abs=1e-9)
+
+
+def test_jump_scorer_gradient_matches_finite_differences():
+    sc = TorqueJumpScorer()
+    rng = np.random.default_rng(1)
+    w = rng.normal(0, 0.1, (sc.window, 21))
+    w[-1, 16:21] += np.array([4.0, -3.0, 2.5, 0.1, 1.2])
+    s, g = sc.score_and_grad(w)
+    assert s > 0
+    for j in range(5):
+        e = np.zeros_like(w)
+        e[-1, 16 + j] = 1e-6
+        fd = (sc.score_and_grad(w + e)[0] - sc.score_and_grad(w - e)[0]) / 2e-6
+        assert g[j] == pytest.approx(fd, abs=1e-5)
+
+
+def test_collision_guidance_lowers_refined_torque(cfg):
+    """Injected TorqueJumpScorer (known gradient): after the abrupt reversal, ‖τ_d‖ with guidance < without."""
+    from atp_warp.hw.stack import GravityAssist
+
+    res, runs = S.scenario_collision(cfg, 2.0, scorer=TorqueJumpScorer(), source=GravityAssist())
+    t0 = cfg["collision"]["reversal_at_s"]
+    assert runs[True]["s"][runs[True]["t"] >= t0].max() > 1.0  # the reversal is scored as anomalous
+    assert res["mean_tau_d_norm_unguided_nm"] > 1.0
+    assert res["drop_ratio"] < 0.97
+    t = runs[True]["t"]
+    diff = np.linalg.norm(runs[True]["tau_d"] - runs[False]["tau_d"], axis=1)
+    before, win = (t > 0.5) & (t < t0 - 0.1), (t >= t0) & (t <= t0 + cfg["collision"]["window_s"])
+    assert diff[before].mean() < 0.5 * diff[win].mean()  # the guidance acts at the reversal, not before
+
+
+def test_nonfinite_sensor_gives_safe_decay():
+    pipe = ATPPipeline(_FixedTauH([0.0, 5.0, 0.0, 1.0]), scorer=ZeroScorer(),
+                       predictor=ConstantVelocityPredictor([0.01]))
+    q_m = np.array([0.3, 0.6, 0.1, 1.0, 0.0])
+    z5, z3 = np.zeros(5), np.zeros(3)
+    for k in range(20):
+        pipe.step(0.01 * k, q_m, z5, z3, z3, z5)
+    held = np.abs(pipe.tau_d).sum()
+    assert held > 1.0
+    bad = q_m.copy()
+    bad[1] = np.nan
+    out = pipe.step(0.2, bad, z5, z3, z3, z5)
+    assert np.isfinite(out).all() and pipe.refiner.flag == 1
+    assert np.abs(pipe.tau_d).sum() < held
+
+
+def test_cli_bad_input_exit_2(tmp_path, capsys):
+    assert S.main(["--scenario", "nope", "--out", str(tmp_path)]) == 2
+    assert S.main(["--scenario", "collision", "--out", str(tmp_path), "--seconds", "-1"]) == 2
+    assert S.main(["--scenario", "collision", "--out", str(tmp_path), "--config", "no_such_cfg"]) == 2
+    assert not (tmp_path / "scenarios.json").exists()
