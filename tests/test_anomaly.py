@@ -177,8 +177,8 @@ def test_tiny_model_trained_seconds_detects_collisions():
     assert a > 0.8
 
 
-@pytest.mark.skipif(not SHIPPED.is_file(), reason="no shipped model (python -m atp_warp.control.anomaly.train)")
 def test_shipped_model_auroc_and_scorer_api():
+    assert SHIPPED.is_file(), "assets/anomaly/anomaly.pt is shipped (python -m atp_warp.control.anomaly.train)"
     from atp_warp.control.anomaly.train import scores
 
     sc = AnomalyScorer()

@@ -74,8 +74,8 @@ def test_tiny_fit_beats_constant_velocity_on_heldout():
     assert learned < 0.9 * base
 
 
-@pytest.mark.skipif(not SHIPPED.is_file(), reason="no shipped model (python -m atp_warp.control.anomaly.train)")
 def test_shipped_predictor_beats_constant_velocity():
+    assert SHIPPED.is_file(), "assets/intention/intention.pt is shipped (python -m atp_warp.control.anomaly.train)"
     ip = I.IntentionPredictor()
     he = recording("synthetic:heldout", 16.0)
     hin, htgt = I.dataset(he.x, he.valid, ip.window, range(1, len(ip.horizons_s) + 1), 2)
