@@ -1,7 +1,6 @@
 """Single-core torque reference: numpy policy == TorchScript, same observation as the training task, τ_h = Gᵀ qfrc,
 and the streaming update at the IMU rate."""
 
-import dataclasses
 
 import numpy as np
 import pytest

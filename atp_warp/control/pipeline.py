@@ -36,7 +36,6 @@ Pieces, all injected (each is the repository's own object by default):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
