@@ -26,3 +26,26 @@ def test_shards_partition_the_items(n, world):
     flat = [i for p in parts for i in p]
     assert flat == list(range(n))  # contiguous, ordered, complete, no overlap
     assert max(map(len, parts)) - min(map(len, parts)) <= 1
+
+
+def test_sweep_shards_merge_to_the_single_run(tmp_path):
+    """Two shards of a small sweep, merged, give the rows of the unsharded run (issue 11.2)."""
+    import csv
+
+    from atp_warp.sweep.cli import main
+
+    cfg = "configs/sweeps/paper_tanks.yaml"
+    common = ["--config", cfg, "--limit", "6", "--seconds", "0.05", "--device", "cpu", "--no-progress"]
+    assert main([*common, "--out", str(tmp_path / "one")]) == 0
+    for k in range(2):
+        assert main([*common, "--out", str(tmp_path / "two"), "--shard", f"{k}/2"]) == 0
+    assert main(["--merge", str(tmp_path / "two")]) == 0
+    read = lambda p: list(csv.reader(open(p)))  # noqa: E731
+    one, two = read(tmp_path / "one" / "results.csv"), read(tmp_path / "two" / "results.csv")
+    assert len(one) > 2
+    assert one == two  # each world is independent of its batch: the merged shards equal the one-batch run
+    import json
+
+    s = json.loads((tmp_path / "two" / "summary.json").read_text())
+    assert s["shards"] == 2 and s["pairs"] == len(one) - 1 and s["complete"]
+    assert main(["--merge", str(tmp_path / "one")]) == 2  # no shards there: bad input

@@ -25,8 +25,11 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="sweep.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", required=True, help="sweep config (configs/sweeps/*.yaml)")
-    ap.add_argument("--out", required=True, help="output folder: results.csv, summary.json, plot_*.png")
+    ap.add_argument("--config", default=None, help="sweep config (configs/sweeps/*.yaml)")
+    ap.add_argument("--out", default=None, help="output folder: results.csv, summary.json, plot_*.png")
+    ap.add_argument("--shard", default=None, metavar="K/W",
+                    help="run shard K of W into OUT/shard-K-of-W (default under torchrun: RANK/WORLD_SIZE)")
+    ap.add_argument("--merge", default=None, metavar="OUT", help="join OUT/shard-*-of-W into OUT/results.csv")
     ap.add_argument("--device", default=None, help="Warp device, cpu or cuda:0 (default: cuda:0 if present)")
     ap.add_argument("--seconds", type=float, default=None, help="simulated seconds per pair (config: seconds)")
     ap.add_argument("--seed", type=int, default=None, help="random-sampling seed (config: seed)")
@@ -69,6 +72,21 @@ def _device(name: str | None) -> str:
 def main(argv: list[str] | None = None) -> int:
     t_start = time.perf_counter()
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    from .shards import merge, parse_shard, shard_dir, take_shard
+
+    if args.merge:
+        s = merge(Path(args.merge))
+        print(f"merged {s['shards']} shards: {s['pairs']} pairs ({s['passive_pairs']} passive, {s['nan_pairs']} NaN) "
+              f"into {Path(args.merge) / 'results.csv'}", file=sys.stderr)
+        return 0
+    if not args.config or not args.out:
+        raise BadInput("--config and --out are required (or --merge OUT)")
+    from atp_warp.dist import rank_info
+
+    rank = rank_info()
+    k, w = parse_shard(args.shard) if args.shard else (rank.rank, rank.world_size)
+    if rank.distributed and args.device is None:
+        args.device = rank.device
     from .plan import load_sweep, make_plan
     from .runner import MAX_STDERR_REJECTS, check_rrd_pairs, run
     from .wearer import motion_table
@@ -89,6 +107,11 @@ def main(argv: list[str] | None = None) -> int:
     if not plan.pairs:
         raise BadInput(f"{cfg.path}: all {len(plan.rejected)} pairs break the gain conditions (first: "
                        f"{plan.rejected[0]['violated'][0]})")
+    if w > 1:
+        plan.pairs = take_shard(plan.pairs, k, w)
+        out = shard_dir(out, k, w)
+        if not plan.pairs:
+            raise BadInput(f"shard {k}/{w} has no pairs ({len(plan.pairs)} planned): use fewer shards")
     check_rrd_pairs(plan, rrd_pairs)
     for r in plan.rejected[:MAX_STDERR_REJECTS]:
         vals = ", ".join(f"{k}={v}" for k, v in r["params"].items())
