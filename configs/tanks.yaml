@@ -8,6 +8,7 @@
 #              gamma only leaves its passive value on the passive side, so table tab:passiv still holds.
 #   tau_s  [s] lag of the applied scale lambda behind the paper's lambda* = gamma + alpha (1 - gamma); the tank
 #              is charged for the applied scale (R <= 0 for any lambda). <= the control period: lambda = lambda*.
+#              The observer lag acts upward only: applied = min(lagged, lambda*), so a paying tank never goes below L.
 torque:
   U: 1.0
   L: 0.005

@@ -189,6 +189,8 @@ class PassivityControllerNP:
         P_o = float((qh_dot * a) @ (F_bar - tau_e * a))
         to = observer_tank(P_o, self.H_o, tk.observer) if tk.enabled else _NO_TANK
         lam_o = (1.0 if tk.observer.tau_s > dt else to["target"]) if init else self.lam_o
+        if tk.enabled:
+            lam_o = min(lam_o, to["target"])  # the lag acts upward only: never above the paper's λ_o* (tanks.py)
         if tk.enabled and P_o >= 0 and self.H_o <= 0:
             lam_o = 0.0
         qh_dot_bar = lam_o * qh_dot

@@ -239,6 +239,8 @@ def passivity_step_kernel(
             lam_o = to[3]
             if p.tau_o > dt:
                 lam_o = 1.0
+        if p.tanks != 0:
+            lam_o = wp.min(lam_o, to[3])  # the lag acts upward only: never above the paper's λ_o* (tanks.py)
         if p.tanks != 0 and P_o >= 0.0 and Ho <= 0.0:
             lam_o = 0.0
         qh_dot_bar = lam_o * qh_dot

@@ -28,7 +28,9 @@ chatters when the observer tank is low). The tanks are charged for the scale act
 
 so tab:passiv's tank-related term is R = −(1 − β_f) λ_f max(P_f, 0) + (1 − β_o) λ_o min(P_o, 0) ≤ 0 for every
 applied λ ∈ [0, 1]. With ε = 0 and τ ≤ dt this is the paper's law exactly (γ = 1 ⇒ λ = 1, Ḣ = β P; γ = 0 ⇒
-λ = α, Ḣ = α P). During the lag a paying tank can dip below L (by about τ|P|); one at 0 stops paying.
+λ = α, Ḣ = α P). The lag acts upward only: the controllers apply min(λ_state, λ*), so a paying tank
+(λ* = α → 0 at L) never dips below L (before: by about τ|P|, then λ = 0 in one sample made H̄ jump); one at 0
+stops paying (a last resort, kept).
 
 Tank state names (for reports): ``full`` H > U, ``normal`` L + δ ≤ H ≤ U, ``transition`` L ≤ H < L + δ,
 ``empty`` H < L. Everything here is numpy (hardware path); :mod:`.controller_warp` has the Warp twins.
