@@ -19,7 +19,8 @@ from atp_warp.config import BadInput, atomic_write
 @guarded
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--motion", default="synthetic/free_motion", help="clip file, folder, or library name")
+    ap.add_argument("--motion", default="synthetic/free_motion_00",
+                    help="clip file, folder, or library name (default: the held-out 5-minute free-motion clip)")
     ap.add_argument("--checkpoint", default=None, help="policy.pt (TorchScript) or model_*.pt; default: assets/policy")
     ap.add_argument("--backend", choices=["cpu", "cuda"], default="cpu")
     ap.add_argument("--seconds", type=float, default=None, help="track at most this long per clip")
