@@ -60,7 +60,6 @@ def test_numpy_singular_mass_matrix_is_a_bad_result():
 
 
 def test_warp_safe_command_per_world():
-    wp = pytest.importorskip("warp")
     from atp_warp.control.passivity.controller_warp import PassivityController
 
     n = len(BAD) + 2

@@ -68,6 +68,10 @@ class TaskConfig:
             raise ValueError(f"control_dt {self.control_dt} is not a multiple of physics_dt {self.physics_dt}")
         return n
 
+    def without_resets(self) -> "TaskConfig":
+        """The same task for evaluation: no early termination and no time-out (a clip is tracked to its end)."""
+        return dataclasses.replace(self, terminate_err_rad=math.inf, max_episode_s=math.inf)
+
     @classmethod
     def from_yaml(cls, name: str = "task", **overrides) -> "TaskConfig":
         c = load_config(name)

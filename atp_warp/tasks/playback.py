@@ -7,24 +7,21 @@ with the exported policy; the CUDA path is mujoco-warp with one world.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import time
 
 import numpy as np
 import torch
 
 from atp_warp.sim import myoarm
-from atp_warp.sim.backends import BackendConfig, BatchedBackend, SingleBackend
+from atp_warp.sim.backends import BackendConfig, BatchedBackend
 from atp_warp.control.torque_ref import TorqueReference
 from atp_warp.tasks.imitation import ImitationTask, TaskConfig
 
 
-def make_eval_task(clip, backend: str, task_cfg: TaskConfig | None = None) -> ImitationTask:
-    cfg = dataclasses.replace(task_cfg or TaskConfig.from_yaml(), terminate_err_rad=math.inf, max_episode_s=math.inf)
-    bcfg = BackendConfig(nworld=1, nsubsteps=cfg.nsubsteps, timestep=cfg.physics_dt,
-                         device="cuda:0" if backend == "cuda" else None)
-    be = BatchedBackend(bcfg) if backend == "cuda" else SingleBackend(bcfg)
+def _cuda_eval_task(clip, cfg: TaskConfig) -> ImitationTask:
+    """One mujoco-warp world on the GPU tracking ``clip`` from its first frame without resets."""
+    cfg = cfg.without_resets()
+    be = BatchedBackend(BackendConfig(nworld=1, nsubsteps=cfg.nsubsteps, timestep=cfg.physics_dt, device="cuda:0"))
     return ImitationTask(be, [clip], cfg, rsi=False)
 
 
@@ -56,7 +53,7 @@ def track(clip, policy, backend: str = "cpu", seconds: float | None = None, logg
                              scalars={f"tau_h/{n}": tau_h[k, j] for j, n in enumerate(myoarm.INDEPENDENT)})
         wall = time.perf_counter() - t0
     else:
-        task = make_eval_task(clip, backend, cfg)
+        task = _cuda_eval_task(clip, cfg)
         G = torch.as_tensor(myoarm.info().G, dtype=torch.float64, device=task.device)
         obs = task.observations()
         t0 = time.perf_counter()

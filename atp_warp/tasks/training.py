@@ -219,8 +219,7 @@ def evaluate_policy(policy, clips, num_envs: int = 32, steps: int = 50, seed: in
     """RMSE [4] (rad) of the deterministic ``policy`` over ``num_envs`` episodes of ``steps`` control steps,
     each started by reference-state initialisation at a random phase of a random clip (seeded), without early
     termination: the tracking quality on the horizon the policy is trained on."""
-    cfg = dataclasses.replace(task_cfg or TaskConfig.from_yaml(), terminate_err_rad=float("inf"),
-                              max_episode_s=float("inf"))
+    cfg = (task_cfg or TaskConfig.from_yaml()).without_resets()
     env = make_env(clips, num_envs, device, physics, seed, cfg)
     task = env.task
     room = (task.motions.length[task.clip] - 1 - task.frame).min()
