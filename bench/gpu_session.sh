@@ -2,7 +2,8 @@
 # One GPU session of issue 10, run on the device machine after the bundle (../shared/device/make-bundle.sh) is in:
 #   bash bench/gpu_session.sh bench     # physics + env + training-throughput benches  (~4 min)
 #   bash bench/gpu_session.sh train     # train on synthetic:train for $TRAIN_MIN minutes, evaluate on synthetic:heldout,
-#                                       # then the env bench again (warm kernel cache)
+#                                       # then the env bench again (warm kernel cache; SKIP_ENV=1 skips it);
+#                                       # RESUME=ckpt continues a run
 # Everything lands in $OUT (at most 8 files come back): session.log and the JSON / checkpoint files named below.
 set -uo pipefail
 source /tmp/atp-env.sh
@@ -20,11 +21,11 @@ case "${1:-bench}" in
   train)
     timeout $(( ${TRAIN_MIN:-7} * 60 + 90 )) python train.py --device cuda --num-envs ${NUM_ENVS:-8192} \
       --max-iterations 100000 --max-minutes ${TRAIN_MIN:-7} --motions synthetic:train --log-dir "$OUT/run" \
-      ${TRAIN_ARGS:---set algorithm.num_learning_epochs=1} >> "$log" 2>&1
+      ${RESUME:+--resume "$RESUME"} ${TRAIN_ARGS:---set algorithm.num_learning_epochs=1} >> "$log" 2>&1
     rm -rf "$OUT/run/exported"   # re-exported on the CPU from the checkpoint (keeps the file count low)
     timeout 120 python play.py --motion synthetic:heldout --checkpoint "$OUT/run/model_latest.pt" \
       --json "$OUT/play_heldout.json" >> "$log" 2>&1
-    timeout 90 python bench/env_step.py --device cuda:0 --nworld 1024 8192 --steps 30 \
+    [ -n "${SKIP_ENV:-}" ] || timeout 90 python bench/env_step.py --device cuda:0 --nworld 1024 8192 --steps 30 \
       --out "$OUT/env_gpu.json" >> "$log" 2>&1
     ;;
 esac
