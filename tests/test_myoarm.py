@@ -92,6 +92,9 @@ def test_muscle_strength_scales_force(batched4):
     f = b.actuator_force.numpy()
     np.testing.assert_allclose(f[1], 2.0 * f[0], rtol=1e-5)
     np.testing.assert_allclose(f[2], 0.5 * f[0], rtol=1e-5)
+    s = SingleBackend()  # strength 1 is the compiled model's muscle (gain and bias F_max differ for one muscle)
+    s.reset(qpos=np.zeros(15), act=np.full(24, 0.4))
+    np.testing.assert_allclose(f[0], s.actuator_force[0].numpy(), rtol=2e-3, atol=1e-3)
     b.set_muscle_strength(1.0)
 
 
@@ -121,3 +124,24 @@ def test_muscle_torque_by_virtual_work():
     np.testing.assert_allclose(tau_h, fd, rtol=1e-4, atol=1e-4)
     # torch input gives the same numbers
     np.testing.assert_allclose(myoarm.muscle_torque(torch.from_numpy(s.qfrc_actuator.numpy()[0])).numpy(), tau_h)
+
+
+def test_reset_outputs_match_a_full_forward(batched4):
+    """After a masked reset to a moving, activated state, everything the observation and τ_h read (tendon
+    length and velocity, actuator force, qfrc_actuator) equals mujoco C's full mj_forward at that state."""
+    b = batched4
+    info = myoarm.info()
+    rng = np.random.default_rng(3)
+    q_h = rng.uniform(info.range_h[:, 0] + 0.2, info.range_h[:, 1] - 0.2)
+    qd_h = rng.uniform(-2.0, 2.0, 4)
+    act = rng.uniform(0.1, 0.9, 24)
+    rows = lambda v: torch.tensor(np.tile(v, (4, 1)), dtype=torch.float32)  # noqa: E731
+    b.reset()
+    b.step(torch.full((4, 24), 0.3))
+    b.reset(torch.tensor([False, False, True, False]), qpos=rows(info.G @ q_h), qvel=rows(info.G @ qd_h), act=rows(act))
+    s = SingleBackend()
+    s.reset(qpos=info.G @ q_h, qvel=info.G @ qd_h, act=act)
+    assert np.abs(s.ten_velocity.numpy()).max() > 0.01 and np.abs(s.actuator_force.numpy()).max() > 1.0
+    for name, tol in (("ten_length", 1e-5), ("ten_velocity", 1e-4), ("actuator_force", 2e-3), ("qfrc_actuator", 2e-3)):
+        ref = getattr(s, name)[0].numpy()
+        np.testing.assert_allclose(getattr(b, name)[2].numpy(), ref, rtol=tol, atol=tol * np.abs(ref).max(), err_msg=name)

@@ -53,6 +53,7 @@ class SingleBackend:
         self.nworld = 1
         self.dt = self.mjm.opt.timestep * self.cfg.nsubsteps
         self._gain0 = self.mjm.actuator_gainprm[:, 2].copy()
+        self._bias0 = self.mjm.actuator_biasprm[:, 2].copy()  # differs from _gain0 for one MyoArm muscle
         for name in STATE_FIELDS:
             setattr(self, name, torch.from_numpy(getattr(self.mjd, name)).unsqueeze(0))
         mujoco.mj_forward(self.mjm, self.mjd)
@@ -78,7 +79,7 @@ class SingleBackend:
         """Scale the peak isometric force of every muscle (scalar or [1, 24] / [24])."""
         s = np.asarray(scale, dtype=np.float64).reshape(-1)
         self.mjm.actuator_gainprm[:, 2] = self._gain0 * s
-        self.mjm.actuator_biasprm[:, 2] = self._gain0 * s
+        self.mjm.actuator_biasprm[:, 2] = self._bias0 * s
 
 
 class LoopBackend:
@@ -150,6 +151,7 @@ class BatchedBackend:
         self._gainprm = wp.to_torch(self.m.actuator_gainprm)
         self._biasprm = wp.to_torch(self.m.actuator_biasprm)
         self._gain0 = self._gainprm[:, :, 2].clone()
+        self._bias0 = self._biasprm[:, :, 2].clone()  # differs from _gain0 for one MyoArm muscle
         self._mask_t = wp.to_torch(self._reset_mask)
         self.torch_device = self.qpos.device
         use_graph = self.cfg.graph if self.cfg.graph is not None else self.device.is_cuda
@@ -189,12 +191,27 @@ class BatchedBackend:
         self._mjw.reset_data(self.m, self.d, reset=self._reset_mask)
 
     def _outputs(self) -> None:
-        """Recompute what the observation reads (tendon lengths and velocities, actuator forces, qfrc_actuator)
-        after a reset: position, velocity and actuation stages of forward, without the constraint solve."""
-        mjw = self._mjw
-        mjw.fwd_position(self.m, self.d)
-        mjw.fwd_velocity(self.m, self.d)
-        mjw.fwd_actuation(self.m, self.d)
+        """Recompute what the observation reads after a reset — tendon lengths and velocities, actuator forces,
+        qfrc_actuator — and nothing else: kinematics, tendons, transmission, the two velocity kernels of
+        ``fwd_velocity`` and ``fwd_actuation``. Inertia, its factorisation, constraints, passive and bias forces
+        (``fwd_position``/``fwd_velocity``'s other stages) are left to the next ``step``, which recomputes them
+        anyway; this runs over every world on each control step with a reset (tested against a full
+        ``forward`` in tests/test_myoarm.py)."""
+        import mujoco_warp._src.forward as fwd
+        from mujoco_warp._src import smooth
+
+        wp, m, d = self._wp, self.m, self.d
+        smooth.kinematics(m, d)
+        smooth.com_pos(m, d)
+        smooth.tendon(m, d)
+        smooth.transmission(m, d)
+        wp.launch(fwd._actuator_velocity, dim=(d.nworld, m.nactuator),
+                  inputs=[d.qvel, d.moment_rownnz, d.moment_rowadr, d.moment_colind, d.actuator_moment],
+                  outputs=[d.actuator_velocity])
+        wp.launch(fwd._tendon_velocity, dim=(d.nworld, m.ntendon),
+                  inputs=[m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind, d.qvel, d.ten_J],
+                  outputs=[d.ten_velocity])
+        self._mjw.fwd_actuation(m, d)
 
     def step(self, ctrl: torch.Tensor | None = None) -> None:
         """Advance ``nsubsteps`` physics steps in every world holding ``ctrl`` [N, 24]."""
@@ -226,7 +243,7 @@ class BatchedBackend:
         if s.ndim == 1:
             s = s[:, None]
         self._gainprm[:, :, 2] = self._gain0 * s
-        self._biasprm[:, :, 2] = self._gain0 * s
+        self._biasprm[:, :, 2] = self._bias0 * s
 
 
 def make_backend(kind: str, cfg: BackendConfig | None = None):
