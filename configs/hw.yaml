@@ -27,14 +27,32 @@ rates:
 
 loop:
   spin_s: 0.0003            # sleep until this long before each deadline, then busy-wait (sleep + spin)
+  timer_slack_us: 1         # Linux timer slack of the loop while it runs (default 50 us: sleeps overshoot
+                            # by ~85 us; 1 us: ~30 us median on the dev box); null = leave it
   switch_interval_s: 0.0001 # Python GIL switch interval during a run (default 5 ms would stall the loop)
-  lane: process             # where the torque reference + refiner run: process (own core) | inline (in the loop)
+  lane: process             # where the assistance stack (ATPPipeline: torque reference, intention predictor,
+                            # anomaly score, refiner) runs: process (own core, the wall-clock default) | inline
+  lane_nice: 0              # niceness of the lane's process (absolute, at least the loop's; never real-time):
+                            # start the loop with `nice -n -10` or `chrt -f 80` and it wins its core over the
+                            # lane, which keeps normal priority against everything else (docs/hw.md)
+  lane_cpu: null            # pin the lane's process to this core (null: the scheduler's choice)
+  cpu: null                 # pin the loop's process to this core (null: the scheduler's choice)
+  nice: null                # niceness of the loop's thread while the loop runs (e.g. -10: it wins its core
+                            # over other work; < 0 needs CAP_SYS_NICE); null = leave it. Real time: chrt
+  gc_during_run: false      # false: gc.freeze() + gc.disable() while the loop runs (no collector pauses; the
+                            # cycle allocates no reference cycles, hw_run.json reports what gc finds after)
+
+assist:                     # the single-instance ATP stack behind the lane (atp_warp.hw.stack, docs/hw.md)
+  models: trained           # intention predictor + anomaly score: trained (assets/intention, assets/anomaly;
+                            # missing = start-up error) | standin (constant velocity, s = 0: explicit only)
+  guidance: true            # anomaly-score guidance of the refiner (false: the paper's ablation)
 
 watchdog:
   timeout_s: 0.003          # no fresh frame from a sensor source for longer -> SAFE (zero torque, next cycle)
   imu_timeout_s: 0.025      # IMU older than this -> zero assistance (tau_d = 0); the controller keeps running
   startup_timeout_s: 0.5    # every source must have answered within this long after start
   recover_s: 0.1            # fresh data this long after a watchdog trip -> RUN again; null = stay latched
+  lane_timeout_s: 0.05      # no refined tau_d from the assistance lane for longer -> zero assistance (tau_d = 0)
 
 limits:
   torque_nm: exo            # |u| per joint J1..J5 at the bus: 'exo' = configs/exo.yaml torque_limit_nm, or a list <= it

@@ -1,4 +1,5 @@
-# The ATP pipeline scenarios (issue 6 item 4): atp_warp.control.scenarios reads this file.
+# The ATP pipeline scenarios (issue 6 item 4): atp_warp.control.scenarios reads this file; the hardware loop
+# (atp_warp.hw, configs/hw.yaml) runs the same ATPPipeline and takes predict_points from here.
 # Pipeline: q_m -> f^-1 -> MyoArm + policy -> tau_h -> tau_r = J^-T tau_h -> predicted tau_r (70 ms)
 #           -> SafeRefiner (configs/refiner.yaml, grad_sign -1: the scorer's gradient is robot side) -> tau_d
 #           -> passivity controller (configs/controller.yaml set `exo`) tracking -tau_d -> simulated exo + wearer.

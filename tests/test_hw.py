@@ -236,41 +236,114 @@ def test_clean_lockstep_run(cfg):
     np.testing.assert_allclose(np.abs(sent).max(0), d["torque"]["max_commanded_nm"], atol=1e-3)
 
 
-def test_assist_pipeline_with_random_policy(cfg):
-    """Torque reference (random rsl-rl MLP, no trained policy needed) → J⁻ᵀ → refiner → τ_d, in lockstep."""
-    import torch
-    from rsl_rl.models import MLPModel
-    from tensordict import TensorDict
-
-    from atp_warp.control.refiner import RefinerConfig
+@pytest.fixture(scope="module")
+def real_stack_run(cfg):
+    """0.3 s in lockstep with the real stack behind an inline lane (shipped policy, intention predictor and anomaly
+    score: ATPPipeline), every sample the lane got and every τ_d it gave recorded."""
     from atp_warp.hw.rig import Rig
-    from atp_warp.hw.stack import AssistPipeline, InlineLane, PolicyAssist
-    from atp_warp.sim import myoarm
-    from atp_warp.tasks.imitation import OBS_DIM
-    from atp_warp.tasks.training import ppo_config
+    from atp_warp.hw.stack import AssistSpec, InlineLane, StackSpec, build_core
+    from atp_warp.tasks.policy_io import SHIPPED_POLICY
 
-    torch.manual_seed(0)
-    acfg = ppo_config()["actor"]
-    acfg.pop("class_name")
-    actor = MLPModel(TensorDict({"policy": torch.zeros(1, OBS_DIM)}, batch_size=[1]), {"actor": ["policy"]},
-                     "actor", myoarm.NU, **acfg)
-    lane = InlineLane(AssistPipeline(PolicyAssist(torch.jit.script(actor.as_jit()))))
+    spec = StackSpec(AssistSpec("policy", str(SHIPPED_POLICY)))
+    core = build_core(spec)
+    lane = InlineLane(core, log=True)
+    samples = []
+    submit = lane.submit
+    lane.submit = lambda x: (samples.append(np.array(x, copy=True)), submit(x))
     rig = Rig(cfg, lane=lane)
     taus = []
     rig.hooks.append(lambda k, t, r: taus.append(r.driver.tau_d.copy()))
     try:
-        rig.run(0.12)
+        rig.run(0.3)
     finally:
         rig.close()
+    return spec, core, lane, rig, np.array(samples), np.array(taus)
+
+
+def test_real_stack_lockstep_within_limits(cfg, real_stack_run):
+    """The hw loop runs the real models; τ_d stays in the refiner's box and ramps; every frame within its limit."""
+    from atp_warp.control.refiner import RefinerConfig
+    from atp_warp.hw.hwconfig import JOINTS
+
+    spec, core, lane, rig, samples, taus = real_stack_run
+    p = core.pipeline
+    assert p.scorer.name == "anomaly_model" and p.predictor.name == "intention_model"
+    assert type(p.source).__name__ == "PolicyAssist" and spec.models == "trained"
+    # IMU frames at 5, 10, .., 295 ms, the first only seeds the spike filter: samples at 10..295 ms (58), refiner
+    # steps at 10, 20, .., 290 ms (29)
+    assert lane.samples == 58 and lane.results == 29 and samples[0][0] == pytest.approx(0.01)
+    np.testing.assert_allclose(samples[:, 0], 0.01 + 0.005 * np.arange(58), atol=1e-9)
+    d = rig.driver.summary()
+    assert d["safety"]["faults_total"] == 0 and rig.mode_at(0.011) == "RUN"
+    assert d["assist"]["lane_stale_events"] == 0 and d["assist"]["imu_stale_events"] == 0
+    assert np.abs(samples[:, 22:26]).max() > 0.1  # the IMU pose reached the pipeline
     rc = RefinerConfig.load()
-    taus = np.array(taus)
-    # IMU frames at ticks 5, 10, .., 115 ms; the first only seeds the spike filter, so samples at 10..115 ms
-    # (22) and refiner steps at 10, 20, .., 110 ms (11)
-    assert lane.samples == 22 and lane.results == 11
-    assert np.abs(taus).max() > 0.01  # the reference reached the controller
+    assert np.abs(taus).max() > 0.5  # the real reference reached the controller
     assert np.all(-taus <= rc.tau_max + 1e-9) and np.all(-taus >= rc.tau_min - 1e-9)  # τ_d = -τ_d,wearer in T
-    # the schedule ramps: per 1 ms at most (u_max · refiner dt) / 10 ms
-    assert np.all(np.abs(np.diff(taus, axis=0)) <= rc.u_max * rc.dt / 10 + 1e-9)
+    assert np.all(np.abs(np.diff(taus, axis=0)) <= rc.u_max * rc.dt / 10 + 1e-9)  # ramp over one refiner period
+    lim = dict(zip(JOINTS, cfg.torque_limit_nm))
+    assert all(abs(f.torque_nm) <= lim[f.joint] for f in rig.monitor.frames)
+    sent = np.array([s for _, s in rig.sent])
+    assert np.all(np.abs(sent) <= cfg.torque_limit_nm + 1e-9) and np.abs(sent).max() > 0.5
+    # each refined τ_d is what the controller tracks one refiner period later (end of its ramp, cycle = 1 ms)
+    for t, tau in lane.log[:-1]:
+        np.testing.assert_allclose(taus[round((t + 0.01) * 1000)], tau, atol=1e-12)
+
+
+def _replay(spec, samples, **kw):
+    """(t, robot-side τ_d) of a fresh ATPPipeline fed the recorded samples, at its refiner steps."""
+    from atp_warp.control.pipeline import ATPPipeline
+    from atp_warp.hw.stack import build_source
+
+    pipe = ATPPipeline(build_source(spec.assist), **kw)
+    out = []
+    for x in samples:
+        n = pipe.refined
+        tau = pipe.step(x[0], x[1:6], x[6:11], x[11:14], x[14:17], x[17:22], q_h=x[22:26])
+        if pipe.refined != n:
+            out.append((float(x[0]), np.array(tau)))
+    return out
+
+
+def test_hw_stack_gives_the_same_tau_d_as_atp_pipeline(real_stack_run):
+    """One implementation: on the inputs the loop recorded, the lane's τ_d equals that of an ATPPipeline built
+    with its defaults (as the scenarios build it). The stand-ins and the unguided refiner on the same inputs give
+    a different τ_d, so this comparison fails if the hw lane runs anything else."""
+    from atp_warp.control.pipeline import ConstantVelocityPredictor, ZeroScorer
+    from atp_warp.control.refiner import RefinerConfig
+
+    spec, _, lane, _, samples, _ = real_stack_run
+    got = np.array([tau for _, tau in lane.log])
+    ref = _replay(spec, samples)
+    assert [t for t, _ in lane.log] == pytest.approx([t for t, _ in ref], abs=1e-12)
+    np.testing.assert_allclose(got, np.array([tau for _, tau in ref]), rtol=0, atol=1e-9)
+    rc = RefinerConfig.load()
+    cv = ConstantVelocityPredictor(rc.dt * np.arange(1, rc.horizon + 1))
+    stand = _replay(spec, samples, scorer=ZeroScorer(), predictor=cv)
+    assert np.abs(got - np.array([tau for _, tau in stand])).max() > 0.05
+    unguided = _replay(spec, samples, guidance=False)
+    assert np.abs(got - np.array([tau for _, tau in unguided])).max() > 0.05
+
+
+def test_process_lane_matches_inline(real_stack_run):
+    """The wall-clock lane (own process, spawn) computes the same τ_d from the same samples."""
+    from atp_warp.hw.stack import ProcessLane
+
+    spec, _, lane, _, samples, _ = real_stack_run
+    pl = ProcessLane(spec, log=True)
+    try:
+        for x in samples:
+            pl.submit(x)
+            pl.sync(60.0)
+        assert pl.poll() is None  # everything was taken by sync
+    finally:
+        pl.close()
+    st = pl.stats.summary()
+    assert pl.error is None and st["processed"] == 58 and st["dropped"] == 0 and st["refined"] == 29
+    assert [t for t, _ in pl.log] == pytest.approx([t for t, _ in lane.log], abs=1e-12)
+    # ulp-level differences only (TorchScript's executor is warmed up in the child)
+    np.testing.assert_allclose(np.array([tau for _, tau in pl.log]), np.array([tau for _, tau in lane.log]),
+                               rtol=0, atol=1e-6)
 
 
 # ---- CLI --------------------------------------------------------------------------------------------------
@@ -294,4 +367,18 @@ def test_cli_sim_clock_json_and_bad_input(tmp_path, capsys, monkeypatch):
     assert d["clock"] == "sim" and d["loop"]["cycles"] == 100 and d["loop"]["overruns"] == 0
     assert d["torque"]["max_abs_nm"] <= 60.0 and len(d["torque"]["max_commanded_nm"]) == 5
     assert d["safety"]["final_mode"] == "STOPPED" and d["frames"]["rejected_total"] == 0
-    assert d["assist"]["samples"] == 18 and d["assist"]["tau_d_max_abs_nm"] == [0.0] * 5
+    assert d["assist"]["samples"] == 18 and d["models"] == "trained" and d["assist"]["lane_stats"]["refined"] == 9
+    # τ_r = 0: only the anomaly score's gradient moves τ_d off zero (a little)
+    assert 0.0 < max(d["assist"]["tau_d_max_abs_nm"]) < 0.05
+    # the stand-ins only when asked (s = 0: τ_d stays 0); missing trained models are one line and exit 2
+    rc = hwrun.main(["--virtual", "--seconds", "0.05", "--sim-clock", "--assist", "zero", "--models", "standin",
+                     "--out", str(out)])
+    d = json.loads((out / "hw_run.json").read_text())
+    assert rc == 0 and d["models"] == "standin" and d["assist"]["tau_d_max_abs_nm"] == [0.0] * 5
+    capsys.readouterr()
+    from atp_warp.hw import stack
+
+    monkeypatch.setattr(stack, "ASSETS", tmp_path / "no_assets")
+    assert hwrun.main(["--virtual", "--seconds", "0.05", "--sim-clock", "--out", str(tmp_path / "r2")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "anomaly.pt" in err[0] and "--models standin" in err[0]

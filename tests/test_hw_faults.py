@@ -237,3 +237,73 @@ def test_device_silent_at_start(cfg):
     assert sf.faults[0].kind == "startup" and "dd:J2" in sf.faults[0].detail and sf.faults[0].latched
     assert zero_after(rig, 0.0)  # nothing but zero torque was ever commanded
     assert_limits_on_wire(rig)
+
+
+class StubLane:
+    """An assistance lane that delivers a fixed robot-side τ_d at every other sample until ``t_stop`` (then it
+    hangs: nothing more), or reports an error from ``t_error`` on."""
+
+    TAU = np.array([3.0, -2.0, 1.0, 1.5, 0.5])
+
+    def __init__(self, t_stop=np.inf, t_error=np.inf):
+        self.t_stop, self.t_error = t_stop, t_error
+        self.label, self.error = "stub", None
+        self.samples = self.results = 0
+        self.last_t = None
+        self._out = None
+
+    def submit(self, x):
+        self.samples += 1
+        t = float(x[0])
+        if t >= self.t_error:
+            self.error = "stub lane failed"
+        elif t < self.t_stop and self.samples % 2 == 0:
+            self._out, self.last_t = (t, self.TAU.copy()), t
+            self.results += 1
+
+    def poll(self, now=None):
+        out, self._out = self._out, None
+        return out
+
+    def close(self):
+        pass
+
+
+def _tau_d_trace(cfg, lane, seconds):
+    rig = Rig(cfg, lane=lane)
+    trace = []
+    rig.hooks.append(lambda k, t, r: trace.append((t, r.driver.tau_d.copy(), r.driver.u.copy())))
+    try:
+        rig.run(seconds)
+    finally:
+        rig.close()
+    return rig, trace
+
+
+def test_stalled_lane_zeroes_assistance(cfg):
+    """A lane that stops delivering τ_d: zero assistance once its last τ_d is older than lane_timeout_s; the
+    controller and the bus keep running (RUN, no fault); assistance resumes only with fresh results."""
+    lane = StubLane(t_stop=0.15)
+    rig, trace = _tau_d_trace(cfg, lane, 0.3)
+    t_zero = lane.last_t + cfg.lane_timeout_s
+    before = [tau for t, tau, _ in trace if lane.last_t - 0.02 < t < lane.last_t]
+    after = [tau for t, tau, _ in trace if t > t_zero + 1.5e-3]
+    assert before and all(np.allclose(tau, StubLane.TAU) for tau in before)  # assisting, ramp done
+    assert after and all(np.all(tau == 0.0) for tau in after)
+    assert all(not np.all(tau == 0.0) for t, tau, _ in trace if lane.last_t < t < t_zero - 1e-3)  # held until then
+    d = rig.driver.summary()
+    assert d["assist"]["lane_stale_events"] == 1 and rig.modes[-1][1] == "RUN" and d["safety"]["faults_total"] == 0
+    assert_limits_on_wire(rig)
+
+
+def test_failed_lane_is_a_fault_and_zero_assistance(cfg):
+    lane = StubLane(t_error=0.1)
+    rig, trace = _tau_d_trace(cfg, lane, 0.2)
+    sf = rig.driver.safety
+    assert [f.kind for f in sf.faults] == ["lane"] and "stub lane failed" in sf.faults[0].detail
+    t_err = sf.faults[0].t
+    assert 0.1 <= t_err <= 0.106
+    assert all(np.all(tau == 0.0) for t, tau, _ in trace if t >= t_err)  # in that very cycle, for good
+    assert any(np.allclose(tau, StubLane.TAU) for t, tau, _ in trace if t < t_err)
+    assert rig.modes[-1][1] == "RUN"  # the interaction controller stays on (transparent, τ_d = 0)
+    assert_limits_on_wire(rig)

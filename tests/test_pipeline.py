@@ -77,6 +77,29 @@ def test_tau_r_is_J_inverse_transpose_tau_h_power_balance():
         assert pipe.tau_r @ qd_m == pytest.approx(tau_h @ qd_h, rel=1e-6, abs=1e-9)
 
 
+def test_measured_pose_replaces_the_inverse_map():
+    """step(..., q_h=IMU pose) uses that pose (the hardware loop's case), not f⁻¹(q_m); τ_r = J⁻ᵀ(q_h) τ_h; the
+    refiner runs every dt (``refined`` counts it) and keep_records=False logs nothing."""
+    from atp_warp.sim.exo.kinmap import default_kinmap
+
+    km = default_kinmap()
+    q_h, tau_h = np.array([0.3, 0.8, 0.1, 1.1]), np.array([1.0, 2.0, 0.5, 1.0])
+    pipe = ATPPipeline(_FixedTauH(tau_h), scorer=ZeroScorer(), predictor=ConstantVelocityPredictor([0.01]),
+                       keep_records=False)
+    q_m = km.forward(q_h + np.array([0.2, -0.1, 0.1, 0.0]))  # the exo elsewhere (cuff compliance)
+    z5, z3 = np.zeros(5), np.zeros(3)
+    for k, t in enumerate((0.0, 0.005, 0.01)):
+        pipe.step(t, q_m, z5, z3, z3, z5, q_h=q_h)
+        assert pipe.refined == (1, 1, 2)[k]
+    np.testing.assert_array_equal(pipe.q_h, q_h)
+    np.testing.assert_allclose(pipe.tau_r, km.torque_to_exo(q_h, tau_h), atol=1e-12)
+    assert pipe.records == [] and np.abs(pipe.tau_d).sum() > 0
+    plain = ATPPipeline(_FixedTauH(tau_h), scorer=ZeroScorer(), predictor=ConstantVelocityPredictor([0.01]))
+    plain.step(0.0, q_m, z5, z3, z3, z5)
+    np.testing.assert_allclose(plain.q_h, km.inverse(q_m), atol=1e-12)
+    assert np.abs(plain.q_h - q_h).max() > 0.05 and len(plain.records) == 1
+
+
 def test_jump_scorer_gradient_matches_finite_differences():
     sc = TorqueJumpScorer()
     rng = np.random.default_rng(1)

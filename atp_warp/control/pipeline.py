@@ -6,9 +6,13 @@
     SafeRefiner(τ_r sequence, s, ∂f_a/∂τ_e) ──▶ τ_d (wearer side, 10 ms look-ahead point)
     robot-side desired interaction torque −τ_d ──▶ passivity controller (:class:`~atp_warp.hw.stack.FastController`)
 
-:class:`ATPPipeline` ``step(t, q_m, qd_m, theta, thetad, tau_e)`` is called at the IMU rate and returns the
-robot-side τ_d in force (it changes at the refiner rate); the last values of q_h, τ_h, τ_r, the τ_r sequence,
-s, ∂s/∂τ_e, τ_d and the conditioning σ_min(E_h) are attributes, for logging (:meth:`ATPPipeline.record`).
+:class:`ATPPipeline` ``step(t, q_m, qd_m, theta, thetad, tau_e, q_h=None)`` is called at the IMU rate and
+returns the robot-side τ_d in force (it changes at the refiner rate; :attr:`ATPPipeline.refined` counts the
+refiner steps); the last values of q_h, τ_h, τ_r, the τ_r sequence, s, ∂s/∂τ_e, τ_d and the conditioning
+σ_min(E_h) are attributes, for logging (:meth:`ATPPipeline.record`). ``q_h`` is the wearer's pose measured by
+the IMUs (the paper's experiments; ``atp_warp.hw`` passes it): when given and finite it replaces f⁻¹(q_m).
+This class is the one implementation of the stack: the closed-loop scenarios call it directly and the
+hardware loop runs it behind its assistance lane (:mod:`atp_warp.hw.stack`, inline or in its own process).
 
 Pieces, all injected (each is the repository's own object by default):
 
@@ -219,7 +223,7 @@ class ATPPipeline:
     """q_m → … → robot-side τ_d (module docstring). ``refiner`` is a :class:`SafeRefiner`."""
 
     def __init__(self, source, refiner=None, scorer=None, predictor=None, guidance: bool = True,
-                 predict_points: int = 3, kinmap=None):
+                 predict_points: int = 3, kinmap=None, keep_records: bool = True):
         from atp_warp.control.refiner import RefinerConfig, SafeRefiner
         from atp_warp.sim.exo.kinmap import default_kinmap
 
@@ -243,17 +247,33 @@ class ATPPipeline:
         self.t_next: float | None = None
         self.q_h = np.zeros(4)
         self.tau_h = np.zeros(4)
-        self.tau_r = np.zeros(5)
+        self._tau_r = np.zeros(5)
+        self._tau_r_due = False  # q_h / τ_h changed since τ_r was mapped (the map runs only when τ_r is read)
         self.tau_r_seq = np.zeros((self.N, 5))
         self.s, self.grad_s = 0.0, np.zeros(5)
         self.tau_d = np.zeros(5)  # wearer side
         self.conditioning = float("nan")
+        self.refined = 0  # refiner steps so far
+        self.keep_records = bool(keep_records)  # False: no per-step log (a long hardware run)
         self.records: list[PipelineRecord] = []
+
+    @property
+    def tau_r(self) -> np.ndarray:
+        """τ_r = J⁻ᵀ(q_h) τ_h [5] of the last good sample (the map costs ~0.3 ms: evaluated on first read)."""
+        if self._tau_r_due:
+            self._tau_r = self.km.torque_to_exo(self.q_h, self.tau_h)
+            self._tau_r_due = False
+        return self._tau_r
+
+    @tau_r.setter
+    def tau_r(self, value) -> None:
+        self._tau_r = np.asarray(value, float)
+        self._tau_r_due = False
 
     # ---- pieces ------------------------------------------------------------------------------------------
     def _tau_h(self, t: float, q_h: np.ndarray) -> np.ndarray:
         src = self.source
-        if hasattr(src, "tau_h"):
+        if hasattr(src, "tau_h"):  # the sources of hw.stack and any user object
             return np.asarray(src.tau_h(t, q_h), float)
         if hasattr(src, "ref"):  # hw.stack.PolicyAssist
             return np.asarray(src.ref.update(q_h, t), float)
@@ -283,18 +303,22 @@ class ATPPipeline:
         return np.stack([np.interp(np.arange(self.N), self._pts, pts[:, j]) for j in range(5)], axis=1)
 
     # ---- the step ----------------------------------------------------------------------------------------
-    def step(self, t: float, q_m, qd_m, theta, thetad, tau_e) -> np.ndarray:
+    def step(self, t: float, q_m, qd_m, theta, thetad, tau_e, q_h=None) -> np.ndarray:
         """One IMU sample; returns the robot-side desired interaction torque −τ_d [5] in force after it.
 
-        Non-finite sensors never reach the maps: τ_h/τ_r are held, and the refiner's fallback (hold and decay)
-        takes over through a non-finite τ_r sequence.
+        q_h: the measured wearer pose [4] (IMUs), else f⁻¹(q_m). Non-finite sensors never reach the maps:
+        τ_h/τ_r are held, and the refiner's fallback (hold and decay) takes over through a non-finite τ_r
+        sequence.
         """
         q_m, qd_m = np.asarray(q_m, float), np.asarray(qd_m, float)
         ok = bool(np.isfinite(q_m).all() and np.isfinite(qd_m).all())
+        if q_h is not None:
+            q_h = np.asarray(q_h, float)
+            ok = ok and bool(np.isfinite(q_h).all())
         if ok:
-            self.q_h = self.km.inverse(q_m)
+            self.q_h = self.km.inverse(q_m) if q_h is None else q_h.copy()
             self.tau_h = self._tau_h(t, self.q_h)
-            self.tau_r = self.km.torque_to_exo(self.q_h, self.tau_h)
+            self._tau_r_due = True  # τ_r = J⁻ᵀ(q_h) τ_h, mapped when read (refiner steps, logging)
         if self.t_next is None:
             self.t_next = t
         if t + 1e-9 < self.t_next:
@@ -314,6 +338,9 @@ class ATPPipeline:
         grad = np.asarray(self.grad_s, float) if self.guidance else np.zeros(5)
         s = float(self.s) if self.guidance else 0.0
         self.tau_d = self.refiner.step(seq, s, grad)
+        self.refined += 1
+        if not self.keep_records:
+            return -self.tau_d
         self.records.append(PipelineRecord(t, self.q_h.copy(), self.tau_h.copy(), self.tau_r.copy(),
                                            np.array(self.tau_r_seq, copy=True), float(self.s),
                                            np.array(self.grad_s, float), self.tau_d.copy(), self.conditioning,

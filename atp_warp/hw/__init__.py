@@ -10,8 +10,9 @@ Modules (each docstring has the details):
 * :mod:`.safety`         start-up checks, watchdog/mode machine, :class:`~.safety.SafetyLayer` (the only
                          path to the bus: torque and rate limits, safe mode, e-stop)
 * :mod:`.stack`          the single-instance ATP stack: fast lane (M, C, g + passivity controller, 1 kHz) and
-                         assistance lane (torque reference at the IMU rate, J⁻ᵀ, refiner at 100 Hz), inline or
-                         in its own process
+                         assistance lane (:class:`~atp_warp.control.pipeline.ATPPipeline`: torque reference at
+                         the IMU rate, intention predictor, anomaly score, refiner at 100 Hz), inline or in its
+                         own process; ``docs/hw.md``
 * :mod:`.driver`         python-can buses and the read → update → write cycle on an absolute 1 kHz grid;
                          :class:`~.driver.LoopStats` (jitter, overruns)
 * :mod:`.virtual_device` exo dynamics + simulated wearer behind virtual CAN buses, same frames
@@ -23,7 +24,7 @@ Data flow of one cycle::
 
     CAN frames ─read()→ FrameRouter → SensorState (q, q̇, θ, θ̇, τ_e, q_h, per-source receive times)
         update(): SafetyLayer.supervise (watchdog, motor errors, e-stop → INIT/RUN/SAFE/ESTOP)
-                  fresh IMU sample → assistance lane → refined τ_d (ramped, robot side)
+                  fresh IMU sample → assistance lane (non-blocking) → newest refined τ_d (ramped, robot side)
                   RUN: FastController.step(state, τ_d) → u
     write(): SafetyLayer.write(u): limit (torque, rate, finite) → encode → decode-check → send
 """

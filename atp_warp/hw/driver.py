@@ -2,8 +2,9 @@
 
 * ``read(now)``    drain every bus (non-blocking) through :class:`~.interface.FrameRouter` into the sensor state
 * ``update(now)``  :meth:`~.safety.SafetyLayer.supervise` (watchdog, faults, e-stop → mode); hand each fresh IMU
-                   sample to the assistance lane and take its refined τ_d (:mod:`.stack`); in ``RUN`` one step of
-                   the passivity controller → u
+                   sample (:func:`~.stack.pack_sample`) to the assistance lane and take the newest refined τ_d it
+                   has delivered, without waiting (:mod:`.stack`: the ATP pipeline, in its own process on the
+                   wall clock); in ``RUN`` one step of the passivity controller → u
 * ``write(now)``   :meth:`~.safety.SafetyLayer.write`: limits, encoding, send — the only path to the bus
 
 :meth:`Driver.run` schedules cycles on an absolute grid t₀ + k·T with :class:`RealClock` (``time.perf_counter``;
@@ -13,12 +14,21 @@ ends after its slot is an *overrun*; slots that passed entirely are *missed* and
 phase. :class:`LoopStats` records start lateness (jitter), start-to-start periods and work time per cycle;
 :meth:`Driver.summary` is the JSON the CLI writes at exit.
 
+Zero assistance (τ_d = 0, the controller keeps running) while the IMU sample is older than
+``watchdog.imu_timeout_s``, while the lane has delivered nothing for ``watchdog.lane_timeout_s`` (it fell behind
+or stalled: ``assist.lane_stale_events``), or for good once the lane has failed (a ``lane`` fault). During a
+run the loop's thread may be pinned to a core (``loop.cpu``) and given a niceness (``loop.nice``), its Linux
+timer slack is 1 µs (``loop.timer_slack_us``: sleeps end ~30 µs late instead of ~85 µs) and the garbage
+collector is frozen and off (``loop.gc_during_run: false``; ``hw_run.json`` reports what it collects after).
+
 Buses: ``open_buses`` opens one python-can bus per entry of ``configs/hw.yaml`` ``buses`` (``socketcan`` on the
 real machine; any python-can interface name works, e.g. ``virtual`` for tests).
 """
 
 from __future__ import annotations
 
+import gc
+import os
 import sys
 import time
 
@@ -28,9 +38,26 @@ import numpy as np
 from .hwconfig import HwConfig
 from .interface import FrameRouter
 from .safety import Fault, Mode, SafetyLayer
-from .stack import TauSchedule
+from .stack import SAMPLE_LEN, TauSchedule, pack_sample
 
 MAX_FRAMES_PER_BUS = 64  # per cycle: a babbling node cannot stall the loop
+
+
+def _timer_slack(us: float | None) -> float | None:
+    """Set this thread's Linux timer slack (prctl PR_SET_TIMERSLACK) to ``us``; returns the old value in µs, or
+    None where it cannot be set (not Linux, or us is None)."""
+    if us is None or not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        old = libc.prctl(30, 0, 0, 0, 0)  # PR_GET_TIMERSLACK (ns)
+        if old < 0 or libc.prctl(29, max(1, round(us * 1e3)), 0, 0, 0) != 0:  # PR_SET_TIMERSLACK
+            return None
+        return old / 1e3
+    except (OSError, AttributeError):
+        return None
 
 
 class RealClock:
@@ -101,13 +128,16 @@ class LoopStats:
         if len(x) == 0:
             return {}
         return {"mean": round(1e3 * float(x.mean()), 4), "std": round(1e3 * float(x.std()), 4),
+                "median": round(1e3 * float(np.median(x)), 4),
                 "p99": round(1e3 * float(np.percentile(x, 99)), 4), "max": round(1e3 * float(x.max()), 4),
                 "min": round(1e3 * float(x.min()), 4)}
 
     def summary(self) -> dict:
         n = self.n
         per = np.diff(self.start[:n])
-        return {"cycles": n, "period_target_ms": round(1e3 * self.period, 4), "period_ms": self._ms(per),
+        span = self.start[n - 1] - self.start[0] + self.period if n > 1 else 0.0
+        return {"cycles": n, "period_target_ms": round(1e3 * self.period, 4),
+                "rate_hz": round(n / span, 2) if span > 0 else None, "period_ms": self._ms(per),
                 "period_jitter_ms": self._ms(np.abs(per - self.period)) if len(per) else {},
                 "start_lateness_ms": self._ms(self.late[:n]), "work_ms": self._ms(self.work[:n]),
                 "overruns": self.overruns, "missed_cycles": self.missed}
@@ -148,6 +178,11 @@ class Driver:
         self._imu_seq = 0
         self._imu_stale = True
         self._lane_fault = False
+        self._lane_t: float | None = None  # loop time of the last refined τ_d from the lane
+        self._lane_stale = False
+        self._sample = np.zeros(SAMPLE_LEN)
+        self.lane_stale_events = 0
+        self.gc_collected_after: int | None = None
         self._stop = False
         self.stats: LoopStats | None = None
         # tracking / assistance statistics over RUN cycles
@@ -171,23 +206,30 @@ class Driver:
     def update(self, now: float) -> None:
         st = self.router.state
         mode = self.safety.supervise(now, st, self.router.estop_requested)
+        lane_stale = False
         if self.lane is not None:
             if st.imu_seq != self._imu_seq:
                 self._imu_seq = st.imu_seq
-                self.lane.submit(now, st.q_h.copy())
-            out = self.lane.poll()
+                self.lane.submit(pack_sample(now, st, self._sample))
+            out = self.lane.poll(now)
+            if out is not None:
+                self._lane_t = now
+            elif self._lane_t is not None and now - self._lane_t > self.cfg.lane_timeout_s:
+                lane_stale = True  # the lane fell behind or stalled: its last τ_d is too old to apply
             if self.lane.error and not self._lane_fault:
                 self._lane_fault = True
                 self.safety.faults.append(Fault(now, "lane", self.lane.error, False))
         else:
             out = None
-        stale = now - st.imu_t > self.cfg.imu_timeout_s or self._lane_fault
-        if stale:  # no fresh wearer pose (or no torque generation): zero assistance, the controller stays on
-            self.imu_stale_events += not self._imu_stale
+        imu_stale = now - st.imu_t > self.cfg.imu_timeout_s
+        if imu_stale or lane_stale or self._lane_fault:
+            # no fresh wearer pose / no torque generation: zero assistance, the controller stays on
+            self.imu_stale_events += imu_stale and not self._imu_stale
+            self.lane_stale_events += lane_stale and not self._lane_stale
             self.schedule.zero()
         elif out is not None:
             self.schedule.set(now, out[1])
-        self._imu_stale = stale
+        self._imu_stale, self._lane_stale = imu_stale, lane_stale
         if mode == Mode.RUN and self.controller is not None:
             if self.safety.recover_epoch != self._epoch:
                 self._epoch = self.safety.recover_epoch
@@ -226,6 +268,23 @@ class Driver:
         self.stats = stats = LoopStats(T, n)
         old_switch = sys.getswitchinterval()
         sys.setswitchinterval(self.cfg.switch_interval_s)
+        old_aff = None
+        if self.cfg.loop_cpu is not None:
+            old_aff = os.sched_getaffinity(0)
+            os.sched_setaffinity(0, {self.cfg.loop_cpu})
+        old_nice = None
+        if self.cfg.loop_nice is not None:
+            old_nice = os.getpriority(os.PRIO_PROCESS, 0)
+            try:
+                os.setpriority(os.PRIO_PROCESS, 0, self.cfg.loop_nice)  # Linux: this thread
+            except PermissionError:
+                raise RuntimeError(f"loop.nice = {self.cfg.loop_nice} needs CAP_SYS_NICE (or root)") from None
+        old_slack = _timer_slack(self.cfg.timer_slack_us)
+        gc_was = gc.isenabled()
+        if not self.cfg.gc_during_run:
+            gc.collect()
+            gc.freeze()
+            gc.disable()
         try:
             self.safety.enter()
             t0 = clock.now()
@@ -247,6 +306,20 @@ class Driver:
         finally:
             sys.setswitchinterval(old_switch)
             self.shutdown()
+            if not self.cfg.gc_during_run:
+                gc.unfreeze()
+                self.gc_collected_after = gc.collect()
+                if gc_was:
+                    gc.enable()
+            if old_aff is not None:
+                os.sched_setaffinity(0, old_aff)
+            if old_slack is not None:
+                _timer_slack(old_slack)
+            if old_nice is not None:
+                try:
+                    os.setpriority(os.PRIO_PROCESS, 0, old_nice)
+                except PermissionError:
+                    pass
         return stats
 
     def shutdown(self) -> None:
@@ -260,13 +333,17 @@ class Driver:
         sf = self.safety
         n = max(self._n_run, 1)
         out = {
-            "loop": self.stats.summary() if self.stats else {},
+            "loop": {**(self.stats.summary() if self.stats else {}),
+                     "gc_during_run": self.cfg.gc_during_run, "gc_collected_after": self.gc_collected_after,
+                     "cpu": self.cfg.loop_cpu, "nice": self.cfg.loop_nice},
             "frames": {**self.router.counters(), "tx": sf.tx, "tx_errors": sf.tx_errors},
             "torque": sf.report(),
             "assist": {
                 "lane": getattr(self.lane, "label", None), "samples": getattr(self.lane, "samples", 0),
                 "refined": getattr(self.lane, "results", 0), "imu_stale_events": self.imu_stale_events,
+                "lane_stale_events": self.lane_stale_events,
                 "tau_d_max_abs_nm": [round(float(x), 4) for x in self._tau_d_max],
+                **({"lane_stats": self.lane.stats.summary()} if hasattr(self.lane, "stats") else {}),
             },
             "tracking": {"tau_error_rms_nm": [round(float(x), 4) for x in np.sqrt(self._err2 / n)],
                          "controller_request_max_abs_nm": [round(float(x), 3) for x in self._u_req_max]},

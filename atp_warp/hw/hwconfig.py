@@ -122,6 +122,16 @@ class HwConfig:
     encoders: tuple[Encoder, ...]
     imu: SensorFrame | None
     virtual: dict[str, Any]
+    # assistance lane (atp_warp.hw.stack) and scheduling of the loop process
+    lane_timeout_s: float = 0.05  # no refined tau_d for longer (while assisting) -> zero assistance
+    lane_nice: int = 0  # niceness of the lane's process (absolute, at least the loop's; never real-time)
+    lane_cpu: int | None = None  # pin the lane's process to this core (None: the scheduler's choice)
+    loop_cpu: int | None = None  # pin the loop (this process) to this core
+    loop_nice: int | None = None  # niceness of the loop's thread while it runs (< 0 needs CAP_SYS_NICE)
+    gc_during_run: bool = False  # False: gc.freeze() + gc.disable() while the loop runs (no collector pauses)
+    timer_slack_us: float | None = 1.0  # Linux timer slack of the loop during a run (None: leave it)
+    models: str = "trained"  # intention predictor + anomaly score: trained | standin (explicit only)
+    guidance: bool = True  # anomaly-score guidance of the refiner
 
     @property
     def period_s(self) -> float:
@@ -239,6 +249,32 @@ def load_hw(config: str | Path | None = None) -> HwConfig:
     lane = loop.get("lane", "process")
     if lane not in ("process", "inline"):
         raise BadInput(f"{src}: loop.lane must be process or inline, got {lane!r}")
+    cpus = {}
+    for key in ("cpu", "lane_cpu"):
+        v = loop.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
+            raise BadInput(f"{src}: loop.{key} must be null or a core number >= 0, got {v!r}")
+        cpus[key] = v
+    loop_nice = loop.get("nice")
+    if loop_nice is not None and (isinstance(loop_nice, bool) or not isinstance(loop_nice, int)
+                                  or not -20 <= loop_nice <= 19):
+        raise BadInput(f"{src}: loop.nice must be null or an integer in [-20, 19], got {loop_nice!r}")
+    nice = loop.get("lane_nice", 0)
+    if isinstance(nice, bool) or not isinstance(nice, int) or not 0 <= nice <= 19:
+        raise BadInput(f"{src}: loop.lane_nice must be an integer in [0, 19], got {nice!r}")
+    slack = loop.get("timer_slack_us", 1.0)
+    if slack is not None and (isinstance(slack, bool) or not isinstance(slack, (int, float)) or not slack >= 0):
+        raise BadInput(f"{src}: loop.timer_slack_us must be null or a number >= 0, got {slack!r}")
+    gc_run = loop.get("gc_during_run", False)
+    if not isinstance(gc_run, bool):
+        raise BadInput(f"{src}: loop.gc_during_run must be true or false, got {gc_run!r}")
+    assist = d.get("assist") or {}
+    models = assist.get("models", "trained")
+    if models not in ("trained", "standin"):
+        raise BadInput(f"{src}: assist.models must be trained or standin, got {models!r}")
+    guidance = assist.get("guidance", True)
+    if not isinstance(guidance, bool):
+        raise BadInput(f"{src}: assist.guidance must be true or false, got {guidance!r}")
 
     ctl = _get(d, "controller", src)
     cal_file = Path(str(_get(d, "calibration", src)))
@@ -317,6 +353,10 @@ def load_hw(config: str | Path | None = None) -> HwConfig:
         ak80_bus=_bus_name(ak, ak_src, buses), ak80_reply_id=_can_id(ak, "reply_id", ak_src),
         motors=tuple(motors), direct_drive=tuple(dds), torque_sensors=tuple(ts), encoders=tuple(encs), imu=imu,
         virtual=dict(d.get("virtual") or {}),
+        lane_timeout_s=_num(wd, "lane_timeout_s", f"{src}: watchdog") if "lane_timeout_s" in wd else 0.05,
+        lane_nice=nice, lane_cpu=cpus["lane_cpu"], loop_cpu=cpus["cpu"], loop_nice=loop_nice, gc_during_run=gc_run,
+        timer_slack_us=None if slack is None else float(slack), models=models,
+        guidance=guidance,
     )
 
 

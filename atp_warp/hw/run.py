@@ -3,18 +3,23 @@
     python -m atp_warp.hw.run --virtual --seconds 5 --out DIR
 
 starts the virtual device (virtual CAN buses), runs the 1 kHz read → update → write loop against it for the
-given wall-clock seconds with the single-instance ATP stack (torque reference on every IMU sample, refiner at
-100 Hz in its own process by default, passivity controller at 1 kHz), shuts the motors down and writes
-``DIR/hw_run.json``: loop timing (period jitter, start lateness, work time, overruns, missed cycles),
-frame counters (received, rejected by reason, duplicates, sent), torque (limits, max commanded torque per joint
-decoded from the sent frames, cycles clipped/rate-limited), assistance and tracking numbers, and the safety
-record (final mode, cycles per mode, watchdog reaction, faults). Without ``--virtual`` it opens the buses of
+given wall-clock seconds with the single-instance ATP stack — the passivity controller at 1 kHz in the loop;
+:class:`~atp_warp.control.pipeline.ATPPipeline` (MyoArm-24 + policy torque reference on every 200 Hz IMU
+sample, intention predictor, anomaly score and refiner at 100 Hz) in its own process by default — shuts the
+motors down and writes ``DIR/hw_run.json``: loop timing (achieved rate, period jitter, start lateness, work
+time, overruns, missed cycles), frame counters (received, rejected by reason, duplicates, sent), torque
+(limits, max commanded torque per joint decoded from the sent frames, cycles clipped/rate-limited), assistance
+(lane samples, dropped, refined, the lane's work time and latency) and tracking numbers, and the safety
+record (final mode, cycles per mode, watchdog reaction, faults). ``--models standin`` (or ``assist.models`` in
+the config) replaces the trained intention predictor and anomaly score by the constant-velocity predictor and
+s = 0; only when asked, never as a fallback. Without ``--virtual`` it opens the buses of
 ``configs/hw.yaml`` (socketcan). ``--sim-clock`` (with ``--virtual``) runs in simulated lockstep time instead:
 deterministic, as fast as the CPU allows. ``--device thread`` runs the virtual device in its own thread
 instead of stepping it in the loop's thread (the default): with CPython's GIL the two threads share one core's
-worth of interpreter, and the device's ~0.6 ms per period plus the loop's ~1 ms do not fit 1 ms on the 2-core
-development box, so the starved device thread trips the watchdog (measured: SAFE for 98 % of a 5 s run, against
-RUN throughout when stepped inline). Bad input (flags, configs, calibration, gain conditions) is one line
+worth of interpreter, and the device's ~0.25 ms per period plus the cycle's ~0.45 ms (simulated-clock medians,
+``bench/hw_loop.py --stages``) leave no slack on the loaded 2-core development box, so the starved device thread
+trips the watchdog (measured: SAFE for 98 % of a 5 s run, against RUN throughout when stepped inline); inline,
+the device's tick runs before each deadline and is not counted in the cycle's work time. Bad input (flags, configs, calibration, gain conditions) is one line
 on stderr and exit 2; a device that cannot be opened is exit 1. SIGINT is an e-stop.
 """
 
@@ -57,8 +62,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                         "auto = policy if --policy or the shipped assets/policy/policy.pt exists, else gravity")
     p.add_argument("--policy", default=None, help="policy file (TorchScript or train.py checkpoint)")
     p.add_argument("--lane", choices=("process", "inline"), default=None,
-                   help="where the torque reference + refiner run (default: loop.lane of the config; inline "
-                        "with --sim-clock)")
+                   help="where the assistance stack (torque reference, intention, anomaly score, refiner) runs "
+                        "(default: loop.lane of the config; inline with --sim-clock)")
+    p.add_argument("--models", choices=("trained", "standin"), default=None,
+                   help="intention predictor + anomaly score: the shipped trained models, or the stand-ins "
+                        "(constant velocity, s = 0); default: assist.models of the config (trained)")
     p.add_argument("--sim-clock", action="store_true", help="simulated lockstep time (needs --virtual)")
     p.add_argument("--device", choices=("inline", "thread"), default="inline",
                    help="virtual device on the wall clock: one device period stepped in the loop's thread at each "
@@ -76,6 +84,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def _assist_spec(a):
+    """The τ_h source of the flags."""
     from .stack import AssistSpec
 
     kind, path = a.assist, a.policy
@@ -92,19 +101,22 @@ def _assist_spec(a):
 
 
 def run(a) -> dict:
+    from atp_warp.config import load_config
     from atp_warp.control.passivity.gains import load_gains, load_tanks
+    from atp_warp.control.torque_ref import single_thread_blas
     from atp_warp.sim.exo.model import default_params
 
     from .driver import Driver, RealClock, SimClock, open_buses
-    from .stack import AssistPipeline, FastController, InlineLane, ProcessLane, build_source
+    from .stack import FastController, InlineLane, ProcessLane, StackSpec, build_core, require_models
     from .virtual_device import VirtualExo
-
-    from atp_warp.control.torque_ref import single_thread_blas
 
     cfg = load_hw(a.config)
     startup = startup_checks(cfg)  # refuses to start with one line (BadInput)
     single_thread_blas()  # one-core path: a multi-threaded BLAS only spins on 5x5 matrices
-    spec = _assist_spec(a)
+    spec = StackSpec(_assist_spec(a), models=a.models or cfg.models, guidance=cfg.guidance,
+                     predict_points=int(load_config("pipeline").get("predict_points", 3)),
+                     imu_pose=cfg.imu is not None)
+    require_models(spec)  # before any bus or process: one line, exit 2
     lane_kind = a.lane or ("inline" if a.sim_clock else cfg.lane)  # sim time: deterministic unless asked
     gains = load_gains(cfg.controller_set, cfg.controller_config)
     controller = FastController(default_params(), gains, load_tanks(cfg.tanks_config), cfg.period_s)
@@ -121,9 +133,12 @@ def run(a) -> dict:
     try:
         t_build = time.perf_counter()
         if lane_kind == "process":
-            lane = ProcessLane(spec)
+            lane = ProcessLane(spec, nice=cfg.lane_nice, cpu=cfg.lane_cpu)
         else:
-            lane = InlineLane(AssistPipeline(build_source(spec)), f"inline: {spec.label()}")
+            core = build_core(spec)
+            if not a.sim_clock:
+                core.warmup()
+            lane = InlineLane(core, f"inline: {spec.label()}")
         build_s = time.perf_counter() - t_build
         driver = Driver(cfg, buses, controller, lane)
         if a.sim_clock:
@@ -148,7 +163,8 @@ def run(a) -> dict:
             "wall_s": round(wall, 3), "control_hz": cfg.control_hz, "config": str(cfg.path),
             "virtual_device_runs": ("lockstep" if a.sim_clock else a.device) if a.virtual else None,
             "device": {"cpu": _cpu(), "cores": os.cpu_count(), "python": platform.python_version()},
-            "assist_source": spec.label(), "lane": lane_kind, "lane_build_s": round(build_s, 3),
+            "assist_source": spec.assist.label(), "models": spec.models, "guidance": spec.guidance,
+            "lane": lane_kind, "lane_build_s": round(build_s, 3),
             "gains": cfg.controller_set, "startup": startup, **driver.summary(),
         }
         if device is not None:

@@ -5,7 +5,8 @@
 (:func:`atp_warp.control.passivity.conditions.require`); the calibration file is missing or lacks a device; a
 torque limit is ≤ 0, above ``configs/exo.yaml`` ``torque_limit_nm`` or above what the device's frame can carry;
 a rate limit is ≤ 0; the rates do not divide the control rate or disagree with the refiner/controller configs;
-the watchdog timeout is shorter than two periods or longer than 50 ms; two frames share an identifier on a bus;
+the watchdog timeout is shorter than two periods or longer than 50 ms; the assistance lane's timeout is shorter
+than two refiner periods or longer than 0.5 s; two frames share an identifier on a bus;
 a bus's worst-case load exceeds ``max_load``.
 
 **Modes** (:class:`Mode`), advanced once per cycle by :meth:`SafetyLayer.supervise`:
@@ -125,6 +126,8 @@ def startup_checks(cfg: HwConfig, gains=None, check_gains: bool = True) -> dict:
         raise BadInput(f"{src}: watchdog.timeout_s = {cfg.watchdog_timeout_s} must lie in [2 periods, 0.05 s]")
     if cfg.imu is not None and cfg.imu_timeout_s < 2.0 / cfg.imu_hz:
         raise BadInput(f"{src}: watchdog.imu_timeout_s must be at least two IMU periods")
+    if not 2.0 / cfg.refiner_hz <= cfg.lane_timeout_s <= 0.5:
+        raise BadInput(f"{src}: watchdog.lane_timeout_s = {cfg.lane_timeout_s} must lie in [2 refiner periods, 0.5 s]")
 
     ids: dict[tuple[str, int], str] = {}
 

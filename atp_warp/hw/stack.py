@@ -1,34 +1,49 @@
 """The single-instance ATP stack as the driver runs it: a 1 kHz fast lane and a 200/100 Hz assistance lane.
 
 Fast lane (:class:`FastController`, every cycle, in the loop): M(q), C(q, q̇), g(q) of the exoskeleton by the
-Warp kernel on the CPU (one recorded launch, ~10 µs; the numpy twin takes ~2 ms), the friction estimate τ̂_f,
+Warp kernel on the CPU (one recorded launch, ~7 µs; the numpy twin takes ~2 ms), the friction estimate τ̂_f,
 and the passivity controller (:class:`~atp_warp.control.passivity.controller_np.PassivityControllerNP`) tracking
-the robot-side desired interaction torque τ_d.
+the robot-side desired interaction torque τ_d. With the CAN codecs and the safety layer this is all that the
+1 kHz cycle computes (``docs/hw.md``).
 
-Assistance lane (:class:`AssistPipeline`, on each fresh IMU sample, 200 Hz): the anatomical torque reference
-τ_h (:class:`~atp_warp.control.torque_ref.TorqueReference`: MyoArm-24 + the muscle-controller policy, or the
-paper's gravity-compensation baseline, or zero), τ_r = J⁻ᵀ(q_h) τ_h (:mod:`atp_warp.sim.exo.kinmap`), and at
-the refiner rate (100 Hz) the refinement QP (:class:`~atp_warp.control.refiner.TorqueRefiner`), whose
-look-ahead torque becomes τ_d = −τ_d,wearer for the controller. The paper runs this part on a PC and the
-interaction controller on a microcontroller; here it runs either inline (deterministic: tests, sim clock) or in
-its own process (:class:`ProcessLane`, the real-time default: its ~1 ms per sample would otherwise overrun the
-1 kHz cycle). :class:`TauSchedule` ramps the controller's τ_d linearly to each new look-ahead value over one
-refiner period (the QP's first-order hold).
+Assistance lane (:class:`AssistCore`, on each fresh IMU sample, 200 Hz): the one implementation of the rest of
+the stack, :class:`~atp_warp.control.pipeline.ATPPipeline` — τ_h from MyoArm-24 + the muscle-controller policy
+(:class:`~atp_warp.control.torque_ref.TorqueReference`) at the wearer pose the IMUs measure, τ_r = J⁻ᵀ(q_h) τ_h,
+and at the refiner rate (100 Hz) the intention predictor's τ_r sequence, the anomaly score s with ∂s/∂τ_e and
+the refinement QP (:class:`~atp_warp.control.refiner.SafeRefiner`), whose look-ahead torque becomes
+τ_d = −τ_d,wearer for the controller. A refiner step costs ~5 ms on the 2-core dev box (mostly the kinematic
+map at the predicted poses and the anomaly score's gradient), so on the wall clock the lane runs in its own
+process (:class:`ProcessLane`: the other core, niced below the loop, fed the newest sample through a pipe;
+the loop never waits for it). :class:`InlineLane` calls the same core synchronously (deterministic: tests,
+``--sim-clock``). A thread would share the GIL with the loop: its mostly-Python work would stall the cycle.
+:class:`TauSchedule` ramps the controller's τ_d linearly to each new look-ahead value over one refiner period
+(the QP's first-order hold).
 
-Adapters for pieces not in the repository yet (documented in the report): the intention predictor's 70 ms
-τ_r sequence is a zero-order hold of the latest τ_r, and the anomaly score is s = 0 with zero sensitivity, so
-the QP reduces to rate- and box-limited tracking of τ_r.
+What the pipeline is built from (:class:`StackSpec`, picklable, so the lane's process builds the same one):
+the τ_h source (:class:`AssistSpec`: policy | gravity | zero) and ``models``:
+
+* ``trained`` (default) — the shipped intention predictor ``assets/intention/intention.pt`` and anomaly score
+  ``assets/anomaly/anomaly.pt``; a missing file is a start-up error (exit 2), never a silent fallback;
+* ``standin`` — only when selected explicitly (``--models standin``, ``assist.models`` in ``configs/hw.yaml``):
+  the constant-velocity predictor and s = 0 (:class:`~atp_warp.control.pipeline.ConstantVelocityPredictor`,
+  :class:`~atp_warp.control.pipeline.ZeroScorer`), no torch models: tests of the hardware layer, machines
+  without the assets.
+
+Samples travel as one float64 vector (:func:`pack_sample`, layout :data:`SAMPLE_SLICES`): the loop time and the
+calibrated sensor state q, q̇, θ, θ̇, τ_e and the IMU pose q_h.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import time
 import traceback
 from dataclasses import dataclass
 
 import numpy as np
 
-from atp_warp.config import BadInput
+from atp_warp.config import ASSETS, BadInput
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -66,11 +81,13 @@ class FastController:
 
     def __init__(self, params, gains, tanks, dt: float):
         from atp_warp.control.passivity.controller_np import PassivityControllerNP, Sensors
+        from atp_warp.sim.exo.dynamics import friction_torque
 
         self.params = params
         self.dyn = DynamicsEval(params)
         self.ctrl = PassivityControllerNP(gains, tanks, dt)
         self._Sensors = Sensors
+        self._friction = friction_torque
         self.last = None  # last Command
 
     def reset(self) -> None:
@@ -78,11 +95,9 @@ class FastController:
         self.ctrl.reset(H_f0=self.ctrl.H_f, H_o0=self.ctrl.H_o)
 
     def step(self, st, tau_d: np.ndarray) -> np.ndarray:
-        from atp_warp.sim.exo.dynamics import friction_torque
-
         M, C, g = self.dyn(st.q, st.qd)
         x = self._Sensors(st.q.copy(), st.qd.copy(), st.theta.copy(), st.theta_dot.copy(), st.tau_e.copy(),
-                          np.asarray(tau_d, float), M, C, g, friction_torque(self.params, st.qd[2:]))
+                          np.asarray(tau_d, float), M, C, g, self._friction(self.params, st.qd[2:]))
         self.last = self.ctrl.step(x)
         return self.last.u
 
@@ -90,7 +105,7 @@ class FastController:
 # ---------------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class AssistSpec:
-    """What produces τ_r (picklable, so a child process can build it): policy | gravity | zero."""
+    """What produces τ_h (picklable, so a child process can build it): policy | gravity | zero."""
 
     kind: str = "zero"
     policy_path: str | None = None
@@ -100,36 +115,52 @@ class AssistSpec:
 
 
 class ZeroAssist:
-    """τ_r = 0: the transparent mode (the controller tracks τ_d = 0)."""
+    """τ_h = 0: the transparent mode (the controller tracks τ_d = 0)."""
+
+    def tau_h(self, t: float, q_h: np.ndarray) -> np.ndarray:
+        return np.zeros(4)
 
     def __call__(self, t: float, q_h: np.ndarray) -> np.ndarray:
+        """τ_r [5] (= 0)."""
         return np.zeros(5)
 
 
 class GravityAssist:
-    """The paper's baseline: MyoArm gravity compensation τ_r = J⁻ᵀ τ_h,grav (:class:`MyoArmGravity`)."""
+    """The paper's baseline: MyoArm gravity compensation τ_h,grav(q_h) (:class:`MyoArmGravity`); stateless, so
+    :class:`~atp_warp.control.pipeline.ATPPipeline` evaluates it at the predicted poses too."""
 
     def __init__(self):
         from atp_warp.sim.exo.gravity import MyoArmGravity
 
         self.g = MyoArmGravity()
 
+    def tau_h(self, t: float, q_h: np.ndarray) -> np.ndarray:
+        return self.g.torque_h(q_h)
+
     def __call__(self, t: float, q_h: np.ndarray) -> np.ndarray:
+        """τ_r = J⁻ᵀ τ_h,grav [5]."""
         return self.g.kinmap.torque_to_exo(q_h, self.g.torque_h(q_h))
 
 
 class PolicyAssist:
-    """τ_r = J⁻ᵀ(q_h) τ_h with τ_h from :class:`TorqueReference` (a TorchScript policy or a built reference)."""
+    """τ_h from :class:`TorqueReference` (MyoArm-24 + a TorchScript policy, or a built reference)."""
 
     def __init__(self, policy_or_ref):
         from atp_warp.control.torque_ref import TorqueReference
-        from atp_warp.sim.exo.kinmap import default_kinmap
 
         self.ref = policy_or_ref if isinstance(policy_or_ref, TorqueReference) else TorqueReference(policy_or_ref)
-        self.kinmap = default_kinmap()
+        self._km = None
+
+    def tau_h(self, t: float, q_h: np.ndarray) -> np.ndarray:
+        return self.ref.update(q_h, t)
 
     def __call__(self, t: float, q_h: np.ndarray) -> np.ndarray:
-        return self.kinmap.torque_to_exo(q_h, self.ref.update(q_h, t))
+        """τ_r = J⁻ᵀ(q_h) τ_h [5]."""
+        if self._km is None:
+            from atp_warp.sim.exo.kinmap import default_kinmap
+
+            self._km = default_kinmap()
+        return self._km.torque_to_exo(q_h, self.ref.update(q_h, t))
 
 
 def build_source(spec: AssistSpec):
@@ -144,35 +175,100 @@ def build_source(spec: AssistSpec):
     raise BadInput(f"unknown assist kind {spec.kind!r} (policy | gravity | zero)")
 
 
-class AssistPipeline:
-    """Samples (t, q_h) at the IMU rate → refined robot-side τ_d at the refiner rate (module docstring)."""
-
-    def __init__(self, source, refiner=None):
-        from atp_warp.control.refiner import RefinerConfig, TorqueRefiner
-
-        self.source = source
-        self.refiner = refiner if refiner is not None else TorqueRefiner(RefinerConfig.load())
-        cfg = self.refiner.cfg
-        self.dt, self.N = cfg.dt, cfg.horizon
-        self.tau_d_wearer = np.zeros(cfg.n_joints)
-        self.tau_r = np.zeros(5)
-        self.t_next: float | None = None
-        self._zero_grad = np.zeros(cfg.n_joints)
-
-    def sample(self, t: float, q_h: np.ndarray) -> tuple[float, np.ndarray] | None:
-        """One IMU sample; returns (t, τ_d robot side [5]) when the refiner ran, else None."""
-        self.tau_r = np.asarray(self.source(t, np.asarray(q_h, float)), float)
-        if self.t_next is None:
-            self.t_next = t
-        if t + 1e-9 < self.t_next:
-            return None
-        while self.t_next <= t + 1e-9:
-            self.t_next += self.dt
-        seq = np.tile(self.tau_r, (self.N, 1))  # intention predictor adapter: zero-order hold
-        self.tau_d_wearer = self.refiner.step(seq, 0.0, self._zero_grad, self.tau_d_wearer).copy()
-        return t, -self.tau_d_wearer
+MODELS = ("trained", "standin")
+TRAINED_MODELS = {"anomaly score": ("anomaly", "anomaly.pt"), "intention predictor": ("intention", "intention.pt")}
 
 
+@dataclass(frozen=True)
+class StackSpec:
+    """The whole assistance stack (module docstring); picklable."""
+
+    assist: AssistSpec = AssistSpec()
+    models: str = "trained"  # trained | standin (explicit only)
+    guidance: bool = True  # anomaly-score guidance of the refiner (False: the paper's ablation)
+    predict_points: int = 3  # configs/pipeline.yaml predict_points
+    imu_pose: bool = True  # q_h from the IMU sample; False: f⁻¹(q_m) of the encoders
+
+    def label(self) -> str:
+        return f"{self.assist.label()}, models {self.models}" + ("" if self.guidance else ", no guidance")
+
+
+def require_models(spec: StackSpec) -> dict:
+    """The model files ``spec`` needs ({} for the stand-ins); BadInput (one line) when one is missing."""
+    if spec.models not in MODELS:
+        raise BadInput(f"assist models must be one of {MODELS}, got {spec.models!r}")
+    if spec.models == "standin":
+        return {}
+    paths = {k: ASSETS / d / f for k, (d, f) in TRAINED_MODELS.items()}
+    for what, p in paths.items():
+        if not p.is_file():
+            raise BadInput(f"{p}: trained {what} not found (python -m atp_warp.control.anomaly.train --out "
+                           f"assets), or select the stand-ins explicitly with --models standin")
+    return paths
+
+
+def build_pipeline(spec: StackSpec, source=None, keep_records: bool = True):
+    """The :class:`~atp_warp.control.pipeline.ATPPipeline` of ``spec`` (``source`` overrides its τ_h source)."""
+    from atp_warp.control import pipeline as P
+    from atp_warp.control.refiner import RefinerConfig, SafeRefiner
+
+    paths = require_models(spec)
+    refiner = SafeRefiner(RefinerConfig.load(grad_sign=-1.0))
+    horizon_s = refiner.cfg.dt * np.arange(1, refiner.cfg.horizon + 1)
+    if spec.models == "trained":
+        scorer = P.default_scorer(paths["anomaly score"])
+        predictor = P.default_predictor(horizon_s, paths["intention predictor"])
+    else:
+        scorer, predictor = P.ZeroScorer(), P.ConstantVelocityPredictor(horizon_s)
+    src = source if source is not None else build_source(spec.assist)
+    return P.ATPPipeline(src, refiner=refiner, scorer=scorer, predictor=predictor, guidance=spec.guidance,
+                         predict_points=spec.predict_points, keep_records=keep_records)
+
+
+# ---------------------------------------------------------------------------------------------------------
+SAMPLE_SLICES = {"t": slice(0, 1), "q": slice(1, 6), "qd": slice(6, 11), "theta": slice(11, 14),
+                 "theta_dot": slice(14, 17), "tau_e": slice(17, 22), "q_h": slice(22, 26)}
+SAMPLE_LEN = 26
+
+
+def pack_sample(t: float, st, out: np.ndarray | None = None) -> np.ndarray:
+    """One assistance-lane sample [26] from the loop time and a :class:`~.interface.SensorState`."""
+    x = np.empty(SAMPLE_LEN) if out is None else out
+    x[0] = t
+    x[1:6], x[6:11], x[11:14], x[14:17], x[17:22], x[22:26] = st.q, st.qd, st.theta, st.theta_dot, st.tau_e, st.q_h
+    return x
+
+
+class AssistCore:
+    """Samples → robot-side τ_d through one :class:`~atp_warp.control.pipeline.ATPPipeline` (module docstring)."""
+
+    def __init__(self, pipeline, imu_pose: bool = True):
+        self.pipeline = pipeline
+        self.imu_pose = bool(imu_pose)
+
+    def sample(self, x: np.ndarray) -> np.ndarray | None:
+        """One sample [26]; the robot-side τ_d [5] when the refiner ran on it, else None."""
+        p = self.pipeline
+        n0 = p.refined
+        out = p.step(float(x[0]), x[1:6], x[6:11], x[11:14], x[14:17], x[17:22],
+                     q_h=x[22:26] if self.imu_pose else None)
+        return np.array(out, float) if p.refined != n0 else None
+
+    def warmup(self, n: int = 3) -> None:
+        """Run the predictor and the scorer ``n`` times on a zero window (TorchScript's profiling executor
+        optimises on the first calls: ~0.2 s each), leaving the pipeline's state untouched."""
+        p = self.pipeline
+        for _ in range(n):
+            z = np.zeros((int(p.predictor.window), 5))
+            p.predictor.predict(z, z)
+            p.scorer.score_and_grad(np.zeros((int(p.scorer.window), 21)))
+
+
+def build_core(spec: StackSpec, keep_records: bool = False) -> AssistCore:
+    return AssistCore(build_pipeline(spec, keep_records=keep_records), spec.imu_pose)
+
+
+# ---------------------------------------------------------------------------------------------------------
 class TauSchedule:
     """τ_d for the 1 kHz controller: a linear ramp to each new look-ahead value over one refiner period."""
 
@@ -198,108 +294,221 @@ class TauSchedule:
 
 
 # ---------------------------------------------------------------------------------------------------------
-class InlineLane:
-    """The assistance pipeline called synchronously in the loop (deterministic)."""
+class LaneStats:
+    """What a lane reports: samples in, processed, dropped (the worker skipped to a newer one), refined
+    results, the worker's compute time per processed sample and the result latency (sample → in the loop)."""
 
-    def __init__(self, pipeline: AssistPipeline, label: str = "inline"):
-        self.pipeline = pipeline
-        self.label = label
-        self._out = None
+    def __init__(self):
         self.samples = 0
+        self.processed = 0
+        self.dropped = 0
         self.results = 0
+        self.work: list[float] = []
+        self.latency: list[float] = []
+
+    @staticmethod
+    def _ms(x: list[float]) -> dict:
+        if not x:
+            return {}
+        a = 1e3 * np.asarray(x)
+        return {"median": round(float(np.median(a)), 4), "p99": round(float(np.percentile(a, 99)), 4),
+                "max": round(float(a.max()), 4)}
+
+    def summary(self) -> dict:
+        return {"samples": self.samples, "processed": self.processed, "dropped": self.dropped,
+                "refined": self.results, "work_ms": self._ms(self.work), "latency_ms": self._ms(self.latency)}
+
+
+class InlineLane:
+    """The assistance core called synchronously in the loop (deterministic). ``log``: keep every result."""
+
+    def __init__(self, core: AssistCore, label: str = "inline", log: bool = False):
+        self.core = core
+        self.label = label
+        self.stats = LaneStats()
         self.error: str | None = None
+        self.log: list[tuple[float, np.ndarray]] | None = [] if log else None
+        self._out = None
 
-    def submit(self, t: float, q_h: np.ndarray) -> None:
-        self.samples += 1
-        out = self.pipeline.sample(t, q_h)
-        if out is not None:
-            self.results += 1
-            self._out = out
+    @property
+    def samples(self) -> int:
+        return self.stats.samples
 
-    def poll(self):
+    @property
+    def results(self) -> int:
+        return self.stats.results
+
+    def submit(self, x: np.ndarray) -> None:
+        st = self.stats
+        st.samples += 1
+        t0 = time.perf_counter()
+        tau = self.core.sample(x)
+        st.work.append(time.perf_counter() - t0)
+        st.processed += 1
+        if tau is not None:
+            st.results += 1
+            self._out = (float(x[0]), tau)
+            if self.log is not None:
+                self.log.append(self._out)
+
+    def poll(self, now: float | None = None):
         out, self._out = self._out, None
+        if out is not None and now is not None:
+            self.stats.latency.append(now - out[0])  # 0: computed in this very cycle
         return out
 
     def close(self) -> None:
         pass
 
 
-def _lane_main(conn, spec: AssistSpec) -> None:
-    """Child process of :class:`ProcessLane`: build the pipeline, then answer samples (newest first)."""
+_RESULT_LEN = 11  # consumed, t, refined, τ_d [5], s, work_s, dropped
+
+
+def _lane_main(conn, spec: StackSpec, nice: int, cpu: int | None) -> None:
+    """Child process of :class:`ProcessLane`: build the core, then answer samples (newest first)."""
     try:
+        if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # a real-time loop: the lane is not
+        cur = os.nice(0)
+        if nice > cur:
+            os.nice(int(nice) - cur)  # at least as nice as the loop (raising priority would need privileges)
+        if cpu is not None:
+            os.sched_setaffinity(0, {int(cpu)})
+        import torch
+
         from atp_warp.control.torque_ref import single_thread_blas
 
+        torch.set_num_threads(1)
         single_thread_blas()
-        pipe = AssistPipeline(build_source(spec))
+        core = build_core(spec)
+        core.warmup()
     except BaseException as e:  # noqa: BLE001 - reported to the parent as one line
         conn.send(("error", f"{type(e).__name__}: {e}".splitlines()[0]))
         return
     conn.send(("ready", spec.label()))
+    consumed = dropped = 0
+    res = np.zeros(_RESULT_LEN)
     try:
         while True:
-            msg = conn.recv()
-            while msg[0] == "sample" and conn.poll():  # fell behind: skip to the newest sample
-                msg = conn.recv()
-            if msg[0] != "sample":
+            msg = conn.recv_bytes()
+            consumed += 1
+            while msg and conn.poll():  # fell behind: skip to the newest sample
+                msg = conn.recv_bytes()
+                consumed += 1
+                dropped += 1
+            if not msg:
                 break
-            out = pipe.sample(msg[1], msg[2])
-            if out is not None:
-                conn.send(("tau", out[0], out[1]))
+            x = np.frombuffer(msg, dtype=np.float64)
+            t0 = time.perf_counter()
+            tau = core.sample(x)
+            res[:] = 0.0
+            res[0], res[1], res[9], res[10] = consumed, x[0], time.perf_counter() - t0, dropped
+            if tau is not None:
+                res[2], res[3:8], res[8] = 1.0, tau, core.pipeline.s
+            conn.send_bytes(b"R" + res.tobytes())
     except (EOFError, OSError, KeyboardInterrupt):
         pass
     except BaseException:  # noqa: BLE001
         try:
-            conn.send(("error", traceback.format_exc().strip().splitlines()[-1]))
+            conn.send_bytes(b"E" + traceback.format_exc().strip().splitlines()[-1].encode())
         except OSError:
             pass
 
 
 class ProcessLane:
-    """The assistance pipeline in a child process (spawn), fed through a pipe; never blocks the loop."""
+    """The assistance core in a child process (spawn), fed through a pipe; never blocks the loop.
 
-    def __init__(self, spec: AssistSpec, ready_timeout_s: float = 120.0):
+    nice: the child's niceness (absolute, at least the loop's: a loop started with ``nice -n -10`` or ``chrt``
+    wins the CPU over its lane, while the lane keeps normal priority against everything else; a real-time
+    scheduling policy is not inherited); cpu: pin the child to that core (None: the scheduler's choice).
+    ``log``: keep every refined result (tests)."""
+
+    def __init__(self, spec: StackSpec, ready_timeout_s: float = 180.0, nice: int = 0, cpu: int | None = None,
+                 log: bool = False):
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_lane_main, args=(child, spec), daemon=True, name="atp-assist-lane")
+        self.proc = ctx.Process(target=_lane_main, args=(child, spec, nice, cpu), daemon=True,
+                                name="atp-assist-lane")
         self.proc.start()
         child.close()
         self.label = f"process: {spec.label()}"
-        self.samples = 0
-        self.results = 0
+        self.stats = LaneStats()
         self.error: str | None = None
+        self.log: list[tuple[float, np.ndarray]] | None = [] if log else None
+        self._consumed = 0
+        self._clock = None  # the loop clock's now(), for the latency (set by the driver)
         if not self._conn.poll(ready_timeout_s):
             self.close()
             raise RuntimeError(f"assist lane did not start within {ready_timeout_s} s")
-        msg = self._conn.recv()
+        try:
+            msg = self._conn.recv()
+        except (EOFError, OSError):
+            self.close()
+            raise RuntimeError(f"assist lane exited before it was ready (exit code {self.proc.exitcode})") from None
         if msg[0] != "ready":
             self.close()
             raise BadInput(f"assist lane: {msg[1]}")
 
-    def submit(self, t: float, q_h: np.ndarray) -> None:
+    @property
+    def samples(self) -> int:
+        return self.stats.samples
+
+    @property
+    def results(self) -> int:
+        return self.stats.results
+
+    def submit(self, x: np.ndarray) -> None:
         if self.error is None:
             try:
-                self._conn.send(("sample", t, np.asarray(q_h, float)))
-                self.samples += 1
+                self._conn.send_bytes(np.asarray(x, np.float64).tobytes())
+                self.stats.samples += 1
             except (OSError, ValueError) as e:
                 self.error = f"lane pipe: {e}"
 
-    def poll(self):
+    def _take(self, now: float | None):
+        msg = self._conn.recv_bytes()
+        if msg[:1] != b"R":
+            self.error = msg[1:].decode(errors="replace") or "lane error"
+            return None
+        r = np.frombuffer(msg[1:], dtype=np.float64)
+        st = self.stats
+        self._consumed = int(r[0])
+        st.processed += 1
+        st.dropped = int(r[10])
+        st.work.append(float(r[9]))
+        if r[2] == 0.0:
+            return None
+        st.results += 1
+        if now is not None:
+            st.latency.append(now - float(r[1]))
+        out = (float(r[1]), r[3:8].copy())
+        if self.log is not None:
+            self.log.append(out)
+        return out
+
+    def poll(self, now: float | None = None):
+        """The newest refined (t, τ_d) that arrived since the last poll, or None (never blocks)."""
         out = None
         try:
             while self.error is None and self._conn.poll():
-                msg = self._conn.recv()
-                if msg[0] == "tau":
-                    out = (msg[1], msg[2])
-                    self.results += 1
-                else:
-                    self.error = str(msg[1])
+                r = self._take(now)
+                if r is not None:
+                    out = r
         except (EOFError, OSError) as e:
             self.error = f"lane died: {e or 'EOF'}"
         return out
 
+    def sync(self, timeout_s: float = 60.0) -> None:
+        """Wait until the worker has consumed every submitted sample (tests: one sample at a time)."""
+        end = time.perf_counter() + timeout_s
+        while self.error is None and self._consumed < self.stats.samples:
+            if not self._conn.poll(max(0.0, end - time.perf_counter())):
+                raise TimeoutError(f"assist lane: {self.stats.samples - self._consumed} samples unanswered")
+            self._take(None)
+
     def close(self) -> None:
         try:
-            self._conn.send(("stop",))
+            self._conn.send_bytes(b"")
         except (OSError, ValueError):
             pass
         self.proc.join(timeout=5.0)
