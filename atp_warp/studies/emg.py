@@ -1,0 +1,357 @@
+"""The paper's EMG study (fig:EMG) in simulation: does ATP assistance lower muscle activation?
+
+``python -m atp_warp.studies.emg --out DIR`` runs the five tasks (:mod:`.emg_tasks`) under the four conditions
+(:mod:`.wearer`: no exoskeleton, gravity compensation, open-loop τ_r, ATP) with the assistance fraction of the
+paper (30 % of τ_d for a 70 kg wearer, proportional otherwise), measures the EMG proxy (:mod:`.emg_proxy`:
+mean muscle activation of BB, TB, DELT in %MVC) and writes (atomically)
+
+* ``DIR/emg.json`` — per task, muscle group and condition the %MVC levels and the paired % change against no
+  exoskeleton (mean, std, min, max, n over seeds × repetitions, and per trial), beside the paper's numbers;
+  tracking RMSE and the delivered torque per condition; every trial;
+* ``DIR/emg.png`` — a bar plot like the paper's fig:EMG (%MVC per muscle and condition, one panel per task).
+
+The table is also printed. Parameters: ``configs/emg.yaml``; method and numbers: ``docs/emg.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import io
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from atp_warp.cli import guarded
+from atp_warp.config import BadInput, atomic_write, load_config, load_yaml
+
+from .emg_proxy import EMGProxy, level_summary, pct_change, trial_levels
+from .emg_tasks import make_trial, parse_protocol, parse_tasks
+from .wearer import CONDITIONS
+
+COLORS = {"no_exo": "0.55", "gravity": "tab:blue", "open_loop": "tab:orange", "atp": "tab:red"}
+LABELS = {"no_exo": "no exo", "gravity": "gravity comp.", "open_loop": "open loop", "atp": "ATP"}
+
+
+# ------------------------------------------------------------------------------------------ config
+def assistance_fraction(cfg: dict) -> float:
+    """α = fraction_at_reference · wearer_mass / reference_mass (paper: 30 % of τ_d at 70 kg, proportional)."""
+    a = cfg.get("assistance", {}) or {}
+    try:
+        frac, ref, mass = (float(a.get(k, d)) for k, d in (("fraction_at_reference", 0.3),
+                                                            ("reference_mass_kg", 70.0), ("wearer_mass_kg", 70.0)))
+    except (TypeError, ValueError) as e:
+        raise BadInput(f"emg config: assistance: {e}") from None
+    if not (0 <= frac <= 1 and ref > 0 and 20 <= mass <= 200):
+        raise BadInput("emg config: assistance needs 0 <= fraction_at_reference <= 1, reference_mass_kg > 0, "
+                       "wearer_mass_kg in [20, 200]")
+    return frac * mass / ref
+
+
+def _csv(s: str | None, kind=str) -> list | None:
+    if s is None:
+        return None
+    try:
+        return [kind(x.strip()) for x in s.split(",") if x.strip()]
+    except ValueError:
+        raise BadInput(f"cannot parse {s!r} as a comma-separated list of {kind.__name__}") from None
+
+
+def load_study_config(name_or_path: str) -> dict:
+    p = Path(name_or_path)
+    return load_yaml(p) if p.suffix in (".yaml", ".yml") or p.is_file() else load_config(name_or_path)
+
+
+def plan(cfg: dict, args) -> tuple[list, list, tuple, int, list]:
+    """(tasks, conditions, seeds, repetitions, trials) from the config and the CLI overrides; BadInput if wrong."""
+    groups = (cfg.get("emg", {}) or {}).get("groups", {})
+    tasks = parse_tasks(cfg, groups)
+    proto = parse_protocol(cfg)
+    pick = _csv(args.tasks)
+    if pick is not None:
+        known = [t.key for t in tasks]
+        bad = [k for k in pick if k not in known]
+        if bad or not pick:
+            raise BadInput(f"--tasks: unknown task {bad[0] if bad else '(none)'!r} (tasks: {', '.join(known)})")
+        tasks = [t for t in tasks if t.key in pick]
+    conds = _csv(args.conditions) or list(cfg.get("conditions", CONDITIONS))
+    bad = [c for c in conds if c not in CONDITIONS]
+    if bad:
+        raise BadInput(f"conditions: unknown condition {bad[0]!r} (conditions: {', '.join(CONDITIONS)})")
+    if "no_exo" not in conds:
+        conds = ["no_exo"] + conds  # the reference of every % change
+    conds = [c for c in CONDITIONS if c in conds]
+    seeds = tuple(_csv(args.seeds, int)) if args.seeds is not None else proto.seeds
+    reps = proto.repetitions if args.repetitions is None else int(args.repetitions)
+    if not seeds or reps < 1 or reps > 100 or len(seeds) > 100:
+        raise BadInput("need 1..100 seeds and 1..100 repetitions")
+    trials = [make_trial(t, proto, s, r, 100.0) for t in tasks for s in seeds for r in range(reps)]
+    return tasks, conds, seeds, reps, trials
+
+
+# ------------------------------------------------------------------------------------------ run
+def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool = True) -> tuple[list, dict]:
+    """Every trial under every condition; returns (rows, meta). A row: task, seed, rep, condition, levels, …"""
+    import torch
+    from tqdm import tqdm
+
+    from atp_warp.control.torque_ref import NumpyPolicy, single_thread_blas
+    from atp_warp.sim import myoarm
+    from atp_warp.tasks.imitation import TaskConfig
+    from atp_warp.tasks.policy_io import load_policy
+
+    from .wearer import Assistance, Wearer, run_trial
+
+    torch.set_num_threads(1)
+    single_thread_blas()
+    task_cfg = TaskConfig.from_yaml()
+    policy = NumpyPolicy(load_policy(policy_path))
+    info = myoarm.info()
+    wearer = Wearer(policy, task_cfg)
+    proxy = EMGProxy.from_config(cfg.get("emg", {}) or {}, info.muscle_names, wearer.m.actuator_gainprm[:, 2].copy())
+    exo = cfg.get("exo", {}) or {}
+    alpha = assistance_fraction(cfg)
+    applies = set((cfg.get("assistance", {}) or {}).get("applies_to", ["gravity", "open_loop", "atp"]))
+    pcfg = load_config(str(exo.get("pipeline_config", "pipeline")))
+    assist = Assistance(pcfg, policy, bool(exo.get("guidance", True)))  # sources, scorer, predictor: built once
+    alphas = {c: alpha if c in applies else 1.0 for c in conds}
+    rows = []
+    total = len(trials) * len(conds)
+    bar = tqdm(total=total, disable=not progress, file=sys.stderr, unit="trial", dynamic_ncols=True)
+    sim_s, t_start = 0.0, time.perf_counter()
+    for tr in trials:
+        for c in conds:
+            bar.set_description(f"{tr.task} s{tr.seed} r{tr.rep} {c}")
+            log = run_trial(c, wearer, tr.clip, assist, alphas[c])
+            sig = log.act if proxy.signal == "act" else log.ctrl
+            sel = (log.t >= tr.window_s[0] - 1e-9) & (log.t <= tr.window_s[1] + 1e-9)
+            lv = trial_levels(proxy, sig, log.t, tr.window_s)
+            err = log.q_h[sel] - log.q_ref[sel]
+            rows.append({"task": tr.task, "seed": tr.seed, "rep": tr.rep, "condition": c,
+                         "levels_mvc_pct": dict(zip(proxy.groups, map(float, lv))),
+                         "all_muscles_mvc_pct": float(100.0 * sig[sel].mean() / proxy.mvc),
+                         "rmse_rad": float(np.sqrt((err**2).mean())),
+                         "rmse_per_joint_rad": np.sqrt((err**2).mean(0)).tolist(),
+                         "assist_tau_h_nm": log.tau_h[sel].mean(0).tolist(),
+                         "branch_mismatch_s": log.branch_mismatch_s,
+                         "window_s": list(tr.window_s)})
+            sim_s += float(log.t[-1])
+            bar.update(1)
+    bar.close()
+    meta = {"assistance_fraction": alpha, "assistance_applies_to": sorted(applies & set(conds)),
+            "sim_s": sim_s, "wall_s": time.perf_counter() - t_start, "proxy": proxy,
+            "scorer": getattr(assist.scorer, "name", None), "predictor": getattr(assist.predictor, "name", None)}
+    return rows, meta
+
+
+# ------------------------------------------------------------------------------------------ tables
+def _pick(rows, task, cond):
+    return sorted((r for r in rows if r["task"] == task and r["condition"] == cond), key=lambda r: (r["seed"], r["rep"]))
+
+
+def summarise(rows: list, tasks, conds, proxy: EMGProxy, paper: dict) -> tuple[dict, list]:
+    """Per task: levels and paired % changes per group and condition; the paper comparison rows."""
+    out, comp = {}, []
+    for t in tasks:
+        base = _pick(rows, t.key, "no_exo")
+        res = {"label": t.label, "kind": t.kind, "primary": list(t.primary), "levels_mvc_pct": {},
+               "pct_change_vs_no_exo": {}, "all_muscles": {}, "tracking_rmse_rad": {}, "assist_tau_h_nm": {}}
+        for c in conds:
+            rs = _pick(rows, t.key, c)
+            res["levels_mvc_pct"][c] = {g: level_summary([r["levels_mvc_pct"][g] for r in rs]) for g in proxy.groups}
+            allm = np.array([r["all_muscles_mvc_pct"] for r in rs])
+            res["all_muscles"][c] = {"mvc_pct": level_summary(allm)}
+            res["tracking_rmse_rad"][c] = level_summary([r["rmse_rad"] for r in rs])
+            res["assist_tau_h_nm"][c] = np.mean([r["assist_tau_h_nm"] for r in rs], axis=0).tolist()
+            if c != "no_exo":
+                res["pct_change_vs_no_exo"][c] = {
+                    g: pct_change([r["levels_mvc_pct"][g] for r in rs], [r["levels_mvc_pct"][g] for r in base],
+                                  proxy.floor_pct) for g in proxy.groups}
+                res["all_muscles"][c]["pct_change_vs_no_exo"] = pct_change(
+                    allm, [r["all_muscles_mvc_pct"] for r in base], 0.0)
+        out[t.key] = res
+        for g, p in (paper.get(t.key, {}) or {}).items():
+            row = {"task": t.key, "muscle": g, "paper_atp_pct": float(p)}
+            for c in conds:
+                if c == "no_exo":
+                    row["sim_no_exo_mvc_pct"] = res["levels_mvc_pct"]["no_exo"][g]["mean"] if g in proxy.groups else None
+                    continue
+                pc = res["pct_change_vs_no_exo"][c].get(g) if g in proxy.groups else None
+                row[f"sim_{c}_pct_mean"] = pc["mean"] if pc else None
+                row[f"sim_{c}_pct_std"] = pc["std"] if pc else None
+                row[f"sim_{c}_n"] = pc["n"] if pc else 0
+            comp.append(row)
+    return out, comp
+
+
+def _fmt(x, sd=None, signed=False) -> str:
+    if x is None:
+        return "n/a"
+    s = f"{x:+.1f}" if signed else f"{x:.1f}"
+    return s + (f"±{sd:.1f}" if sd is not None else "")
+
+
+def _n(n: int, n_all: int) -> str:
+    return "" if n == n_all or n == 0 else f" n{n}"
+
+
+def format_table(summary: dict, conds: list, paper: dict, groups) -> str:
+    """Printed table: %MVC without exo, then Δ% per assisted condition (mean ± std over trials), paper's ATP."""
+    assisted = [c for c in conds if c != "no_exo"]
+    head = f"{'task':7s} {'muscle':6s} {'no exo %MVC':>13s} " + " ".join(f"{LABELS[c] + ' Δ%':>18s}" for c in assisted) \
+        + f" {'paper ATP Δ%':>13s}"
+    lines = [head, "-" * len(head)]
+    for key, res in summary.items():
+        for g in list(groups) + ["all24"]:
+            if g == "all24":
+                lv = res["all_muscles"]["no_exo"]["mvc_pct"]
+                ch = {c: res["all_muscles"][c]["pct_change_vs_no_exo"] for c in assisted}
+            else:
+                lv = res["levels_mvc_pct"]["no_exo"][g]
+                ch = {c: res["pct_change_vs_no_exo"][c][g] for c in assisted}
+            mark = "*" if g in res["primary"] else " "
+            n_all = lv["n"]
+            p = (paper.get(key, {}) or {}).get(g)
+            lines.append(f"{key:7s} {g + mark:6s} {_fmt(lv['mean'], lv['std']):>13s} "
+                         + " ".join(f"{_fmt(ch[c]['mean'], ch[c]['std'], True) + _n(ch[c]['n'], n_all):>18s}"
+                                    for c in assisted)
+                         + f" {(f'{p:+d}' if p is not None else ''):>13s}")
+    lines.append("* primary muscle of the task; all24 = mean activation of all 24 muscles; Δ% mean±std over paired "
+                 "trials (seeds × repetitions); nK = only K pairs above the no-exo floor; n/a = none")
+    return "\n".join(lines)
+
+
+def plot(summary: dict, conds: list, paper: dict, groups, title: str = "") -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(summary)
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 0.6, 3.6), squeeze=False)
+    w = 0.8 / len(conds)
+    for ax, (key, res) in zip(axes[0], summary.items()):
+        x = np.arange(len(groups))
+        for i, c in enumerate(conds):
+            m = [res["levels_mvc_pct"][c][g]["mean"] for g in groups]
+            s = [res["levels_mvc_pct"][c][g]["std"] for g in groups]
+            ax.bar(x + (i - (len(conds) - 1) / 2) * w, m, w, yerr=s, color=COLORS[c], label=LABELS[c], capsize=2)
+        for j, g in enumerate(groups):
+            if "atp" in conds and g in (paper.get(key, {}) or {}):
+                pc = res["pct_change_vs_no_exo"]["atp"][g]["mean"]
+                top = max(res["levels_mvc_pct"][c][g]["mean"] + res["levels_mvc_pct"][c][g]["std"] for c in conds)
+                ax.annotate(f"sim {_fmt(pc, None, True)}%\npaper {paper[key][g]:+d}%", (x[j], top),
+                            ha="center", va="bottom", fontsize=7)
+        ax.set_xticks(x, [g + ("*" if g in res["primary"] else "") for g in groups])
+        ax.set_title(f"{key}: {res['label']}", fontsize=8)
+        top = max(res["levels_mvc_pct"][c][g]["mean"] + res["levels_mvc_pct"][c][g]["std"] for c in conds for g in groups)
+        ax.set_ylim(0, 1.35 * top if top > 0 else 1.0)
+    axes[0][0].set_ylabel("EMG proxy: mean activation [%MVC]")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(conds), fontsize=8, frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+# ------------------------------------------------------------------------------------------ CLI
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # usage errors are bad input: one line, exit 2
+        raise BadInput(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m atp_warp.studies.emg",
+                description="The paper's EMG study in simulation: MyoArm-24 muscle activation (BB, TB, DELT) on five "
+                            "tasks under no exo / gravity compensation / open-loop / ATP; writes emg.json and emg.png.")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--config", default="emg", help="config name under configs/ or a YAML path (default emg)")
+    p.add_argument("--policy", default=None, help="muscle-controller policy (default: assets/policy/policy.pt)")
+    p.add_argument("--tasks", default=None, help="comma-separated subset, e.g. task1,task4 (default: all)")
+    p.add_argument("--conditions", default=None, help="comma-separated subset of no_exo,gravity,open_loop,atp "
+                                                      "(no_exo is always run)")
+    p.add_argument("--seeds", default=None, help="comma-separated seeds (default: the config's)")
+    p.add_argument("--repetitions", type=int, default=None, help="trials per task, condition and seed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _provenance(policy_path: str) -> dict:
+    """sha256 of the policy file and the git commit (with a dirty flag) of the checkout."""
+    import hashlib
+    import subprocess
+
+    from atp_warp.config import ROOT
+
+    out = {"policy_sha256": hashlib.sha256(Path(policy_path).read_bytes()).hexdigest()}
+    try:
+        head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], check=False, capture_output=True,
+                              text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+                               check=False, capture_output=True, text=True, timeout=10).stdout.strip()
+        out["git"] = head + ("-dirty" if dirty else "") if head else None
+    except (OSError, subprocess.SubprocessError):
+        out["git"] = None
+    return out
+
+
+def _machine() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return f"{line.split(':', 1)[1].strip()} ({platform.machine()}, {platform.system()})"
+    except OSError:
+        pass
+    return platform.platform()
+
+
+@guarded
+def main(argv: list[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    cfg = load_study_config(a.config)
+    tasks, conds, seeds, reps, trials = plan(cfg, a)
+    paper = cfg.get("paper_atp_pct", {}) or {}
+    rows, meta = run_study(cfg, tasks, conds, trials, a.policy, progress=not a.no_progress)
+    proxy = meta.pop("proxy")
+    summary, comp = summarise(rows, tasks, conds, proxy, paper)
+    from atp_warp.tasks.policy_io import SHIPPED_POLICY
+
+    result = {
+        "study": "emg (paper fig:EMG) in simulation",
+        "date": _dt.datetime.now().isoformat(timespec="seconds"), "machine": _machine(),
+        "config": a.config, "policy": str(a.policy or SHIPPED_POLICY), **_provenance(str(a.policy or SHIPPED_POLICY)),
+        "conditions": conds, "seeds": list(seeds), "repetitions": reps,
+        **meta,
+        "method": {"signal": proxy.signal, "groups": dict(zip(proxy.groups, ((cfg.get("emg") or {}).get("groups") or {}).values())),
+                   "group_signal": "weighted mean of the group's muscle activations (weighting "
+                                   f"{(cfg.get('emg') or {}).get('weighting', 'equal')}), time mean over the trial's window",
+                   "normalisation": f"%MVC = 100 * level / mvc, mvc = {proxy.mvc} (full activation)",
+                   "pct_change": "paired per (seed, repetition): 100 (level_cond / level_no_exo - 1); "
+                                 f"null when level_no_exo < {proxy.floor_pct} %MVC"},
+        "tasks": summary,
+        "paper_comparison": comp,
+        "trials": rows,
+    }
+    out = Path(a.out)
+    groups = list(proxy.groups)
+    table = format_table(summary, conds, paper, groups)
+    title = f"EMG proxy, {Path(result['policy']).name}, α = {meta['assistance_fraction']:.2f}, " \
+            f"{len(seeds)} seed(s) × {reps} rep(s)"
+    atomic_write(out / "emg.png", plot(summary, conds, paper, groups, title))
+    atomic_write(out / "emg.json", json.dumps(result, indent=1) + "\n")
+    print(table)
+    print(f"simulated {meta['sim_s']:.0f} s in {meta['wall_s']:.0f} s wall; wrote {out / 'emg.json'} and {out / 'emg.png'}",
+          file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

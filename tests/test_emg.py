@@ -1,0 +1,246 @@
+"""The EMG study (atp_warp.studies): exo torque → MyoArm joint forces, the EMG proxy, the tasks, gravity support."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from atp_warp.config import load_config
+from atp_warp.sim import myoarm
+
+
+@pytest.fixture(scope="module")
+def fmap(myoarm_model):
+    from atp_warp.studies.wearer import JointForceMap
+
+    return JointForceMap(myoarm_model)
+
+
+def _data_at(model, q_h):
+    d = mujoco.MjData(model)
+    d.qpos[:] = myoarm.info().G @ q_h
+    mujoco.mj_forward(model, d)
+    return d
+
+
+POSES = [np.array(p) for p in ([1.2, 1.0, 0.3, 1.2], [0.0, 1.5, 0.2, 0.3], [1.5, 2.2, 0.2, 1.3], [0.6, 0.5, -0.4, 0.8])]
+
+
+@pytest.mark.parametrize("q_h", POSES)
+def test_joint_forces_do_the_virtual_work_of_tau_h(myoarm_model, fmap, q_h):
+    """f = J_ω,humᵀ m + τ₄ e_elbow satisfies fᵀ δq15 = τ_hᵀ δq_h for every admissible δq15 = G δq_h:
+    by hand (Gᵀ f = τ_h) and by finite differences of the pose map q15(q_h); and it is the moment on the humerus
+    plus the elbow couple (mj_applyFT, a second implementation)."""
+    G = myoarm.info().G
+    rng = np.random.default_rng(0)
+    d = _data_at(myoarm_model, q_h)
+    for _ in range(3):
+        tau_h = rng.normal(0, 3.0, 4)
+        f = fmap(d, tau_h)
+        np.testing.assert_allclose(G.T @ f, tau_h, atol=1e-9)
+        eps = 1e-6
+        for k in range(4):
+            e = np.zeros(4)
+            e[k] = eps
+            dq15 = (myoarm.expand_pose(q_h + e) - myoarm.expand_pose(q_h - e)) / (2 * eps)
+            assert f @ dq15 == pytest.approx(tau_h[k], abs=1e-6)
+        m = fmap.humerus_moment(d, tau_h)
+        hum, ulna = myoarm_model.body("humerus_r").id, myoarm_model.body("ulna_r").id
+        axis = d.xaxis[myoarm_model.joint("elbow_flexion_r").id]
+        f2 = np.zeros(myoarm_model.nv)
+        mujoco.mj_applyFT(myoarm_model, d, np.zeros(3), m - tau_h[3] * axis, d.xipos[hum], hum, f2)
+        mujoco.mj_applyFT(myoarm_model, d, np.zeros(3), tau_h[3] * axis, d.xipos[ulna], ulna, f2)
+        np.testing.assert_allclose(f, f2, atol=1e-10)
+
+
+def test_exo_torque_maps_to_qh_by_virtual_work():
+    """τ_h = Jᵀ τ_m equals the work of τ_m along finite differences of the exo map f (q_m = f(q_h))."""
+    from atp_warp.sim.exo.kinmap import default_kinmap
+    from atp_warp.studies.wearer import exo_to_qh
+
+    km = default_kinmap()
+    rng = np.random.default_rng(1)
+    for q_h in POSES:
+        tau_m = rng.normal(0, 2.0, 5)
+        tau_h = exo_to_qh(km, q_h, tau_m)
+        eps = 1e-6
+        fd = [tau_m @ (km.forward(q_h + eps * e) - km.forward(q_h - eps * e)) / (2 * eps) for e in np.eye(4)]
+        np.testing.assert_allclose(tau_h, fd, atol=1e-5)
+        assert tau_h[3] == pytest.approx(tau_m[3])  # J5 (forearm rotation) does no work on MyoArm
+
+
+def test_cuff_forces_carry_the_arm_like_gravity_itself(myoarm_model, fmap):
+    """Supporting the arm with f(τ_h,grav) changes the coupled arm's accelerations as applying the gravity load
+    qfrc_bias on every joint does (the null-space part is taken up by the equality constraints)."""
+    from atp_warp.sim.exo.gravity import MyoArmGravity
+
+    q_h = POSES[0]
+    d = _data_at(myoarm_model, q_h)
+    ind = myoarm.info().independent_idx
+    tau_g = MyoArmGravity(myoarm_model).torque_h(q_h)
+    mujoco.mj_forward(myoarm_model, d)
+    loads = {"none": np.zeros(myoarm_model.nv), "bias": d.qfrc_bias.copy(), "cuffs": fmap(d, tau_g)}
+    out = {}
+    for name, f in loads.items():
+        d.qfrc_applied[:] = f
+        mujoco.mj_forward(myoarm_model, d)
+        out[name] = d.qacc[ind].copy()
+    effect = np.linalg.norm(out["bias"] - out["none"])
+    assert effect > 1.0  # the gravity load matters
+    assert np.linalg.norm(out["cuffs"] - out["bias"]) < 0.02 * effect
+
+
+def test_emg_proxy_groups_against_hand_computation():
+    from atp_warp.studies.emg_proxy import EMGProxy, pct_change, trial_levels
+
+    names = myoarm.info().muscle_names
+    cfg = load_config("emg")["emg"]
+    rng = np.random.default_rng(2)
+    act = rng.uniform(0, 1, (50, 24))
+    t = np.arange(1, 51) * 0.01
+    ix = {n: names.index(n) for n in names}
+    proxy = EMGProxy.from_config(cfg, names)
+    assert proxy.groups == ("BB", "TB", "DELT")
+    e = proxy.mvc_pct(act)
+    np.testing.assert_allclose(e[:, 0], 100 * (act[:, ix["BIClong"]] + act[:, ix["BICshort"]]) / 2)
+    np.testing.assert_allclose(e[:, 1], 100 * (act[:, ix["TRIlong"]] + act[:, ix["TRIlat"]] + act[:, ix["TRImed"]]) / 3)
+    np.testing.assert_allclose(e[:, 2], 100 * (act[:, ix["DELT1"]] + act[:, ix["DELT2"]] + act[:, ix["DELT3"]]) / 3)
+    fmax = np.arange(1.0, 25.0)
+    pf = EMGProxy.from_config({**cfg, "weighting": "fmax"}, names, fmax)
+    b1, b2 = ix["BIClong"], ix["BICshort"]
+    np.testing.assert_allclose(pf.mvc_pct(act)[:, 0], 100 * (fmax[b1] * act[:, b1] + fmax[b2] * act[:, b2]) / (fmax[b1] + fmax[b2]))
+    lv = trial_levels(proxy, act, t, (0.2, 0.4))  # samples t = 0.20 … 0.40
+    sel = (t > 0.195) & (t < 0.405)
+    assert sel.sum() == 21
+    np.testing.assert_allclose(lv, e[sel].mean(0))
+    pc = pct_change([10.0, 5.0, 3.0], [20.0, 10.0, 0.5], floor_pct=1.0)
+    assert pc["per_trial"] == [-50.0, -50.0, None] and pc["below_floor"] == 1
+    assert pc["mean"] == pytest.approx(-50.0) and pc["n"] == 2
+    assert pc["change_of_means"] == pytest.approx(100 * (6.0 / 10.1667 - 1), rel=1e-3)
+
+
+def test_tasks_are_deterministic_repetitions_inside_the_ranges():
+    from atp_warp.studies.emg_tasks import make_trial, parse_protocol, parse_tasks
+
+    cfg = load_config("emg")
+    tasks = parse_tasks(cfg, cfg["emg"]["groups"])
+    proto = parse_protocol(cfg)
+    assert [t.kind for t in tasks] == ["static"] * 3 + ["dynamic"] * 2
+    for t in tasks:
+        a, b, c = (make_trial(t, proto, s, r, 100.0) for s, r in ((0, 0), (0, 0), (0, 1)))
+        np.testing.assert_array_equal(a.clip.qpos, b.clip.qpos)
+        assert not np.array_equal(a.clip.qpos, c.clip.qpos)  # repetitions differ
+        assert a.window_s[1] == pytest.approx(a.clip.duration)
+        if t.kind == "static":
+            assert np.abs(a.clip.qpos - t.pose).max() <= proto.pose_jitter_rad + proto.sway_rad + 1e-9
+        else:  # starts and ends at the low pose and reaches the high one
+            np.testing.assert_allclose(a.clip.qpos[0], a.clip.qpos[-1], atol=1e-9)
+            assert np.abs(a.clip.qpos - t.high).min(axis=0).max() <= proto.pose_jitter_rad + 1e-6
+
+
+def _static_sum_activation(task: str, alpha: float, seconds: float = 3.0, skip_s: float = 1.0) -> float:
+    """Mean summed activation (24 muscles) of the shipped policy holding a task pose, with a fraction alpha of the
+    MyoArm gravity load carried through the cuff-force map (ideal delivery: no exoskeleton dynamics)."""
+    from atp_warp.control.torque_ref import NumpyPolicy
+    from atp_warp.sim.exo.gravity import MyoArmGravity
+    from atp_warp.studies.wearer import Wearer
+    from atp_warp.tasks.policy_io import load_policy
+
+    w = Wearer(NumpyPolicy(load_policy()))
+    grav = MyoArmGravity()
+    pose = np.asarray(load_config("emg")["tasks"][task]["pose"], float)
+    w.reset(pose)
+    n = round(seconds / w.cfg.control_dt)
+    k0 = round(skip_s / w.cfg.control_dt)
+    total = []
+    for k in range(n):
+        w.act(pose, np.zeros(4))
+        for _ in range(w.cfg.nsubsteps):
+            w.physics_step(alpha * grav.torque_h(w.q_h) if alpha else None)
+        if k >= k0:
+            total.append(w.d.act.sum())
+    return float(np.mean(total))
+
+
+@pytest.mark.parametrize("task", ["task1", "task2", "task3"])
+def test_gravity_support_lowers_activation(task):
+    """The study's premise at the static holds, with whatever policy is shipped: carrying the study's fraction
+    (30 %) of the arm's weight lowers the muscle controller's summed activation by at least 2 % against no
+    support. H100 policy (2026-12-13): −37 %, −4 %, −24 % on tasks 1–3; the CPU stop-gap policy before it
+    failed task 1 (−0.2 %: it kept its activation and let the support move the arm instead)."""
+    from atp_warp.studies.emg import assistance_fraction
+
+    alpha = assistance_fraction(load_config("emg"))
+    assert alpha == pytest.approx(0.3)
+    none, supported = _static_sum_activation(task, 0.0), _static_sum_activation(task, alpha)
+    assert supported < 0.98 * none, f"{task}: summed activation {none:.3f} -> {supported:.3f} with support"
+
+
+def test_gravity_condition_delivers_the_fraction_through_the_exo():
+    """Gravity condition end to end (pipeline → refiner → passivity controller → simulated exo → cuffs → arm):
+    after the start-up the arm receives ≈ α τ_h,grav on shoulder_elv, the coordinate that carries the arm.
+
+    The elbow gets less than asked: measured 0.55–0.74 × α τ_h,grav with the H100 policy of 2026-12-13 (1.0 ×
+    with the stop-gap policy, whose elbow held still): the arm's ~1.3 Hz elbow motion (std 0.015 rad) against the
+    J4 SEA's friction and the exoskeleton forearm's own weight (docs/emg.md). Bounded here, not hidden."""
+    from atp_warp.control.torque_ref import NumpyPolicy
+    from atp_warp.sim.exo.gravity import MyoArmGravity
+    from atp_warp.studies.emg_tasks import make_trial, parse_protocol, parse_tasks
+    from atp_warp.studies.wearer import Assistance, Wearer, run_trial
+    from atp_warp.tasks.policy_io import load_policy
+
+    cfg = load_config("emg")
+    task = parse_tasks(cfg, cfg["emg"]["groups"])[0]
+    proto = parse_protocol(cfg)
+    trial = make_trial(task, proto, 0, 0, 100.0)
+    pol = NumpyPolicy(load_policy())
+    w = Wearer(pol)
+    log = run_trial("gravity", w, trial.clip, Assistance(load_config("pipeline"), pol), alpha=0.3)
+    sel = log.t >= 2.5
+    want = 0.3 * np.mean([MyoArmGravity().torque_h(q) for q in log.q_h[sel]], axis=0)
+    got = log.tau_h[sel].mean(axis=0)
+    assert got[1] == pytest.approx(want[1], rel=0.15)  # shoulder_elv (others < 0.15 N m here)
+    assert 0.4 * want[3] < got[3] < 1.2 * want[3]  # elbow: see the docstring
+    none = run_trial("no_exo", w, trial.clip)
+    assert np.abs(none.tau_h).max() == 0.0
+
+
+def test_cli_bad_input_exits_2(tmp_path, capsys):
+    from atp_warp.studies.emg import main
+
+    assert main(["--out", str(tmp_path), "--tasks", "task9"]) == 2
+    assert "task9" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path), "--conditions", "magic"]) == 2
+    assert main(["--out", str(tmp_path), "--config", str(tmp_path / "missing.yaml")]) == 2
+    assert main(["--out", str(tmp_path), "--repetitions", "x"]) == 2
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+def test_cuff_pose_stays_on_the_exo_branch():
+    """Along a drift of the elevated arm where KinMap.forward switches between its two (J1, J2, J3) solutions,
+    CuffPose moves continuously, reproduces the arm's orientation and gives the Jacobian of that branch."""
+    from atp_warp.sim.exo.kinmap import default_kinmap
+    from atp_warp.studies.wearer import CuffPose
+
+    km = default_kinmap()
+    a, b = np.array([1.49, 2.167, 0.23, 1.285]), np.array([0.84, 2.402, 0.503, 1.051])  # measured drift, no exo
+    path = a + np.linspace(0, 1, 101)[:, None] * (b - a)
+    fwd = np.array([km.forward(q) for q in path])
+    assert np.abs(np.diff(fwd[:, :3], axis=0)).max() > 1.0  # the closed-form branch choice jumps here
+    cuff = CuffPose(km, path[0])
+    prev = cuff.q_m.copy()
+    for q in path[1:]:
+        qm = cuff.update(q)
+        assert np.abs(qm - prev).max() < 0.1
+        np.testing.assert_allclose(km.exo_rotation(qm), km.humerus_rotation(q), atol=1e-9)
+        prev = qm
+    eps = 1e-6
+    J = cuff.jacobian(path[-1])
+    base = cuff.q_m.copy()
+    for k in range(4):
+        e = np.zeros(4)
+        e[k] = eps
+        cuff.q_m = base.copy()
+        qp = cuff.update(path[-1] + e)
+        cuff.q_m = base.copy()
+        qm_ = cuff.update(path[-1] - e)
+        np.testing.assert_allclose((qp - qm_) / (2 * eps), J[:, k], atol=1e-5)
