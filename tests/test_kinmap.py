@@ -150,3 +150,26 @@ def test_gravity_compensation_against_potential(kmap):
     # arm abducted 90° in the frontal plane: the exo's J1 carries the arm's weight (~ m g r of a ~4 kg arm)
     tau = grav.compensation_exo(np.array([np.pi / 2, 0.0, 0.0, 0.0, 0.0]))
     assert 5.0 < tau[0] < 25.0 and abs(tau[1]) < 0.3 * tau[0]
+
+
+def test_near_keeps_the_exo_branch_and_the_power(kmap):
+    """Both (J1, J2, J3) solutions of f are exact; ``near`` picks the one the exo is on, and J and τ_r on that
+    branch keep τ_rᵀ q̇_m = τ_hᵀ q̇_h (E_m at the other branch would not)."""
+    n_checked = 0
+    for q_h in random_q_h(25, min_elv=0.3):
+        if kmap.conditioning(q_h) < kmap.damping_threshold:
+            continue
+        a = kmap.forward(q_h)
+        sols = km._sp2(kmap.b[0], kmap.b[1], kmap.b[2], kmap.humerus_rotation(q_h) @ kmap.b[2])
+        o1, o2 = max(sols, key=lambda s: abs(km._wrap(s[0] - a[0])))  # the (J1, J2) pair that is not a's
+        b = kmap.forward(q_h, near=np.array([o1, o2, a[2] + np.pi, 0.0, 0.0]))
+        assert np.abs(kmap.forward(q_h, near=a) - a).max() < 1e-12
+        assert np.abs(km._wrap(b[:2] - [o1, o2])).max() < 1e-9 and np.abs(km._wrap(b[:3] - a[:3])).max() > 0.1
+        np.testing.assert_allclose(kmap.exo_rotation(b), kmap.exo_rotation(a), atol=1e-9)  # same upper-arm frame
+        tau_h, qd_h = RNG.normal(size=4) * 10, RNG.normal(size=4)
+        J_b = kmap.jacobian(q_h, q_m=b)
+        tau_r_b = kmap.torque_to_exo(q_h, tau_h, q_m=b)
+        assert tau_r_b @ (J_b @ qd_h) == pytest.approx(tau_h @ qd_h, rel=1e-9, abs=1e-9)
+        assert np.abs(tau_r_b - kmap.torque_to_exo(q_h, tau_h)).max() > 1e-3  # the branch matters
+        n_checked += 1
+    assert n_checked >= 10

@@ -92,7 +92,7 @@ def test_measured_pose_replaces_the_inverse_map():
         pipe.step(t, q_m, z5, z3, z3, z5, q_h=q_h)
         assert pipe.refined == (1, 1, 2)[k]
     np.testing.assert_array_equal(pipe.q_h, q_h)
-    np.testing.assert_allclose(pipe.tau_r, km.torque_to_exo(q_h, tau_h), atol=1e-12)
+    np.testing.assert_allclose(pipe.tau_r, km.torque_to_exo(q_h, tau_h, q_m=q_m), atol=1e-12)
     assert pipe.records == [] and np.abs(pipe.tau_d).sum() > 0
     plain = ATPPipeline(_FixedTauH(tau_h), scorer=ZeroScorer(), predictor=ConstantVelocityPredictor([0.01]))
     plain.step(0.0, q_m, z5, z3, z3, z5)

@@ -2,7 +2,6 @@
 
 import json
 
-import pytest
 
 from atp_warp.tasks import training_plot
 

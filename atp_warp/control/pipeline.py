@@ -246,6 +246,7 @@ class ATPPipeline:
         self._qhist = _Ring(int(self.predictor.window), 10)
         self.t_next: float | None = None
         self.q_h = np.zeros(4)
+        self.q_m = np.zeros(5)  # the exo's measured pose of the last good sample: E_m of τ_r on its branch
         self.tau_h = np.zeros(4)
         self._tau_r = np.zeros(5)
         self._tau_r_due = False  # q_h / τ_h changed since τ_r was mapped (the map runs only when τ_r is read)
@@ -259,9 +260,10 @@ class ATPPipeline:
 
     @property
     def tau_r(self) -> np.ndarray:
-        """τ_r = J⁻ᵀ(q_h) τ_h [5] of the last good sample (the map costs ~0.3 ms: evaluated on first read)."""
+        """τ_r = J⁻ᵀ(q_h) τ_h [5] of the last good sample, with E_m at the measured exo pose q_m (f has two
+        branches; the exo is on one), evaluated on first read."""
         if self._tau_r_due:
-            self._tau_r = self.km.torque_to_exo(self.q_h, self.tau_h)
+            self._tau_r = self.km.torque_to_exo(self.q_h, self.tau_h, q_m=self.q_m)
             self._tau_r_due = False
         return self._tau_r
 
@@ -296,7 +298,7 @@ class ATPPipeline:
         pts = []
         for k in self._pts:
             qh = self.km.inverse(q_pred[k])
-            pts.append(self.km.torque_to_exo(qh, grav(qh) if grav is not None else self.tau_h))
+            pts.append(self.km.torque_to_exo(qh, grav(qh) if grav is not None else self.tau_h, q_m=q_pred[k]))
         pts = np.asarray(pts)
         if len(self._pts) == 1:
             return np.tile(pts[0], (self.N, 1))
@@ -317,6 +319,7 @@ class ATPPipeline:
             ok = ok and bool(np.isfinite(q_h).all())
         if ok:
             self.q_h = self.km.inverse(q_m) if q_h is None else q_h.copy()
+            self.q_m = q_m.copy()
             self.tau_h = self._tau_h(t, self.q_h)
             self._tau_r_due = True  # τ_r = J⁻ᵀ(q_h) τ_h, mapped when read (refiner steps, logging)
         if self.t_next is None:

@@ -137,7 +137,6 @@ def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool 
                          "rmse_rad": float(np.sqrt((err**2).mean())),
                          "rmse_per_joint_rad": np.sqrt((err**2).mean(0)).tolist(),
                          "assist_tau_h_nm": log.tau_h[sel].mean(0).tolist(),
-                         "branch_mismatch_s": log.branch_mismatch_s,
                          "window_s": list(tr.window_s)})
             sim_s += float(log.t[-1])
             bar.update(1)

@@ -25,7 +25,7 @@ import numpy as np
 
 from atp_warp.config import BadInput
 from atp_warp.tasks.motions.clip import Clip, validate
-from atp_warp.tasks.motions.library import _minjerk
+from atp_warp.tasks.motions.library import minjerk
 
 KINDS = ("static", "dynamic")
 
@@ -167,7 +167,7 @@ def make_trial(task: TaskSpec, proto: Protocol, seed: int, rep: int, fps: float)
                     knots_t.append(tt)
                     knots_q.append(target)
         t = np.arange(round(tt * fps) + 1) / fps
-        q, qd = _minjerk(np.array(knots_t), np.array(knots_q))(t)
+        q, qd = minjerk(np.array(knots_t), np.array(knots_q))(t)
         window = (proto.dynamic_lead_s, float(t[-1]))
     clip = Clip(fps, q, qd, source=f"emg:{task.key} seed={seed} rep={rep}", name=f"emg_{task.key}_s{seed}_r{rep}")
     return Trial(task.key, seed, rep, validate(clip, where=f"emg config: tasks.{task.key} (seed {seed}, rep {rep})"),

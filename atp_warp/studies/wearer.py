@@ -95,38 +95,23 @@ class JointForceMap:
 class CuffPose:
     """The exoskeleton pose q_w = f(q_h) that the wearer's arm imposes, kept on the exoskeleton's branch.
 
-    f has two solutions for (J1, J2, J3); :meth:`KinMap.forward` picks one by a range test, and a wearer who drifts
-    near the exo's range edges (the shipped policy does, by 0.5–1 rad at the elevated holds) makes that choice
-    jump by ~π while the mechanism cannot. Here the solution is continued from the last one by Newton steps on
-    the exo chain, R_exo(q_w) = R_hum(q_h), and J = E_m(q_w)⁻¹ E_h(q_h) on the same branch. (Uses KinMap's
-    ``_E_m``/``_E_h``; /tmp/emg_patch.md asks for public ones.)
+    f has two exact (J1, J2, J3) solutions; without a hint :meth:`KinMap.forward` picks one by a range test, and a
+    wearer who drifts near the exo's range edges (the shipped policy does, by 0.5–1 rad at the elevated holds)
+    makes that choice jump by ~π while the mechanism cannot. Here each pose is the solution nearest the last one
+    (``forward(q_h, near=q_w)``) and J = E_m(q_w)⁻¹ E_h(q_h) on the same branch (``jacobian(q_h, q_m=q_w)``).
     """
 
     def __init__(self, kinmap, q_h0: np.ndarray):
         self.km = kinmap
         self.q_m = kinmap.forward(np.asarray(q_h0, float))
 
-    def update(self, q_h: np.ndarray, iters: int = 8) -> np.ndarray:
-        from atp_warp.sim.exo.kinmap import _rot_log
-
-        km, q_h = self.km, np.asarray(q_h, float)
-        R = km.humerus_rotation(q_h)
-        q = self.q_m.copy()
-        q[3], q[4] = q_h[3], 0.0
-        for _ in range(iters):
-            r = _rot_log(R @ km.exo_rotation(q).T)  # space-frame rotation error
-            if np.linalg.norm(r) < 1e-12:
-                break
-            q[:3] += np.linalg.lstsq(km._E_m(q), r, rcond=1e-9)[0]
-        self.q_m = q
-        return q.copy()
+    def update(self, q_h: np.ndarray) -> np.ndarray:
+        self.q_m = self.km.forward(np.asarray(q_h, float), near=self.q_m)
+        return self.q_m.copy()
 
     def jacobian(self, q_h: np.ndarray) -> np.ndarray:
         """J [5,4] (q̇_w = J q̇_h) at the current branch pose (call :meth:`update` first)."""
-        J = np.zeros((5, 4))
-        J[:3, :3] = np.linalg.lstsq(self.km._E_m(self.q_m), self.km._E_h(np.asarray(q_h, float)), rcond=1e-9)[0]
-        J[3, 3] = 1.0
-        return J
+        return self.km.jacobian(np.asarray(q_h, float), q_m=self.q_m)
 
 
 def exo_to_qh(kinmap, q_h: np.ndarray, tau_m: np.ndarray) -> np.ndarray:
@@ -186,7 +171,6 @@ class TrialLog:
     q_h: np.ndarray
     q_ref: np.ndarray
     tau_h: np.ndarray  # mean exoskeleton force on q_h over the period [T, 4] (N m)
-    branch_mismatch_s: float = 0.0  # time the pipeline's KinMap.forward branch differed from the exo's (CuffPose)
 
 
 @dataclasses.dataclass
@@ -259,7 +243,6 @@ def run_trial(condition: str, wearer: Wearer, clip, assist: Assistance | None = 
         wearer.act(q_all[k + 1], qd_all[k + 1])
         log.tau_h[k] = step(k * cfg.control_dt)
         log.act[k], log.ctrl[k], log.q_h[k] = wearer.d.act, wearer.d.ctrl, wearer.q_h
-    log.branch_mismatch_s = getattr(step, "stats", {}).get("branch_mismatch", 0) * cfg.control_dt
     return log
 
 
@@ -326,16 +309,13 @@ def _exo(kind: str):
         sched = TauSchedule(pipe.dt)
         imu_every = _imu_every(pc, dt_e)
         mf = bool(pc.get("model_friction", True))
-        state = {"k": 0, "n_rec": 0, "branch_mismatch": 0}
+        state = {"k": 0, "n_rec": 0}
         imu = _imu_pose_kwarg(pipe)
 
         def step(t0: float) -> np.ndarray:
             qh_k = wearer.q_h
             qw_k = cuff.update(qh_k)
             J = cuff.jacobian(qh_k)
-            dq = (km.forward(qh_k)[:3] - qw_k[:3] + np.pi) % (2 * np.pi) - np.pi
-            if np.abs(dq).max() > 0.5:  # KinMap.forward (used inside the pipeline's τ_r) is on the other branch
-                state["branch_mismatch"] += 1
             acc = np.zeros(4)
             for s in range(wearer.cfg.nsubsteps):
                 q_h, qd_h = wearer.q_h, wearer.qd_h

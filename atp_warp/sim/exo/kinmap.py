@@ -50,11 +50,18 @@ def _wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
+def _cross(a, b) -> np.ndarray:
+    """a × b of two 3-vectors (np.cross costs ~10 µs per call on vectors this small; this ~1 µs)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def _sp1(w: np.ndarray, p: np.ndarray, q: np.ndarray) -> float:
     """Paden–Kahan 1: the angle θ with Rot(w, θ) p = q (projections on the plane ⟂ w)."""
     u = p - w * (w @ p)
     v = q - w * (w @ q)
-    return float(np.arctan2(w @ np.cross(u, v), u @ v))
+    return float(np.arctan2(w @ _cross(u, v), u @ v))
 
 
 def _sp2(w1: np.ndarray, w2: np.ndarray, p: np.ndarray, q: np.ndarray) -> list[tuple[float, float]]:
@@ -62,7 +69,7 @@ def _sp2(w1: np.ndarray, w2: np.ndarray, p: np.ndarray, q: np.ndarray) -> list[t
     a = w1 @ w2
     alpha = (w1 @ q - a * (w2 @ p)) / (1 - a * a)
     beta = (w2 @ p - a * (w1 @ q)) / (1 - a * a)
-    n = np.cross(w1, w2)
+    n = _cross(w1, w2)
     g2 = (p @ p - alpha**2 - beta**2 - 2 * alpha * beta * a) / (n @ n)
     g = np.sqrt(max(g2, 0.0))
     out = []
@@ -184,17 +191,25 @@ class KinMap:
         return np.column_stack([self.b[0], R1 @ self.b[1], R1 @ rotation(self.b[1], q_m[1]) @ self.b[2]])
 
     # ---- the map -----------------------------------------------------------------------------------------
-    def forward(self, q_h: np.ndarray) -> np.ndarray:
-        """f: q_h [4] → q_m [5] (q_m5 = 0, J5 is not mapped)."""
+    def forward(self, q_h: np.ndarray, near: np.ndarray | None = None) -> np.ndarray:
+        """f: q_h [4] → q_m [5] (q_m5 = 0, J5 is not mapped).
+
+        Of the two exact (J1, J2, J3) solutions, ``near`` (a q_m, e.g. the last one or the measured one) picks
+        the one closest to it in wrapped angle — the mechanism cannot jump between them; without it, the one
+        inside the exo's J1/J2 ranges with the smaller |q₁| + |q₂| (which flips by ~π where a pose crosses a
+        range edge)."""
         q_h = np.asarray(q_h, dtype=float)
         Rt = self.humerus_rotation(q_h)
         sols = []
+        p = _cross(self.b[2], [1.0, 0.0, 0.0])
+        p = p if np.linalg.norm(p) > 0.5 else _cross(self.b[2], [0.0, 1.0, 0.0])
         for q1, q2 in _sp2(self.b[0], self.b[1], self.b[2], Rt @ self.b[2]):
             R12 = rotation(self.b[0], q1) @ rotation(self.b[1], q2)
-            p = np.cross(self.b[2], [1.0, 0.0, 0.0])
-            p = p if np.linalg.norm(p) > 0.5 else np.cross(self.b[2], [0.0, 1.0, 0.0])
             q3 = _sp1(self.b[2], p, R12.T @ Rt @ p)
             qm = _wrap(np.array([q1, q2, q3]))
+            if near is not None:
+                sols.append((float(np.abs(_wrap(qm - np.asarray(near, float)[:3])).sum()), 0.0, qm))
+                continue
             inside = np.all((qm[:2] >= self.range_m[:2, 0] - 1e-9) & (qm[:2] <= self.range_m[:2, 1] + 1e-9))
             sols.append((not inside, abs(qm[0]) + abs(qm[1]), qm))
         qm = min(sols, key=lambda s: (s[0], s[1]))[2]
@@ -209,8 +224,8 @@ class KinMap:
         if abs(theta) < 1e-12:
             phi = 0.0  # arm down: the plane of elevation is undefined, pick 0
         R12 = rotation(self.w_e, phi) @ rotation(self.w_s, theta)
-        p = np.cross(self.w_r, [1.0, 0.0, 0.0])
-        p = p if np.linalg.norm(p) > 0.5 else np.cross(self.w_r, [0.0, 1.0, 0.0])
+        p = _cross(self.w_r, [1.0, 0.0, 0.0])
+        p = p if np.linalg.norm(p) > 0.5 else _cross(self.w_r, [0.0, 1.0, 0.0])
         psi_rel = _sp1(self.w_r, p, R12.T @ Rt @ p)  # ψ − φ
         q_h = np.array([phi, theta, _wrap(psi_rel + phi), q_m[3]])
         for _ in range(self.max_newton):
@@ -221,11 +236,15 @@ class KinMap:
         q_h[[0, 2]] = _wrap(q_h[[0, 2]])
         return q_h
 
-    def jacobian(self, q_h: np.ndarray) -> np.ndarray:
-        """J(q_h) [5,4] with q̇_m = J q̇_h (row 5 zero: J5 unmapped). Unbounded near the exo's J2 = ±π/2."""
+    def _exo_pose(self, q_h: np.ndarray, q_m: np.ndarray | None) -> np.ndarray:
+        return self.forward(q_h) if q_m is None else np.asarray(q_m, dtype=float)
+
+    def jacobian(self, q_h: np.ndarray, q_m: np.ndarray | None = None) -> np.ndarray:
+        """J(q_h) [5,4] with q̇_m = J q̇_h (row 5 zero: J5 unmapped), on the branch of ``q_m`` (the exo's pose;
+        default f(q_h)). Unbounded near the exo's J2 = ±π/2."""
         q_h = np.asarray(q_h, dtype=float)
         J = np.zeros((5, 4))
-        J[:3, :3] = np.linalg.solve(self._E_m(self.forward(q_h)), self._E_h(q_h))
+        J[:3, :3] = np.linalg.solve(self._E_m(self._exo_pose(q_h, q_m)), self._E_h(q_h))
         J[3, 3] = 1.0
         return J
 
@@ -235,13 +254,15 @@ class KinMap:
         the refiner (``damping_threshold`` is in the same unit)."""
         return float(np.linalg.svd(self._E_h(q_h), compute_uv=False)[-1])
 
-    def manipulability(self, q_h: np.ndarray) -> float:
+    def manipulability(self, q_h: np.ndarray, q_m: np.ndarray | None = None) -> float:
         """|det J| over J1..J4 (= |det E_h| / |det E_m|)."""
         q_h = np.asarray(q_h, dtype=float)
-        return float(abs(np.linalg.det(self._E_h(q_h)) / np.linalg.det(self._E_m(self.forward(q_h)))))
+        return float(abs(np.linalg.det(self._E_h(q_h)) / np.linalg.det(self._E_m(self._exo_pose(q_h, q_m)))))
 
-    def torque_to_exo(self, q_h: np.ndarray, tau_h: np.ndarray, damped: bool = True) -> np.ndarray:
-        """τ_r [5] = J⁻ᵀ(q_h) τ_h (equ:tau_ref), τ_r5 = 0.
+    def torque_to_exo(self, q_h: np.ndarray, tau_h: np.ndarray, damped: bool = True,
+                      q_m: np.ndarray | None = None) -> np.ndarray:
+        """τ_r [5] = J⁻ᵀ(q_h) τ_h (equ:tau_ref), τ_r5 = 0; E_m at the exo pose ``q_m`` (measured; default f(q_h),
+        whose branch choice is a guess where a pose is near the exo's range edges).
 
         Computed as E_mᵀ (E_h⁻ᵀ τ_h): E_h⁻ᵀ τ_h is the moment on the humerus that does the same work as τ_h,
         E_mᵀ its exo-joint components — finite at the exo's own singularity. Near the paper's singularity
@@ -257,7 +278,7 @@ class KinMap:
             lam2 = self.damping_max**2 * (1.0 - (s[-1] / self.damping_threshold) ** 2)
         moment = U @ ((s / (s * s + lam2)) * (Vt @ tau_h[:3]))
         tau_r = np.zeros(5)
-        tau_r[:3] = self._E_m(self.forward(q_h)).T @ moment
+        tau_r[:3] = self._E_m(self._exo_pose(q_h, q_m)).T @ moment
         tau_r[3] = tau_h[3]
         return tau_r
 
@@ -268,9 +289,9 @@ def default_kinmap() -> KinMap:
     return KinMap.from_models()
 
 
-def forward(q_h: np.ndarray) -> np.ndarray:
+def forward(q_h: np.ndarray, near: np.ndarray | None = None) -> np.ndarray:
     """f(q_h) → q_m [5] with the default map."""
-    return default_kinmap().forward(q_h)
+    return default_kinmap().forward(q_h, near)
 
 
 def inverse(q_m: np.ndarray) -> np.ndarray:
@@ -278,14 +299,14 @@ def inverse(q_m: np.ndarray) -> np.ndarray:
     return default_kinmap().inverse(q_m)
 
 
-def jacobian(q_h: np.ndarray) -> np.ndarray:
+def jacobian(q_h: np.ndarray, q_m: np.ndarray | None = None) -> np.ndarray:
     """J(q_h) [5,4] with the default map."""
-    return default_kinmap().jacobian(q_h)
+    return default_kinmap().jacobian(q_h, q_m)
 
 
-def torque_to_exo(q_h: np.ndarray, tau_h: np.ndarray, damped: bool = True) -> np.ndarray:
+def torque_to_exo(q_h: np.ndarray, tau_h: np.ndarray, damped: bool = True, q_m: np.ndarray | None = None) -> np.ndarray:
     """τ_r = J⁻ᵀ τ_h [5] with the default map."""
-    return default_kinmap().torque_to_exo(q_h, tau_h, damped)
+    return default_kinmap().torque_to_exo(q_h, tau_h, damped, q_m)
 
 
 def conditioning(q_h: np.ndarray) -> float:

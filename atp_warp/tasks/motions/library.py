@@ -63,7 +63,7 @@ def _envelope(t: np.ndarray, t0: float, t1: float, ramp: float) -> tuple[np.ndar
     return up * down, (dup * down - up * ddown) / ramp
 
 
-def _minjerk(knot_t: np.ndarray, knot_q: np.ndarray) -> Trajectory:
+def minjerk(knot_t: np.ndarray, knot_q: np.ndarray) -> Trajectory:
     """Piecewise minimum-jerk path through knots (times [K], values [K, 4]); equal values make a hold."""
 
     def traj(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,7 +92,7 @@ def _waypoints(targets: np.ndarray, holds: np.ndarray, speeds: np.ndarray, min_m
             t += max(min_move, 1.875 * np.abs(targets[i + 1] - targets[i]).max() / speeds[i])
             times.append(t)
             values.append(targets[i + 1])
-    return t, _minjerk(np.array(times), np.array(values))
+    return t, minjerk(np.array(times), np.array(values))
 
 
 def _sines(amp: np.ndarray, freq: np.ndarray, phase: np.ndarray) -> Trajectory:
