@@ -75,14 +75,20 @@ class TorqueReference:
         self.t_sim, self._last = t, (t, q_h.copy())
         self.tau_h[:] = 0.0
 
-    def control_step(self, q_ref, qd_ref) -> np.ndarray:
-        """One control period towards the reference (q_ref, qd_ref) of the 4 coordinates; returns the excitations."""
+    def action(self, q_ref, qd_ref) -> np.ndarray:
+        """The policy's excitations [24] for the reference (q_ref, qd_ref) of the 4 coordinates, written to ctrl."""
         d = self.sim.mjd
         fill_observation(self.obs, self.cfg, d.qpos, d.qvel, self.G @ q_ref, self.G @ qd_ref,
                          d.ten_length[self.ten], d.ten_velocity[self.ten], d.actuator_force * self.inv_fmax)
         np.nan_to_num(self.obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         a = np.clip(self.cfg.action_offset + self.cfg.action_scale * self.policy(self.obs)[0], 0.0, 1.0)
         d.ctrl[:] = a
+        return a
+
+    def control_step(self, q_ref, qd_ref) -> np.ndarray:
+        """One control period towards the reference (q_ref, qd_ref) of the 4 coordinates; returns the excitations."""
+        d = self.sim.mjd
+        a = self.action(q_ref, qd_ref)
         for _ in range(self.cfg.nsubsteps):
             mujoco.mj_step(self.sim.mjm, d)
         self.tau_h[:] = d.qfrc_actuator @ self.G

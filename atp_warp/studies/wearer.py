@@ -54,7 +54,7 @@ import numpy as np
 
 from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
 from atp_warp.sim import myoarm
-from atp_warp.tasks.imitation import TaskConfig, fill_observation
+from atp_warp.tasks.imitation import TaskConfig
 
 CONDITIONS = ("no_exo", "gravity", "open_loop", "atp")
 EXO_CONDITIONS = ("gravity", "atp")
@@ -135,14 +135,8 @@ class Wearer:
         self.d.qfrc_applied[:] = 0.0
 
     def act(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> np.ndarray:
-        """The policy's excitations for the reference (the observation/action half of TorqueReference.control_step)."""
-        tr, d = self.tr, self.d
-        fill_observation(tr.obs, self.cfg, d.qpos, d.qvel, self.G @ q_ref, self.G @ qd_ref,
-                         d.ten_length[tr.ten], d.ten_velocity[tr.ten], d.actuator_force * tr.inv_fmax)
-        np.nan_to_num(tr.obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-        a = np.clip(self.cfg.action_offset + self.cfg.action_scale * tr.policy(tr.obs)[0], 0.0, 1.0)
-        d.ctrl[:] = a
-        return a
+        """The policy's excitations for the reference (written to ctrl; the physics steps are :meth:`physics_step`)."""
+        return self.tr.action(q_ref, qd_ref)
 
     def physics_step(self, tau_h: np.ndarray | None = None) -> None:
         """One physics step (2 ms) with τ_h [4] on q_h applied through :class:`JointForceMap` (None: nothing)."""
