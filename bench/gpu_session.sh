@@ -3,7 +3,8 @@
 #   bash bench/gpu_session.sh bench     # physics + env + training-throughput benches  (~4 min)
 #   bash bench/gpu_session.sh train     # train on synthetic:train for $TRAIN_MIN minutes, evaluate on synthetic:heldout,
 #                                       # then the env bench again (warm kernel cache; SKIP_ENV=1 skips it);
-#                                       # RESUME=ckpt continues a run
+#                                       # RESUME=ckpt continues a run; TRAIN_ARGS="--set ... --task-set ..." overrides
+#   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_ITERS, T4_FAMILIES, NUM_ENVS)
 # Everything lands in $OUT (at most 8 files come back): session.log and the JSON / checkpoint files named below.
 set -uo pipefail
 source /tmp/atp-env.sh
@@ -27,6 +28,11 @@ case "${1:-bench}" in
       --json "$OUT/play_heldout.json" >> "$log" 2>&1
     [ -n "${SKIP_ENV:-}" ] || timeout 90 python bench/env_step.py --device cuda:0 --nworld 1024 8192 --steps 30 \
       --out "$OUT/env_gpu.json" >> "$log" 2>&1
+    ;;
+  table4)   # Table IV at scale: joint vs per-family policies (T4_ITERS per policy; policies stay on the device)
+    timeout 560 python -m atp_warp.tasks.table4 --device cuda --num-envs ${NUM_ENVS:-4096} --iterations ${T4_ITERS:-150} \
+      --eval-seconds 60 --out /tmp/table4 ${T4_FAMILIES:+--families $T4_FAMILIES} >> "$log" 2>&1
+    cp /tmp/table4/table4.json /tmp/table4/table4.txt "$OUT/" 2>/dev/null
     ;;
 esac
 tail -c 3000 "$log"

@@ -134,3 +134,21 @@ def test_vecenv_shapes_and_time_outs():
     assert extras["time_outs"].shape == (3,) and extras["time_outs"].dtype == torch.bool
     assert env.num_actions == 24 and env.max_episode_length == 1000
     assert env.rmse_per_joint().shape == (4,) and (env.rmse_per_joint() > 0).all()
+
+
+def test_rsi_noise_starts_off_the_reference_inside_the_range():
+    from atp_warp.config import BadInput
+    from atp_warp.sim import myoarm
+
+    info = myoarm.info()
+    task = make_task(n=16, rsi_noise_rad=0.2, terminate_err_rad=0.5)
+    g = task.motions.start[task.clip] + task.frame
+    q_h = task.backend.qpos[:, task.ind].float()
+    off = (q_h - task.motions.q_h[g]).abs()
+    assert off.max() <= 0.2 + 1e-5 and off.max() > 0.1  # off the reference by up to the bound
+    lo, hi = torch.as_tensor(info.range_h[:, 0]).float(), torch.as_tensor(info.range_h[:, 1]).float()
+    assert ((q_h >= lo - 1e-5) & (q_h <= hi + 1e-5)).all()
+    torch.testing.assert_close(task.backend.qpos.float(), q_h @ torch.as_tensor(info.G).float().T, atol=1e-5, rtol=0)
+    assert make_task(n=2).backend.qpos.abs().sum() > 0 and task.cfg.without_resets().rsi_noise_rad == 0.0
+    with pytest.raises(BadInput, match="rsi_noise_rad"):
+        make_task(n=2, rsi_noise_rad=0.6, terminate_err_rad=0.5)

@@ -56,6 +56,7 @@ class TaskConfig:
     energy_norm: str = "rms"
     action_offset: float = 0.0  # a = clip(action_offset + action_scale * x, 0, 1)
     action_scale: float = 1.0
+    rsi_noise_rad: float = 0.0  # reference-state initialisation off the reference: q_h,0 = q_h,ref + U(±this)
     scale_qvel: float = 0.1
     scale_ten_length: float = 5.0
     scale_ten_velocity: float = 2.0
@@ -69,8 +70,9 @@ class TaskConfig:
         return n
 
     def without_resets(self) -> "TaskConfig":
-        """The same task for evaluation: no early termination and no time-out (a clip is tracked to its end)."""
-        return dataclasses.replace(self, terminate_err_rad=math.inf, max_episode_s=math.inf)
+        """The same task for evaluation: no early termination, no time-out (a clip is tracked to its end), starts
+        on the reference."""
+        return dataclasses.replace(self, terminate_err_rad=math.inf, max_episode_s=math.inf, rsi_noise_rad=0.0)
 
     @classmethod
     def from_yaml(cls, name: str = "task", **overrides) -> "TaskConfig":
@@ -78,7 +80,8 @@ class TaskConfig:
         r, s = c.get("reward", {}), c.get("obs_scale", {})
         cfg = cls(
             control_dt=c["control_dt"], physics_dt=c["physics_dt"], max_episode_s=c["max_episode_s"],
-            terminate_err_rad=c["terminate_err_rad"], sigma_p0=r["sigma_p0"], sigma_v0=r["sigma_v0"],
+            terminate_err_rad=c["terminate_err_rad"], rsi_noise_rad=c.get("rsi_noise_rad", 0.0),
+            sigma_p0=r["sigma_p0"], sigma_v0=r["sigma_v0"],
             lambda_a=r["lambda_a"], alpha_p=r["alpha_p"], alpha_v=r["alpha_v"], energy_norm=r["energy_norm"],
             scale_qvel=s["qvel"], scale_ten_length=s["ten_length"], scale_ten_velocity=s["ten_velocity"],
             scale_force=s["force"], action_offset=c.get("action", {}).get("offset", 0.0),
@@ -153,9 +156,14 @@ class ImitationTask:
         self.motions = MotionBuffer(clips, cfg.control_dt, self.device)
         self.gen = torch.Generator(device=self.device).manual_seed(seed)
         self.rsi = rsi
+        if cfg.rsi_noise_rad < 0.0 or (cfg.rsi_noise_rad > 0.0 and cfg.rsi_noise_rad >= cfg.terminate_err_rad):
+            raise BadInput(f"task: rsi_noise_rad {cfg.rsi_noise_rad} must lie in [0, terminate_err_rad = "
+                           f"{cfg.terminate_err_rad}) (a start beyond the bound terminates at once)")
         info = myoarm.info()
         dev = self.device
         self.ind = torch.as_tensor(info.independent_idx, device=dev)
+        self.G = torch.as_tensor(info.G, dtype=torch.float32, device=dev)
+        self.range_h = torch.as_tensor(info.range_h, dtype=torch.float32, device=dev)
         self.mus_ten = torch.as_tensor(info.muscle_tendon_idx, device=dev)
         self.f_max = torch.as_tensor(backend.mjm.actuator_gainprm[:, 2], dtype=torch.float32, device=dev)
         self.max_episode_length = (int(round(cfg.max_episode_s / cfg.control_dt)) if math.isfinite(cfg.max_episode_s)
@@ -190,7 +198,12 @@ class ImitationTask:
         self.frame = torch.where(mask, frame, self.frame)
         self.episode_length = torch.where(mask, torch.zeros_like(self.episode_length), self.episode_length)
         g = m.start[self.clip] + self.frame
-        self.backend.reset(mask, qpos=m.p_r[g], qvel=m.pd_r[g], act=torch.zeros(N, myoarm.NU, device=dev))
+        qpos = m.p_r[g]
+        if self.cfg.rsi_noise_rad > 0:  # start off the reference (inside q_h's range), so recovery is learned
+            u = 2.0 * torch.rand(N, 4, generator=self.gen, device=dev) - 1.0
+            q_h = (m.q_h[g] + self.cfg.rsi_noise_rad * u).clamp(self.range_h[:, 0], self.range_h[:, 1])
+            qpos = q_h @ self.G.T
+        self.backend.reset(mask, qpos=qpos, qvel=m.pd_r[g], act=torch.zeros(N, myoarm.NU, device=dev))
 
     # ----------------------------------------------------------------------------------------------- step
     def _target_index(self) -> torch.Tensor:
