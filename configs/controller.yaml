@@ -6,7 +6,8 @@
 #   joint space, one value per joint J1..J5 (diagonal 5x5):   K_p, K_d, K_v, K_q
 #   cable SEAs,  one value per SEA  J3..J5 (diagonal 3x3):    K_s, K_theta, K_e  (and the plant's K, B)
 #   scalars (the paper's "constants"):                          alpha_theta, beta_e, beta_q, k_g, zeta
-#   implementation (ours, docs/passivity.md):                    sgn_eps, tau_dot_cutoff_hz, theta_d_filter_hz
+#   implementation (ours, docs/passivity.md):                    sgn_eps, tau_dot_cutoff_hz, theta_d_filter_hz,
+#                                                                u_abort_nm (optional, per joint; default off)
 # A scalar given for a vector gain is broadcast. Joints not in `active` get zero command (safe torque off).
 # K (SEA stiffness) and B (motor inertia) are plant parameters: `plant: exo` reads them from configs/exo.yaml;
 # the single-joint study gives its own (the paper's K = 2.0 Nm/rad; B is not stated in the paper).
@@ -54,3 +55,6 @@ sets:
     sgn_eps: 0.02
     tau_dot_cutoff_hz: 30.0
     theta_d_filter_hz: 20.0
+    u_abort_nm: [600.0, 600.0, 5000.0, 5000.0, 5000.0]  # 10x the direct drives' limit (configs/exo.yaml): beyond it
+    # the direct-drive loop diverges (docs/passivity.md): u = 0, flags 4. The SEA motor command peaks at a few
+    # hundred N m in ordinary transients (B x the prefilter's acceleration), so its bound only catches overflow.

@@ -21,6 +21,12 @@ contact:                       # Hunt-Crossley unilateral contact: tau_e = -(k p
   b_s_per_rad: 10.0            # excite the torque loop (docs/passivity.md, "stability")
   surface: {offset_rad: 0.0, amp_rad: 0.15, freq_hz: 0.5}   # q_s(t) = offset + amp sin(2 pi f t)
 
+# Study-level patch of configs/tanks.yaml (the scenarios patch it further): the single joint's observer port
+# carries well under 0.3 W, so a 20 mJ reserve satisfies the tank condition L > P_max_w tau_s (docs/passivity.md);
+# the exo's default (L = 1.5 J for 20 W) would leave every scenario's observer tank in its reserve.
+tanks:
+  observer: {U: 1.0, L: 0.02, P_max_w: 0.3}
+
 # tau_d(t) = bias + amp1 cos(2 pi f t + phase) (f = the surface frequency, phase in rad). With phase = pi the
 # command pushes harder while the surface recedes: the joint does net work on the surface every cycle (the
 # energy-releasing case the tanks must stop). tanks: per-tank patches of configs/tanks.yaml; surface: patches

@@ -8,18 +8,23 @@
 #              gamma only leaves its passive value on the passive side, so table tab:passiv still holds.
 #   tau_s  [s] lag of the applied scale lambda behind the paper's lambda* = gamma + alpha (1 - gamma); the tank
 #              is charged for the applied scale (R <= 0 for any lambda). <= the control period: lambda = lambda*.
-#              The observer lag acts upward only: applied = min(lagged, lambda*), so a paying tank never goes below L.
+#              Observer: lambda_o is inside the storage (q_tilde_dot_bar = q_dot - lambda_o q_hat_dot), so the
+#              controller compensates its rate, which the lag bounds by 1/tau_s; below L it is capped by H/L (reserve).
+#   P_max_w [W] design bound of the observer-port power |P_o|. Start-up check (conditions.require_tanks):
+#              observer tau_s > control dt and L > P_max_w tau_s (the reserve pays for the lambda_o decay, so
+#              lambda_o never has to fall faster than it can be compensated). docs/passivity.md derives both.
 torque:
   U: 1.0
   L: 0.005
   delta: 0.05
   H0: 0.5
   eps_w: 0.05
-  tau_s: 0.0     # F_bar_f needs no derivative (the theta_d prefilter smooths it); a lag here lets the tank overdraw
+  tau_s: 0.0     # lambda_f is not in the storage: the paper's lambda_f* (a lag here lets the tank overdraw)
 observer:
-  U: 1.0
-  L: 0.005
+  U: 3.0
+  L: 1.5         # reserve: > P_max_w tau_s = 1.0 J (margin 0.5 J)
   delta: 0.05
-  H0: 0.5
+  H0: 2.0
   eps_w: 0.05
-  tau_s: 0.05    # d/dt of q_hat_dot_bar enters theta_d: the lag keeps it bounded (no chatter of lambda_o)
+  tau_s: 0.05    # |d lambda_o/dt| <= 1/tau_s: the compensating feed-forward M lambda_o_dot q_hat_dot stays bounded
+  P_max_w: 20.0  # the exo with a fighting wearer and 30 ms assistance latency: |P_o| up to ~20-40 W (docs/sweep.md)

@@ -49,6 +49,63 @@ def test_alpha_beta_gamma_hand_values():
     assert r["target"] == 0.0 and T.observer_rate(0.0, 0.3, r["beta"]) == 0.0
 
 
+def test_observer_scale_lag_reserve_cap_and_compensated_rate_by_hand():
+    """The applied λ_o (tanks.py): lag towards λ*, capped by the reserve c(H) = min(1, H/L) at the next energy;
+    the rate the controller compensates is (λ_{k+1} − λ_k)/dt, clipped at −1/τ."""
+    tk, dt = Tank(3.0, 1.5, 0.05, 2.0, 0.05, 0.05, 20.0), 1e-3
+    assert T.reserve_cap(3.0, 1.5) == 1.0 and T.reserve_cap(0.75, 1.5) == 0.5 and T.reserve_cap(-1.0, 1.5) == 0.0
+    assert T.reserve_cap(1e-9, 0.0) == 1.0 and T.reserve_cap(0.0, 0.0) == 0.0
+    nxt, rate = T.observer_scale_next(1.0, 0.0, 2.0, tk, dt)  # above L: the lag alone, λ̇ = −λ/τ = −20/s
+    assert nxt == pytest.approx(0.98) and rate == pytest.approx(-20.0)
+    nxt, rate = T.observer_scale_next(0.6, 1.0, 0.6, tk, dt)  # below L: the cap H/L = 0.4 binds (rate −200/s)
+    assert nxt == pytest.approx(0.4) and rate == pytest.approx(-20.0)  # compensated part clipped at −1/τ
+    nxt, rate = T.observer_scale_next(0.39, 1.0, 0.9, tk, dt)  # rising under the cap 0.6: the lag, (1 − 0.39)/τ
+    assert nxt == pytest.approx(0.39 + 0.61 * 0.02) and rate == pytest.approx(12.2)
+
+
+def test_controller_compensates_the_rate_of_the_applied_observer_scale():
+    """equ:wholeH holds ½q̃̇̄ᵀMq̃̇̄ with q̃̇̄ = q̇ − λ_o q̂̇, so equ:dynamic2 (and with it equ:Hdot_final) needs the
+    control law's q̂̈̄ to be the actual rate of change of q̂̇̄ = λ_o q̂̇, λ̇_o included. Along a run in which the
+    observer tank drains through its band into the reserve, (q̂̇̄_{k+1} − q̂̇̄_k)/dt must equal the q̂̈̄_k the
+    controller used, up to O(dt); an uncompensated drop of λ_o (the former clamp to λ_o*) breaks it by Δλ q̂̇/dt."""
+    import sys
+
+    from atp_warp.control.passivity import controller_np as C
+
+    g = load_gains("exo")
+    tk = load_tanks(observer={"H0": 1.56})  # 10 mJ above the transition band [1.5, 1.55]
+    c = C.PassivityControllerNP(g, tk, DT)
+    M = np.diag([0.5, 0.45, 0.03, 0.06, 0.01])
+    rec = []
+
+    def prof(frame, event, arg):
+        if event == "return" and frame.f_code is C.PassivityControllerNP._compute.__code__:
+            rec.append(frame.f_locals["qh_ddot_bar"].copy())
+
+    qhdb, lam = [], []
+    sys.setprofile(prof)
+    try:
+        for k in range(600):
+            w = 2 * np.pi * 1.5
+            ph = w * k * DT + np.arange(5)
+            q, qd = 0.1 * np.sin(ph), 0.1 * w * np.cos(ph)
+            out = c.step(C.Sensors(q=q, qd=qd, theta=q[2:], theta_dot=qd[2:], tau_e=2.0 * np.sin(ph),
+                                 tau_d=2.0 * np.sin(ph) + 4.0 * np.cos(ph), M=M, C=np.zeros((5, 5)), g=np.zeros(5),
+                                 tau_f_hat=np.zeros(3)))
+            assert out.flags == 0
+            qhdb.append(out.q_hat_dot_bar)
+            lam.append(out.tank[9])
+    finally:
+        sys.setprofile(None)
+    qhdb, qhddb, lam = np.array(qhdb), np.array(rec), np.array(lam)
+    assert lam.min() < 0.3 and lam[0] == 1.0  # the correction acted (the tank went into its reserve)
+    assert np.all(np.diff(lam) >= -DT / tk.observer.tau_s - 1e-12)  # |λ̇_o| ≤ 1/τ: compensable
+    mismatch = np.abs(np.diff(qhdb, axis=0) / DT - qhddb[:-1]).max(axis=1)
+    lam_term = np.abs(np.diff(lam))[:, None] / DT * np.abs(qhdb[:-1] / np.maximum(lam[:-1, None], 1e-9))
+    assert lam_term.max() > 1.0  # λ̇_o q̂̇ reaches > 1 rad/s²: the check would see a missing λ̇ term
+    assert mismatch[1:].max() < 0.05 * lam_term.max(), (mismatch.max(), lam_term.max())
+
+
 @pytest.mark.parametrize("eps", [0.0, 0.05])
 def test_tab_passiv_tank_term_nonpositive(eps):
     """tab:passiv: R = −q̇ᵀF̄_f + Ḣ_f(port part) + q̂̇̄ᵀ(F̄_f − τ_e) + Ḣ_o(port part) ≤ 0 in every (γ_f, γ_o)
@@ -89,7 +146,8 @@ def _random_worlds(n: int, seed: int, release: bool):
         phase = np.pi + rng.uniform(-0.4, 0.4) if release else rng.uniform(0, 2 * np.pi)
         cmd = S.Command(rng.uniform(-0.7, -0.4), rng.uniform(0.2, 0.3), phase, f,
                         ((rng.uniform(0, 0.08), 2 * f, rng.uniform(0, 2 * np.pi)),))
-        tk = load_tanks(torque={"H0": rng.uniform(0.02, 0.15)}, observer={"H0": rng.uniform(0.02, 0.15)})
+        tk = S.scenario_tanks({"tanks": {"torque": {"H0": rng.uniform(0.02, 0.15)},
+                                         "observer": {"H0": rng.uniform(0.02, 0.15)}}}, "test")  # sea1d's tanks
         out.append((g, pl, cmd, tk))
     return out
 

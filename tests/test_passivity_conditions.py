@@ -1,8 +1,10 @@
 """Gain conditions equ:con1–equ:con3, k_g > ζ and our P_r > 0: the paper's single-joint set passes (margins by
-hand), sets built to break each one fail naming it; the study CLI exits 2 before simulating."""
+hand), sets built to break each one fail naming it; the study CLI exits 2 before simulating. The tank conditions
+(observer_lag, observer_reserve) likewise, at load time (the hardware start-up) and in the sweep plan."""
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 
@@ -11,7 +13,7 @@ import pytest
 
 from atp_warp.config import BadInput
 from atp_warp.control.passivity import conditions
-from atp_warp.control.passivity.gains import load_gains
+from atp_warp.control.passivity.gains import load_gains, load_tanks
 
 
 def test_paper_single_joint_set_passes_with_hand_margins():
@@ -82,3 +84,49 @@ def test_cli_bad_flags_exit_2(tmp_path, args):
     p = _cli(*args, tmp_path=tmp_path)
     assert p.returncode == 2, p.stderr
     assert p.stderr.strip()
+
+
+# --- tank conditions ------------------------------------------------------------------------------------------
+
+def test_configured_tanks_pass_with_hand_margins():
+    t = load_tanks()  # the start-up check runs inside load_tanks
+    c = {x.name: x for x in conditions.evaluate_tanks(t, 1e-3)}
+    assert c["observer_lag"].margin == pytest.approx(0.05 - 1e-3)
+    assert c["observer_reserve"].lhs == 1.5 and c["observer_reserve"].rhs == pytest.approx(20.0 * 0.05)  # 1 J
+
+
+@pytest.mark.parametrize("over, name, margin", [
+    ({"L": 0.005, "U": 1.0, "H0": 0.5}, "observer_reserve", 0.005 - 1.0),  # the former default: 5 mJ vs 1 J
+    ({"tau_s": 0.001}, "observer_lag", 0.0),  # τ_o ≤ dt: the paper's instantaneous λ_o*, nothing compensated
+    ({"P_max_w": 40.0}, "observer_reserve", 1.5 - 2.0),
+])
+def test_tank_conditions_fail_naming_the_condition_and_margin(over, name, margin):
+    with pytest.raises(BadInput) as e:
+        load_tanks(observer=over)
+    msg = str(e.value)
+    assert name in msg and f"margin {margin:.6g}" in msg and "\n" not in msg
+    t = load_tanks(observer=over, check=False)
+    assert [c.name for c in conditions.evaluate_tanks(t, 1e-3) if not c.ok] == [name]
+    assert conditions.evaluate_tanks(dataclasses.replace(t, enabled=False), 1e-3)[1].ok  # ablation: no tanks
+
+
+def test_sweep_plan_rejects_pairs_breaking_a_tank_condition():
+    from atp_warp.sweep.plan import load_sweep, make_plan
+
+    cfg = load_sweep("configs/sweeps/paper_tanks.yaml")
+    plan = make_plan(cfg, ["elbow_flexion_00", "reach_02", "lateral_raise_02"], limit=12)
+    rej = {r["pair"]: r for r in plan.rejected}
+    assert sorted(rej) == [0, 1, 2, 6, 7, 8]  # observer L = 0.1 J (the grid's fastest but one)
+    assert all(r["violated"] == ["observer_reserve (margin -0.9)"] for r in rej.values())
+    assert [p[0] for p in plan.pairs] == [3, 4, 5, 9, 10, 11]
+
+
+def test_cli_violating_tanks_exit_2_before_any_output(tmp_path):
+    text = open("configs/sea1d.yaml").read()
+    assert "observer: {U: 1.0, L: 0.02, P_max_w: 0.3}" in text
+    (tmp_path / "bad.yaml").write_text(text.replace("P_max_w: 0.3}", "P_max_w: 3.0}"))
+    p = _cli("--config", str(tmp_path / "bad"), tmp_path=tmp_path)  # load_config: an absolute name is a path
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "observer_reserve" in lines[0] and "margin -0.13" in lines[0], lines
+    assert not (tmp_path / "o").exists()

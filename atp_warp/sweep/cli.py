@@ -125,7 +125,8 @@ def main(argv: list[str] | None = None) -> int:
                 progress=not args.no_progress, t_start=t_start)
     except KeyboardInterrupt:  # the runner has kept the finished chunks and said so
         return 1
-    print(f"{s['pairs']} pairs ({s['passive_pairs']} passive, {s['nan_pairs']} NaN, {s['rejected_pairs']} rejected) "
+    print(f"{s['pairs']} pairs ({s['passive_pairs']} passive, {s['nan_pairs']} NaN, {s['flagged_pairs']} flagged, "
+          f"{s['rejected_pairs']} rejected) "
           f"in {s['wall_s']:.1f} s, {s['pair_steps_per_s']:.3g} pair-steps/s on {s['device']}; "
           f"wrote {out / 'results.csv'}", file=sys.stderr)
     return 0

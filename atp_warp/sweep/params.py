@@ -6,14 +6,15 @@ e.g. ``controller.K_v[2]``, ``cuff.stiffness_nm_rad[3]``; a scalar given for a v
 * ``controller.set`` (a set of configs/controller.yaml, default ``exo``) and ``controller.<gain>`` for every gain
   of :class:`~atp_warp.control.passivity.gains.Gains` but the plant's K, B (K_p, K_d, K_v, K_q, K_s, K_theta,
   K_e, alpha_theta, beta_e, beta_q, k_g, zeta, sgn_eps, tau_dot_cutoff_hz, theta_d_filter_hz);
-* ``tanks.enabled`` and ``tanks.{torque,observer}.{U,L,delta,H0,eps_w,tau_s}`` (configs/tanks.yaml);
+* ``tanks.enabled`` and ``tanks.{torque,observer}.{U,L,delta,H0,eps_w,tau_s,P_max_w}`` (configs/tanks.yaml);
 * ``refiner.enabled`` (default false) and ``refiner.{Q,R,w_s}`` (configs/refiner.yaml);
 * every entry of configs/wearer.yaml but its model constants: ``wearer.*``, ``cuff.*``, ``assist.*``,
   ``plant.friction_scale``, ``disturbance.{collision,reversal,fight}.*``, ``motion.clip``.
 
 :func:`build_pair` turns one assignment {name: value} into a :class:`Pair`; out-of-range values raise
-:class:`BadInput` naming the key. The gain conditions (equ:con1–3, k_g > ζ, P_r > 0) are *not* checked here:
-:func:`gain_violations` reports them so that a sweep can reject such pairs before it runs (``plan.py``).
+:class:`BadInput` naming the key. The gain conditions (equ:con1–3, k_g > ζ, P_r > 0) and the tank conditions
+(observer_lag, observer_reserve) are *not* checked here: :func:`gain_violations` reports them so that a sweep can
+reject such pairs before it runs (``plan.py``).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import numpy as np
 
 from atp_warp.config import BadInput, load_config
 from atp_warp.control.passivity import conditions
-from atp_warp.control.passivity.gains import Gains, TankParams, load_gains, tank_from_dict
+from atp_warp.control.passivity.gains import Gains, TankParams, control_dt, load_gains, tank_from_dict
 from atp_warp.control.refiner import RefinerConfig
 from atp_warp.sim.exo.model import default_params
 
@@ -36,7 +37,7 @@ from .wearer import NJ, Wearer, model_constants
 
 GAIN_FIELDS = ("K_p", "K_d", "K_v", "K_q", "K_s", "K_theta", "K_e", "alpha_theta", "beta_e", "beta_q", "k_g",
                "zeta", "sgn_eps", "tau_dot_cutoff_hz", "theta_d_filter_hz")
-TANK_FIELDS = ("U", "L", "delta", "H0", "eps_w", "tau_s")
+TANK_FIELDS = ("U", "L", "delta", "H0", "eps_w", "tau_s", "P_max_w")
 REFINER_FIELDS = ("Q", "R", "w_s")
 CONSTANTS = ("wearer.armature_kgm2", "assist.reference_mass_kg", "assist.reference_height_m", "motion.spec",
              "motion.max_speed_rad_s")
@@ -247,6 +248,10 @@ def _refiner(Q: Any, R: Any, w_s: Any) -> RefinerConfig:
                               w_s=w_s)
 
 
-def gain_violations(g: Gains) -> list[str]:
-    """The violated gain conditions of ``g`` as 'name (margin m)' strings (empty: all hold)."""
-    return [f"{c.name} (margin {c.margin:.4g})" for c in conditions.evaluate(g) if not c.ok]
+def gain_violations(g: Gains, tanks: TankParams | None = None) -> list[str]:
+    """The violated gain conditions of ``g`` (and tank conditions of ``tanks``) as 'name (margin m)' strings
+    (empty: all hold)."""
+    conds = conditions.evaluate(g)
+    if tanks is not None:
+        conds += conditions.evaluate_tanks(tanks, control_dt())
+    return [f"{c.name} (margin {c.margin:.4g})" for c in conds if not c.ok]

@@ -168,7 +168,7 @@ def assignments(cfg: SweepConfig, limit: int | None = None) -> list[dict[str, An
 @dataclasses.dataclass
 class Plan:
     """The checked pairs of a sweep: ``pairs`` (id, swept values, :class:`Pair`) to simulate and ``rejected``
-    (id, swept values, violated conditions) that break the gain conditions."""
+    (id, swept values, violated conditions) that break the gain or tank conditions."""
 
     cfg: SweepConfig
     pairs: list[tuple[int, dict[str, Any], Pair]]
@@ -176,11 +176,11 @@ class Plan:
 
 
 def make_plan(cfg: SweepConfig, clips: Sequence[str], limit: int | None = None) -> Plan:
-    """Build every pair (BadInput on the first out-of-range value) and sort out the gain-condition rejects."""
+    """Build every pair (BadInput on the first out-of-range value) and sort out the gain/tank-condition rejects."""
     pairs, rejected = [], []
     for i, a in enumerate(assignments(cfg, limit)):
         pr = build_pair({**cfg.base, **a}, clips, i, where=f"{cfg.path}: pair {i}")
-        bad = gain_violations(pr.gains)
+        bad = gain_violations(pr.gains, pr.tanks)
         if bad:
             rejected.append({"pair": i, "params": a, "violated": bad})
         else:

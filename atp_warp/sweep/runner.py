@@ -61,13 +61,14 @@ def rows_of(plan: Plan, idx: Sequence[int], res, tol: float) -> list[dict[str, A
     rows = []
     for k, j in enumerate(idx):
         pid, assign, _ = plan.pairs[j]
-        nan = bool(res.nonfinite[k] or res.flags[k] != 0 or not np.isfinite(res.passivity_margin_j[k]))
+        nan = bool(res.nonfinite[k] or not np.isfinite(res.passivity_margin_j[k]))
+        flagged = bool(res.flags[k] != 0)  # safe torque off at least once (bad input or a diverging loop)
         m = float(res.passivity_margin_j[k])
         row = {"pair": pid, **{name: assign[name] for name in plan.cfg.swept}}
         row.update(torque_rmse_nm=float(res.torque_rmse_nm[k]), port_energy_j=float(res.port_energy_j[k]),
                    storage_initial_j=float(res.storage_initial_j[k]), tank_min_j=float(res.tank_min_j[k]),
                    tank_depleted_s=float(res.tank_depleted_s[k]), passivity_margin_j=m,
-                   passive=bool(not nan and m >= -tol), nan=nan)
+                   passive=bool(not nan and not flagged and m >= -tol), nan=nan, flagged=flagged)
         rows.append(row)
     return rows
 
@@ -85,6 +86,7 @@ def summarize(plan: Plan, rows: list[dict[str, Any]], info: dict[str, Any]) -> d
     """summary.json: the CONTRACTS §3 counts plus the run's description (``info``)."""
     return {
         "pairs": len(rows), "passive_pairs": sum(r["passive"] for r in rows), "nan_pairs": sum(r["nan"] for r in rows),
+        "flagged_pairs": sum(r.get("flagged", False) for r in rows),
         "rejected_pairs": len(plan.rejected), **info, "rejected": plan.rejected,
     }
 

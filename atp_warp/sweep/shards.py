@@ -67,7 +67,8 @@ def merge(out: Path) -> dict:
     steps = sum(s.get("pair_steps", 0) for s in sums)
     summary = {**{k: v for k, v in s0.items() if k not in ("device", "device_name", "plots", "rrd")},
                "pairs": sum(s["pairs"] for s in sums), "passive_pairs": sum(s["passive_pairs"] for s in sums),
-               "nan_pairs": sum(s["nan_pairs"] for s in sums), "wall_s": max(s["wall_s"] for s in sums),
+               "nan_pairs": sum(s["nan_pairs"] for s in sums),
+               "flagged_pairs": sum(s.get("flagged_pairs", 0) for s in sums), "wall_s": max(s["wall_s"] for s in sums),
                "sim_wall_s": sim_wall, "pair_steps": steps, "pair_steps_per_s": steps / max(sim_wall, 1e-9),
                "complete": all(s.get("complete", False) for s in sums), "shards": w,
                "device": [s.get("device") for s in sums], "device_name": [s.get("device_name") for s in sums]}

@@ -10,6 +10,14 @@ the elementwise product, so with a ≜ α_θ² λmin[K̄_v K_s] + α_θ λmin[K�
 * P_r > 0    (ours) the dissipation matrix of our realization of the motor side (:func:`p_realized`,
              docs/passivity.md) is positive definite; it replaces equ:con2–3's role for Bż = −K_e e
 
+Tank conditions (ours, :func:`evaluate_tanks`; the paper's proof omits the term −λ̇_o q̂̇ᵀMq̃̇̄ of Ḣ̄, which
+only a compensated, rate-bounded observer scale removes — tanks.py, docs/passivity.md):
+
+* observer_lag      τ_o > dt: λ_o is a lagged state whose rate the controller compensates (τ_o ≤ dt is the
+                    paper's instantaneous λ_o*, whose jumps move H̄ with no port power)
+* observer_reserve  L_o > P_max τ_o: the reserve below L pays for the lag's decay at the design bound P_max of
+                    the observer-port power, so λ_o never has to fall faster than 1/τ_o (no uncompensated drop)
+
 Only active SEAs enter equ:con1–3 (a set without an active SEA passes them trivially). The margin of a
 condition is lhs − rhs; a violated one (margin ≤ 0) raises :class:`BadInput` naming it and its margin, which
 the CLIs turn into exit code 2. :func:`p_matrix` builds the paper's P (equ:Hdot) for a diagnostic λmin[P].
@@ -23,7 +31,7 @@ import numpy as np
 
 from atp_warp.config import BadInput
 
-from .gains import Gains
+from .gains import Gains, TankParams
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,6 +92,29 @@ def require(g: Gains) -> list[Condition]:
         parts = "; ".join(f"{c.name} violated ({c.formula}: {c.lhs:.6g} vs {c.rhs:.6g}, margin {c.margin:.6g})"
                           for c in bad)
         raise BadInput(f"controller gains '{g.name}': {parts}")
+    return conds
+
+
+def evaluate_tanks(t: TankParams, dt: float) -> list[Condition]:
+    """The tank conditions (module docstring) for tank parameters ``t`` and control period ``dt``."""
+    if not t.enabled:
+        return [Condition(n, "tanks disabled", np.inf, 0.0) for n in ("observer_lag", "observer_reserve")]
+    o = t.observer
+    return [
+        Condition("observer_lag", "observer tau_s > control dt (compensated lambda_o)", o.tau_s, dt),
+        Condition("observer_reserve", "observer L > P_max_w tau_s (reserve for the lambda_o decay)", o.L,
+                  o.P_max_w * o.tau_s),
+    ]
+
+
+def require_tanks(t: TankParams, dt: float, src: str = "tanks") -> list[Condition]:
+    """Raise :class:`BadInput` (one line, every violated tank condition with its margin) unless all hold."""
+    conds = evaluate_tanks(t, dt)
+    bad = [c for c in conds if not c.ok]
+    if bad:
+        parts = "; ".join(f"{c.name} violated ({c.formula}: {c.lhs:.6g} vs {c.rhs:.6g}, margin {c.margin:.6g})"
+                          for c in bad)
+        raise BadInput(f"{src}: {parts}")
     return conds
 
 

@@ -6,13 +6,15 @@ order of operations; tests compare them). One step, every quantity at the curren
 
  1. τ̃ = τ_d − τ_e; τ̃̇ by a dirty derivative (cutoff ``tau_dot_cutoff_hz``; 0 = backward difference);
     F_f = K_p τ̃ + K_d τ̃̇ + τ_e.
- 2. Torque tank (P_f = q̇ᵀF_f) → λ_f* = γ_f + α_f(1 − γ_f); F̄_f = λ_f F_f (equ:F_cor) with the applied λ_f
-    following λ_f* (lag ``tau_s``, starting at 1; the tanks are charged for the applied scale, tanks.py).
+ 2. Torque tank (P_f = q̇ᵀF_f) → λ_f* = γ_f + α_f(1 − γ_f); F̄_f = λ_f F_f (equ:F_cor), λ_f = λ_f* (``tau_s`` ≤ dt)
+    or a lagged state starting at 1; the tanks are charged for the applied scale (tanks.py).
  3. Joint observer output q̂̇ = η_q + β_q q̃, q̃ = q − q̂ (equ:joint_ob); observer tank (P_o = q̂̇ᵀ(F̄_f − τ_e))
-    → λ_o; q̂̇̄ = λ_o q̂̇ (equ:q_cor); q̃̇̄ = q̇ − q̂̇̄.
+    → λ_o, the applied state (lag towards λ_o*, reserve cap H_o/L_o, tanks.py); q̂̇̄ = λ_o q̂̇ (equ:q_cor);
+    q̃̇̄ = q̇ − q̂̇̄.
  4. η̇_q = M⁻¹[S₁u + S₂ᵀK(θ − S₂q) + τ_e + S₂ᵀτ̂_f − Cη_q − g + K_q q̃] (equ:joint_ob; S₁u = the last applied
-    command); q̂̈̄ = λ_o(η̇_q + β_q(q̇ − q̂̇)) + λ̇_o q̂̇ is the derivative of the corrected rate q̂̇̄ (λ̇_o exact:
-    λ is a lagged state, tanks.py), which keeps the joint-side closed loop equ:dynamic2 exact.
+    command); q̂̈̄ = λ_o(η̇_q + β_q(q̇ − q̂̇)) + λ̇_o q̂̇ is the derivative of the corrected rate q̂̇̄, with
+    λ̇_o = (λ_o,k+1 − λ_o,k)/dt known at this sample: the joint-side closed loop equ:dynamic2 holds for q̃̇̄ and
+    the term −λ̇_o q̂̇ᵀMq̃̇̄ of Ḣ̄, which equ:Hdot_final leaves out, is cancelled (docs/passivity.md, item 3).
  5. r = M q̂̈̄ + C q̂̇̄ + g − K_v q̃̇̄ − F̄_f; S₁u = S₁ r (equ:u_direct);
     θ_d = S₂q + K⁻¹[−k_g sgn(S₂q̃̇̄) − τ̂_f + S₂ r] (equ:desire_th).
  6. Desired-input observer (equ:joint_des_ob) e = θ_d,f − θ̂_d, θ̂̇_d = η_e + β_e e, η̇_e = θ̈_d,f + B⁻¹K_e e,
@@ -38,13 +40,17 @@ Deviations from the paper's text, each forced by a degenerate loop in it (docs/p
 * The observer state q̂ integrates the raw q̂̇ (the correction q̂̇̄ = λ_o q̂̇ acts on what the control law
   uses): integrating q̂̇̄ lets q̃ grow without bound while λ_o ≈ 0 and the first sample after the tank refills
   then commands a huge q̂̇̄.
-* The binary γ may be smoothed on the passive side only (``eps_w``), and the applied λ lags λ* (``tau_s``),
-  with the tanks charged for the applied λ (tanks.py): tab:passiv's R ≤ 0 holds for any applied λ.
+* The binary γ may be smoothed on the passive side only (``eps_w``), and the applied λ_o lags λ_o* (``tau_s``)
+  under the reserve cap, its rate compensated, with the tanks charged for the applied λ (tanks.py): tab:passiv's
+  R ≤ 0 holds for any applied λ. The paper's instantaneous λ_o* (τ_o ≤ dt) is kept for comparison; the start-up
+  check (conditions.require_tanks) rejects it.
 
 Bad input: any non-finite value among the sensor inputs (or a non-finite result, e.g. a singular M) gives the
 safe command u = 0 (safe torque off: the actuators inject no energy; the exoskeleton is backdrivable), sets
 ``flags`` (1 = non-finite input, 2 = non-finite result), leaves the controller state untouched and
 re-initialises the observers from the next good sample (the tanks keep their energy). No NaN leaves ``step``.
+A finite command beyond ``gains.u_abort_nm`` on any joint (flags 4) is treated the same way: it only comes from
+a diverging closed loop (docs/passivity.md, "Divergence"), and passing it on lets the plant overflow to NaN.
 """
 
 from __future__ import annotations
@@ -54,10 +60,19 @@ import dataclasses
 import numpy as np
 
 from .gains import CABLE, DIRECT, NJ, Gains, TankParams
-from .tanks import lam_rate, observer_rate, observer_tank, torque_rate, torque_tank
+from .tanks import (
+    lam_rate,
+    observer_rate,
+    observer_scale_next,
+    observer_tank,
+    reserve_cap,
+    torque_rate,
+    torque_tank,
+)
 
 FLAG_BAD_INPUT = 1
 FLAG_BAD_RESULT = 2
+FLAG_DIVERGED = 4
 
 
 @dataclasses.dataclass
@@ -86,7 +101,7 @@ class Command:
     q_hat_dot_bar: np.ndarray  # [5] corrected observer rate q̂̇̄ (equ:q_cor) [rad/s]
     tank: np.ndarray  # [12] H_f, H_o, γ_f, α_f, β_f, λ_f, γ_o, α_o, β_o, λ_o, P_f, P_o (see TANK_FIELDS)
     storage: np.ndarray  # [5] H̄ parts: ½q̃̇̄ᵀMq̃̇̄, ½zᵀBz, ½sᵀBs, ½Δθ̂ᵀ(2α_θK_s+K_θ)Δθ̂, H̄ total (with tanks)
-    flags: int  # 0 ok; 1 non-finite input; 2 non-finite result (safe command u = 0 in both cases)
+    flags: int  # 0 ok; 1 non-finite input; 2 non-finite result; 4 |u| > u_abort_nm (safe command u = 0)
 
 
 TANK_FIELDS = ("H_f", "H_o", "gamma_f", "alpha_f", "beta_f", "lam_f", "gamma_o", "alpha_o", "beta_o", "lam_o",
@@ -153,6 +168,8 @@ class PassivityControllerNP:
             return self._safe(FLAG_BAD_RESULT)
         if not np.isfinite(np.sum(cmd.u) + np.sum(cmd.storage) + sum(np.sum(v) for v in new.values())):
             return self._safe(FLAG_BAD_RESULT)
+        if np.any(np.abs(cmd.u) > self.g.u_abort_nm):
+            return self._safe(FLAG_DIVERGED)
         for k, v in new.items():
             setattr(self, k, v)
         self.initialized = True
@@ -175,33 +192,38 @@ class PassivityControllerNP:
         tau_t_dot = derivative_gain(g.tau_dot_cutoff_hz, dt) * (tau_t - w_tau)
         F_f = (g.K_p * tau_t + g.K_d * tau_t_dot + tau_e) * a
 
-        # 2. torque tank, port (q̇, −F_f): F̄_f = λ_f F_f (equ:F_cor), λ_f the applied scale (tanks.py)
+        # 2. torque tank, port (q̇, −F_f): F̄_f = λ_f F_f (equ:F_cor); λ_f = λ_f* (τ_f ≤ dt) or a lagged state
         P_f = float(qd @ F_f)
         tf = torque_tank(P_f, self.H_f, tk.torque) if tk.enabled else _NO_TANK
-        lam_f = (1.0 if tk.torque.tau_s > dt else tf["target"]) if init else self.lam_f
+        lag_f = tk.enabled and tk.torque.tau_s > dt
+        lam_f = (1.0 if init else self.lam_f) if lag_f else tf["target"]
         if tk.enabled and P_f <= 0 and self.H_f <= 0:
             lam_f = 0.0  # an empty tank stops paying
         F_bar = lam_f * F_f
 
-        # 3. joint observer output q̂̇ = η_q + β_q q̃; observer tank, port (q̂̇, F̄_f − τ_e): q̂̇̄ = λ_o q̂̇ (equ:q_cor)
+        # 3. joint observer output q̂̇ = η_q + β_q q̃; observer tank, port (q̂̇, F̄_f − τ_e): q̂̇̄ = λ_o q̂̇ (equ:q_cor),
+        #    λ_o the lagged, reserve-capped state (tanks.py) or, τ_o ≤ dt, the paper's λ_o* (uncompensated)
         q_t = q - q_hat
         qh_dot = eta_q + g.beta_q * q_t
         P_o = float((qh_dot * a) @ (F_bar - tau_e * a))
         to = observer_tank(P_o, self.H_o, tk.observer) if tk.enabled else _NO_TANK
-        lam_o = (1.0 if tk.observer.tau_s > dt else to["target"]) if init else self.lam_o
-        if tk.enabled:
-            lam_o = min(lam_o, to["target"])  # the lag acts upward only: never above the paper's λ_o* (tanks.py)
+        lag_o = tk.enabled and tk.observer.tau_s > dt
+        lam_o = ((reserve_cap(self.H_o, tk.observer.L) if init else self.lam_o) if lag_o else to["target"])
         if tk.enabled and P_o >= 0 and self.H_o <= 0:
-            lam_o = 0.0
+            lam_o = 0.0  # last resort (only outside the reserve condition's envelope)
         qh_dot_bar = lam_o * qh_dot
         qt_dot_bar = qd - qh_dot_bar
+        rate_f = torque_rate(lam_f, P_f, tf["beta"]) if tk.enabled else 0.0
+        rate_o = observer_rate(lam_o, P_o, to["beta"]) if tk.enabled else 0.0
 
-        # 4. η̇_q (equ:joint_ob) and q̂̈̄ = d/dt(λ_o q̂̇) = λ_o (η̇_q + β_q (q̇ − q̂̇)) + λ̇_o q̂̇
+        # 4. η̇_q (equ:joint_ob) and q̂̈̄ = d/dt(λ_o q̂̇) = λ_o (η̇_q + β_q (q̇ − q̂̇)) + λ̇_o q̂̇ (λ̇_o: the rate of
+        #    the applied state, known at this sample: the controller compensates it, tanks.py)
         spring = g.K * (th - q[2:])
         tau_in = tau_e + np.concatenate([self.u_prev[:2] * s1, spring + tau_f_hat])
         eta_q_dot = np.linalg.solve(M, tau_in - C @ eta_q - grav + g.K_q * q_t)
-        lam_f_dot = lam_rate(lam_f, tf["target"], tk.torque.tau_s, dt)
-        lam_o_dot = lam_rate(lam_o, to["target"], tk.observer.tau_s, dt)
+        lam_f_next = lam_f + dt * lam_rate(lam_f, tf["target"], tk.torque.tau_s, dt) if lag_f else lam_f
+        lam_o_next, lam_o_dot = (observer_scale_next(lam_o, to["target"], self.H_o + dt * rate_o, tk.observer, dt)
+                                 if lag_o else (lam_o, 0.0))
         qh_ddot_bar = lam_o * (eta_q_dot + g.beta_q * (qd - qh_dot)) + lam_o_dot * qh_dot
 
         # 5. r = M q̂̈̄ + C q̂̇̄ + g − K_v q̃̇̄ − F̄_f; direct drive S₁u = S₁ r (equ:u_direct); θ_d (equ:desire_th)
@@ -237,15 +259,13 @@ class PassivityControllerNP:
         parts = np.array([0.5 * qa @ M @ qa, 0.5 * z @ (g.B * z), 0.5 * sc @ (g.B * sc),
                           0.5 * dc @ ((2 * g.alpha_theta * g.K_s + g.K_theta) * dc), 0.0])
         parts[4] = parts[:4].sum() + self.H_f + self.H_o
-        rate_f = torque_rate(lam_f, P_f, tf["beta"]) if tk.enabled else 0.0
-        rate_o = observer_rate(lam_o, P_o, to["beta"]) if tk.enabled else 0.0
         tank = np.array([self.H_f, self.H_o, tf["gamma"], tf["alpha"], tf["beta"], lam_f,
                          to["gamma"], to["alpha"], to["beta"], lam_o, P_f, P_o])
         new = {
             "q_hat": q_hat + dt * qh_dot, "eta_q": eta_q + dt * eta_q_dot, "w_tau": w_tau + dt * tau_t_dot,
             "theta_hat_d": theta_hat_d + dt * thh_dot, "eta_e": eta_e + dt * eta_e_dot,
             "theta_d_f": th_f + dt * th_f_dot, "theta_d_f_dot": th_f_dot + dt * th_f_ddot,
-            "lam_f": lam_f + dt * lam_f_dot, "lam_o": lam_o + dt * lam_o_dot, "u_prev": u,
+            "lam_f": lam_f_next, "lam_o": lam_o_next, "u_prev": u,
             "H_f": self.H_f + dt * rate_f, "H_o": self.H_o + dt * rate_o,
         }
         return Command(u, theta_d * c, F_bar, qh_dot_bar, tank, parts, 0), new

@@ -13,7 +13,8 @@ the 1 kHz hardware path must not pay for it; :class:`ControllerBase` below is th
 Per world: its own gains and tank parameters (an array of :class:`PassivityParamsWarp`, so sweeps and the
 randomised passivity tests run different controllers side by side) and its own controller and tank state;
 :meth:`PassivityController.reset` re-initialises chosen worlds. Non-finite inputs or results give the safe
-command u = 0 and ``flags`` 1 / 2 for that world only (no NaN is ever written to an output).
+command u = 0 and ``flags`` 1 / 2 for that world only (no NaN is ever written to an output); so does a command
+beyond ``u_abort_nm`` (flags 4, a diverging loop).
 """
 
 from __future__ import annotations
@@ -88,6 +89,7 @@ class PassivityParamsWarp:
     delta_o: float
     eps_o: float
     tau_o: float
+    u_abort: vec5  # |u| above this: flag 4, safe torque off (controller_np)
 
 
 def params_to_warp(gains: Gains, tanks: TankParams) -> PassivityParamsWarp:
@@ -103,6 +105,7 @@ def params_to_warp(gains: Gains, tanks: TankParams) -> PassivityParamsWarp:
         setattr(p, k, wp.vec3(*getattr(gains, k).astype(f)))
     for k in ("alpha_theta", "beta_e", "beta_q", "k_g", "sgn_eps", "tau_dot_cutoff_hz", "theta_d_filter_hz"):
         setattr(p, k, f(getattr(gains, k)))
+    p.u_abort = vec5(*np.asarray(gains.u_abort_nm, float).astype(f))
     p.tanks = int(tanks.enabled)
     for suffix, t in (("f", tanks.torque), ("o", tanks.observer)):
         setattr(p, f"U_{suffix}", f(t.U))
@@ -139,6 +142,16 @@ def _tank(gamma: float, H: float, U: float, L: float, delta: float) -> wp.vec4:
     if H <= U:
         b = 1.0
     return wp.vec4(gamma, a, b, gamma + a * (1.0 - gamma))
+
+
+@wp.func
+def _reserve_cap(H: float, L: float) -> float:
+    """c(H) = min(1, H/L) (tanks.reserve_cap)."""
+    if L > 0.0:
+        return wp.min(1.0, wp.max(H, 0.0) / L)
+    if H > 0.0:
+        return 1.0
+    return 0.0
 
 
 @wp.func
@@ -218,10 +231,11 @@ def passivity_step_kernel(
         tf = wp.vec4(1.0, 1.0, 1.0, 1.0)
         if p.tanks != 0:
             tf = _tank(_smooth_step(P_f, p.eps_f), Hf, p.U_f, p.L_f, p.delta_f)
-        lam_f = lam_f_s[i]
-        if init:
-            lam_f = tf[3]
-            if p.tau_f > dt:
+        lag_f = p.tanks != 0 and p.tau_f > dt
+        lam_f = tf[3]
+        if lag_f:
+            lam_f = lam_f_s[i]
+            if init:
                 lam_f = 1.0
         if p.tanks != 0 and P_f <= 0.0 and Hf <= 0.0:
             lam_f = 0.0
@@ -234,13 +248,12 @@ def passivity_step_kernel(
         to = wp.vec4(1.0, 1.0, 1.0, 1.0)
         if p.tanks != 0:
             to = _tank(_smooth_step(-P_o, p.eps_o), Ho, p.U_o, p.L_o, p.delta_o)
-        lam_o = lam_o_s[i]
-        if init:
-            lam_o = to[3]
-            if p.tau_o > dt:
-                lam_o = 1.0
-        if p.tanks != 0:
-            lam_o = wp.min(lam_o, to[3])  # the lag acts upward only: never above the paper's λ_o* (tanks.py)
+        lag_o = p.tanks != 0 and p.tau_o > dt
+        lam_o = to[3]
+        if lag_o:
+            lam_o = lam_o_s[i]
+            if init:
+                lam_o = _reserve_cap(Ho, p.L_o)
         if p.tanks != 0 and P_o >= 0.0 and Ho <= 0.0:
             lam_o = 0.0
         qh_dot_bar = lam_o * qh_dot
@@ -254,8 +267,14 @@ def passivity_step_kernel(
             rate_o = -lam_o * P_o
             if P_o < 0.0:
                 rate_o = rate_o * to[2]
-        lam_f_dot = (tf[3] - lam_f) / wp.max(p.tau_f, dt)
-        lam_o_dot = (to[3] - lam_o) / wp.max(p.tau_o, dt)
+        lam_f_next = lam_f
+        if lag_f:
+            lam_f_next = lam_f + dt * (tf[3] - lam_f) / p.tau_f
+        lam_o_next = lam_o
+        lam_o_dot = float(0.0)
+        if lag_o:  # lag towards λ_o*, capped by the reserve at the next energy; compensated rate (tanks.py)
+            lam_o_next = wp.min(lam_o + dt * (to[3] - lam_o) / p.tau_o, _reserve_cap(Ho + dt * rate_o, p.L_o))
+            lam_o_dot = wp.max((lam_o_next - lam_o) / dt, -1.0 / p.tau_o)
 
         # 4. η̇_q and the corrected desired acceleration
         up = u_prev[i]
@@ -315,6 +334,9 @@ def passivity_step_kernel(
         if not (wp.isfinite(u) and wp.isfinite(storage) and wp.isfinite(theta_d) and wp.isfinite(eta_q_dot)
                 and wp.isfinite(af) and wp.isfinite(F_bar) and wp.isfinite(qh_dot_bar)):
             flag = 2
+        elif (wp.abs(u[0]) > p.u_abort[0] or wp.abs(u[1]) > p.u_abort[1] or wp.abs(u[2]) > p.u_abort[2]
+              or wp.abs(u[3]) > p.u_abort[3] or wp.abs(u[4]) > p.u_abort[4]):
+            flag = 4  # a diverging loop (controller_np): safe torque off
         else:
             q_hat[i] = qh + dt * qh_dot
             eta_q[i] = eq + dt * eta_q_dot
@@ -323,8 +345,8 @@ def passivity_step_kernel(
             eta_e[i] = ee + dt * eta_e_dot
             th_f[i] = xf + dt * vf
             th_f_dot[i] = vf + dt * af
-            lam_f_s[i] = lam_f + dt * lam_f_dot
-            lam_o_s[i] = lam_o + dt * lam_o_dot
+            lam_f_s[i] = lam_f_next
+            lam_o_s[i] = lam_o_next
             u_prev[i] = u
             H_f[i] = Hf + dt * rate_f
             H_o[i] = Ho + dt * rate_o
@@ -385,7 +407,7 @@ class PassivityController(ControllerBase):
         q_hat_dot_bar: wp.array  # vec5 corrected observer rate q̂̇̄ (equ:q_cor) [rad/s]
         tank: wp.array  # vec12: controller_np.TANK_FIELDS
         storage: wp.array  # vec5: controller_np.STORAGE_FIELDS (H̄ parts and H̄ of equ:wholeH)
-        flags: wp.array  # int32: 0 ok, 1 non-finite input, 2 non-finite result (safe command u = 0)
+        flags: wp.array  # int32: 0 ok, 1 non-finite input, 2 non-finite result, 4 |u| > u_abort (u = 0)
 
     TANK_FIELDS = TANK_FIELDS
     STORAGE_FIELDS = STORAGE_FIELDS

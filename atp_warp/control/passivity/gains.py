@@ -56,6 +56,8 @@ class Gains:
     sgn_eps: float  # smooth sign tanh(x/ε) of the k_g term; 0 = exact sign [rad/s]
     tau_dot_cutoff_hz: float  # dirty-derivative cutoff for τ̃̇; 0 = backward difference [Hz]
     theta_d_filter_hz: float  # bandwidth of the 2nd-order prefilter of θ_d (desired-input observer) [Hz]
+    u_abort_nm: np.ndarray = dataclasses.field(default_factory=lambda: np.full(NJ, np.inf))  # [5] |u| above
+    # this is a diverging loop, not a command: safe torque off, flag 4 (controller_np docstring) [Nm]
 
     def replace(self, **kw: Any) -> "Gains":
         """A copy with some fields changed (arrays broadcast like the config: scalar → every joint)."""
@@ -88,6 +90,7 @@ class Tank:
     H0: float  # initial energy [J]
     eps_w: float  # one-sided smoothing width of γ over the port power [W]; 0 = hard switch
     tau_s: float = 0.0  # lag of the applied λ behind λ* [s]; ≤ dt: λ = λ* (the paper)
+    P_max_w: float = 0.0  # design bound of the port power |P| [W] (observer: the reserve condition L ≥ P_max τ)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,6 +139,8 @@ def validate(g: Gains) -> None:
     for k in ("alpha_theta", "beta_e", "beta_q"):
         if not getattr(g, k) > 0:
             raise BadInput(f"{src}: {k} must be > 0, got {getattr(g, k)}")
+    if not np.all(np.asarray(g.u_abort_nm) > 0):
+        raise BadInput(f"{src}: u_abort_nm must be > 0 on every joint, got {np.asarray(g.u_abort_nm).tolist()}")
     if not g.theta_d_filter_hz > 0:
         raise BadInput(f"{src}: theta_d_filter_hz must be > 0, got {g.theta_d_filter_hz}")
     for k in ("k_g", "zeta", "sgn_eps", "tau_dot_cutoff_hz"):
@@ -171,6 +176,7 @@ def gains_from_dict(name: str, cfg: dict[str, Any], src: str = "configs/controll
         beta_q=_num(cfg, "beta_q", src), k_g=_num(cfg, "k_g", src, 0.0), zeta=_num(cfg, "zeta", src, 0.0),
         sgn_eps=_num(cfg, "sgn_eps", src, 0.0), tau_dot_cutoff_hz=_num(cfg, "tau_dot_cutoff_hz", src, 0.0),
         theta_d_filter_hz=_num(cfg, "theta_d_filter_hz", src, 10.0),
+        u_abort_nm=_vec(cfg, "u_abort_nm", NJ, src) if "u_abort_nm" in cfg else np.full(NJ, np.inf),
     )
     validate(g)
     return g
@@ -198,20 +204,29 @@ def tank_from_dict(cfg: dict[str, Any], src: str) -> Tank:
     if not isinstance(cfg, dict):
         raise BadInput(f"{src}: expected a mapping")
     t = Tank(U=_num(cfg, "U", src), L=_num(cfg, "L", src), delta=_num(cfg, "delta", src),
-             H0=_num(cfg, "H0", src), eps_w=_num(cfg, "eps_w", src, 0.0), tau_s=_num(cfg, "tau_s", src, 0.0))
+             H0=_num(cfg, "H0", src), eps_w=_num(cfg, "eps_w", src, 0.0), tau_s=_num(cfg, "tau_s", src, 0.0),
+             P_max_w=_num(cfg, "P_max_w", src, 0.0))
     if not (t.L >= 0 and t.delta > 0 and t.L + t.delta <= t.U and t.eps_w >= 0 and 0 <= t.H0 <= t.U
-            and t.tau_s >= 0):
-        raise BadInput(f"{src}: need 0 <= L, delta > 0, L + delta <= U, 0 <= H0 <= U, eps_w >= 0, tau_s >= 0; "
-                       f"got {t}")
+            and t.tau_s >= 0 and t.P_max_w >= 0):
+        raise BadInput(f"{src}: need 0 <= L, delta > 0, L + delta <= U, 0 <= H0 <= U, eps_w >= 0, tau_s >= 0, "
+                       f"P_max_w >= 0; got {t}")
     return t
 
 
-def load_tanks(config: str = "tanks", enabled: bool = True, **overrides: Any) -> TankParams:
-    """Both tanks from ``configs/<config>.yaml``; ``overrides`` like ``torque={"H0": 0.01}`` patch a tank."""
+def load_tanks(config: str = "tanks", enabled: bool = True, check: bool = True, **overrides: Any) -> TankParams:
+    """Both tanks from ``configs/<config>.yaml``; ``overrides`` like ``torque={"H0": 0.01}`` patch a tank.
+
+    ``check``: the start-up check of the tank conditions (:func:`.conditions.require_tanks`: observer lag
+    τ_o > dt and reserve L_o > P_max τ_o) — a violated one is one :class:`BadInput` line with its margin."""
     cfg = load_config(config)
     tanks = {}
     for k in ("torque", "observer"):
         d = dict(cfg.get(k) or {})
         d.update(overrides.get(k, {}))
         tanks[k] = tank_from_dict(d, f"configs/{config}.yaml: {k}")
-    return TankParams(tanks["torque"], tanks["observer"], enabled)
+    out = TankParams(tanks["torque"], tanks["observer"], enabled)
+    if check:
+        from .conditions import require_tanks
+
+        require_tanks(out, control_dt(), f"configs/{config}.yaml")
+    return out

@@ -216,18 +216,25 @@ def command_from_config(d: dict[str, Any], freq: float, src: str) -> Command:
     return Command(vals[0], vals[1], vals[2], freq)
 
 
-def scenario_tanks(sc: dict[str, Any], src: str, enabled: bool = True) -> TankParams:
-    """configs/tanks.yaml patched by the scenario's ``tanks`` mapping (e.g. ``{torque: {H0: 0.1}}``)."""
+def scenario_tanks(sc: dict[str, Any], src: str, enabled: bool = True, config: str = "sea1d") -> TankParams:
+    """configs/tanks.yaml patched by the study's ``tanks`` mapping (configs/<config>.yaml) and then by the
+    scenario's (e.g. ``{torque: {H0: 0.1}}``); the tank conditions are checked (BadInput names the violated one)."""
+    from .gains import control_dt
+
     base = load_config("tanks")
+    study = load_config(config).get("tanks") or {}
     over = sc.get("tanks") or {}
-    if not isinstance(over, dict):
+    if not isinstance(over, dict) or not isinstance(study, dict):
         raise BadInput(f"{src}: tanks must be a mapping")
     out = {}
     for k in ("torque", "observer"):
         d = dict(base.get(k) or {})
+        d.update(study.get(k) or {})
         d.update(over.get(k) or {})
         out[k] = tank_from_dict(d, f"{src}: tanks.{k}")
-    return TankParams(out["torque"], out["observer"], enabled)
+    tanks = TankParams(out["torque"], out["observer"], enabled)
+    conditions.require_tanks(tanks, control_dt(), src)
+    return tanks
 
 
 def summarize(L: dict[str, np.ndarray], plant: SEA1D, tanks: TankParams, dt: float,
@@ -360,9 +367,15 @@ def run_study(out_dir, scenarios=SCENARIOS, duration: float | None = None, confi
     if not np.isfinite(T) or T <= 0:
         raise BadInput(f"duration must be > 0 s, got {T}")
     scs = cfg.get("scenarios") or {}
+    tank_conds = []
+    for name in scenarios:  # every scenario's tanks pass the tank conditions before anything runs (BadInput)
+        if name not in scs:
+            raise BadInput(f"{src}: no scenario '{name}' (have {sorted(scs)})")
+        tank_conds = conditions.evaluate_tanks(scenario_tanks(scs[name], f"{src}: scenarios.{name}", True, config),
+                                               dt)
     result: dict[str, Any] = {
         "gains": gains.name, "control_dt_s": dt, "duration_s": T,
-        "conditions": {c.name: {"lhs": c.lhs, "rhs": c.rhs, "margin": c.margin} for c in conds},
+        "conditions": {c.name: {"lhs": c.lhs, "rhs": c.rhs, "margin": c.margin} for c in conds + tank_conds},
         "plant": {k: v for k, v in dataclasses.asdict(plant).items()}, "scenarios": {},
     }
     for name in scenarios:
@@ -374,7 +387,7 @@ def run_study(out_dir, scenarios=SCENARIOS, duration: float | None = None, confi
         variants = {"with_tanks": True, "without_tanks": False} if name == "ablation" else {"run": True}
         runs, summ = {}, {}
         for key, enabled in variants.items():
-            tk = scenario_tanks(sc, f"{src}: scenarios.{name}", enabled)
+            tk = scenario_tanks(sc, f"{src}: scenarios.{name}", enabled, config)
             runs[key] = simulate(pl, gains, tk, cmd, T, dt)
             summ[key] = summarize(runs[key], pl, tk, dt)
         result["scenarios"][name] = summ if name == "ablation" else summ["run"]

@@ -19,18 +19,30 @@ x ≤ 0, 3x² − 2x³ on [0, 1], 1 above. The tank-related term of tab:passiv i
 and R_o = (1 − β_o) γ_o P_o ≤ 0 for every γ ∈ [0, 1] (γ > 0 only where the port is passive), so the table's
 passivity argument holds unchanged; ε = 0 gives the paper's hard switch exactly.
 
-Applied scale (our addition, ``tau_s``): the scale actually applied follows λ* through a first-order lag,
-λ̇ = (λ* − λ)/τ, so F̄_f and q̂̇̄ never jump and λ̇ is known exactly (the controller needs d/dt q̂̇̄: with
-λ = λ* its backward difference spikes and, through θ_d, closes a fast loop λ_o → u → τ_e → P_o → λ_o that
-chatters when the observer tank is low). The tanks are charged for the scale actually applied:
+Applied observer scale (our addition, ``tau_s``, ``L`` as reserve): H̄ (equ:wholeH) holds ½q̃̇̄ᵀMq̃̇̄ with
+q̃̇̄ = q̇ − λ_o q̂̇, so its derivative has the term −λ̇_o q̂̇ᵀMq̃̇̄ that equ:Hdot_final leaves out: the control law
+cancels it only when it uses d/dt q̂̇̄ = λ_o q̂̈ + λ̇_o q̂̇ (then equ:dynamic2 holds for q̃̇̄). The paper's
+λ_o* = γ_o + α_o(1 − γ_o) jumps with γ_o and falls at up to ≈ P_o/δ_o in the band (α̇ = α'(H)Ḣ_o), so its
+rate cannot be compensated (the feed-forward M λ̇_o q̂̇ is an impulse); every uncompensated change Δλ moves H̄
+by −Δλ q̂̇ᵀMq̃̇̄ + ½Δλ² q̂̇ᵀMq̂̇ with no port power (up to ½q̂̇ᵀMq̂̇ per drop, docs/passivity.md). Ours: the
+applied λ_o is a state that follows λ_o* through a first-order lag, λ' = λ + dt (λ* − λ)/τ, capped by the
+reserve c(H) = min(1, H/L), and the controller uses its exact rate:
+
+    λ_{k+1} = min(λ_k + dt (λ*_k − λ_k)/τ,  c(H_{k+1})),   H_{k+1} = H_k + dt Ḣ_o,k     (known at sample k)
+    λ̇_k = (λ_{k+1} − λ_k)/dt                 (used in d/dt q̂̇̄; clipped at −1/τ: see below)
+
+Above L the cap is 1 and λ_o is the lagged paper law; below L (α = 0) the tank's last L joules are a reserve
+that pays for the lag's decay: λ_o ≤ H_o/L keeps Ḣ_o ≥ −H_o P_o/L, so the tank never empties. While
+|P_o| ≤ L/τ (the reserve condition L_o ≥ P_max τ_o of :mod:`.conditions`), |λ̇_o| ≤ 1/τ and the compensation
+is exact; beyond it the compensated rate is clipped at −1/τ (bounded torque) and the rest leaks as above.
+τ ≤ dt gives the paper's law literally (λ_o = λ_o*, nothing compensated), which the start-up check rejects.
+The tanks are charged for the scale actually applied:
 
     Ḣ_f = λ_f P_f · (β_f if P_f > 0 else 1),      Ḣ_o = −λ_o P_o · (β_o if P_o < 0 else 1)
 
 so tab:passiv's tank-related term is R = −(1 − β_f) λ_f max(P_f, 0) + (1 − β_o) λ_o min(P_o, 0) ≤ 0 for every
-applied λ ∈ [0, 1]. With ε = 0 and τ ≤ dt this is the paper's law exactly (γ = 1 ⇒ λ = 1, Ḣ = β P; γ = 0 ⇒
-λ = α, Ḣ = α P). The lag acts upward only: the controllers apply min(λ_state, λ*), so a paying tank
-(λ* = α → 0 at L) never dips below L (before: by about τ|P|, then λ = 0 in one sample made H̄ jump); one at 0
-stops paying (a last resort, kept).
+applied λ ∈ [0, 1]. The torque tank's λ_f does not enter H̄ (F̄_f only enters the ports): it is the paper's
+λ_f* (``tau_s`` ≤ dt, the default) or the same lag without the reserve cap.
 
 Tank state names (for reports): ``full`` H > U, ``normal`` L + δ ≤ H ≤ U, ``transition`` L ≤ H < L + δ,
 ``empty`` H < L. Everything here is numpy (hardware path); :mod:`.controller_warp` has the Warp twins.
@@ -80,8 +92,22 @@ def observer_tank(P_o: float, H_o: float, t: Tank) -> dict[str, float]:
 
 
 def lam_rate(lam: float, target: float, tau_s: float, dt: float) -> float:
-    """λ̇ of the applied scale: (λ* − λ)/max(τ, dt) (reaches λ* in one sample when τ ≤ dt)."""
+    """λ̇ of the lag: (λ* − λ)/max(τ, dt) (reaches λ* in one sample when τ ≤ dt)."""
     return (target - lam) / max(tau_s, dt)
+
+
+def reserve_cap(H: float, L: float) -> float:
+    """c(H) = min(1, H/L): the most the observer tank may pay at energy H (1 from L up; L = 0: 1 while H > 0)."""
+    if L > 0:
+        return min(1.0, max(H, 0.0) / L)
+    return 1.0 if H > 0 else 0.0
+
+
+def observer_scale_next(lam: float, target: float, H_next: float, t: Tank, dt: float) -> tuple[float, float]:
+    """(λ_{k+1}, λ̇_k) of the applied observer scale (module docstring): the lag towards λ*, capped by the
+    reserve at the next sample's energy; λ̇ = (λ_{k+1} − λ_k)/dt clipped at −1/τ (the compensated rate)."""
+    nxt = min(lam + dt * (target - lam) / t.tau_s, reserve_cap(H_next, t.L))
+    return nxt, max((nxt - lam) / dt, -1.0 / t.tau_s)
 
 
 def torque_rate(lam_f: float, P_f: float, beta_f: float) -> float:
