@@ -3,6 +3,22 @@
 # normal interaction data of the intention predictor (configs/intention.yaml names it, nothing is repeated).
 
 data:
+  # generator: pipeline = the ATP pipeline's own closed loop (atp_warp.control.anomaly.loop_data: passivity
+  # controller + tanks tracking the refined policy assistance, what the score sees in operation; the shipped model);
+  # transparent = the batched stand-in law of atp_warp.control.anomaly.sim (tau_d = 0; the intention predictor's data)
+  generator: pipeline
+  loop:
+    config: pipeline          # configs/pipeline.yaml: tau_h source, controller set, cuffs, IMU rate
+    segment_s: 7.0            # one closed-loop run per normal segment
+    train_segments_per_clip: 2    # speeds cycle through train_speeds (clip index + segment index)
+    heldout_segments_per_clip: 1  # held-out clips: speeds cycle 1.0, 0.5, 1.5
+    still_segments: 3         # plus holds at random training poses (and the static_hold clips)
+    still_s: 5.0
+    batch: 16                 # episodes simulated together (batched exo + controller, one pipeline each)
+    collision_episodes: 32    # collision.* below, on the held-out clips
+    reversal_episodes: 16     # the same without the obstacle (the pipeline's collision scenario)
+    singularity_episodes: 16  # singularity.* below
+    pose_fps: 25.0            # pose term: exo poses of the whole training clips at this rate (no closed loop)
   rate_hz: 100.0              # feature sample rate = score rate (the refiner's dt_s = 0.01)
   motions_train: "synthetic:train"
   motions_heldout: "synthetic:heldout"
@@ -52,6 +68,8 @@ model:
   pose_blocks: 3
   time_embedding: 32
   diffusion_steps: 100        # DDPM, cosine schedule (both denoisers)
+  skip: true                  # eps_hat = sqrt(1 - abar_t) z_t + MLP: the Gaussian denoiser plus a learned residual,
+                              # so the error keeps growing off the normal data (a bounded MLP alone saturates there)
 score:
   window_levels: [2, 5, 10, 20]   # DDPM steps t_k of the window denoising error (fixed)
   window_draws: 2                 # fixed noise draws eps per window level
@@ -59,11 +77,22 @@ score:
   pose_draws: 16
   pose_scale_rad: 0.1             # the size of the singular region (the normal data stay >= 0.16 rad from it)
   seed: 1234                  # the fixed draws are torch.randn with this seed, stored in the model
-  reference_quantile: 0.99    # each error is divided by its quantile on the normal training windows
+  reference_quantile: 0.99    # each error is divided by its quantile on the normal training windows: e
+  # The score the refiner sees (opt_all weighs s^2 like ||tau_d - tau_r||^2 [N m^2]): s = G softplus(b (e - 1)) / b,
+  # ~0 on normal windows (e <= 1), G per unit of excess error above the normal 99 % level (docs/anomaly.md).
+  gain_nm: 30.0               # G [N m]
+  sharpness: 20.0             # b: width of the knee at e = 1 (s = 0.11 N m at the normal 90 % level e ~ 0.87)
+  # df_a/dtau_e for the refiner: sum over the newest grad_rows samples (a torque change held over the refiner
+  # horizon N_p = 7) of ds/dtau_e - C_h ds/dq, C_h = pose_response: the pose the wearer's arm reaches under
+  # 1 N m over the horizon, T^2 / (2 I) with T = 70 ms, I ~ 0.2 kg m^2 (arm about the shoulder), ~0.07 (forearm).
+  grad_rows: 7
+  pose_response_rad_nm: [0.012, 0.012, 0.012, 0.035, 0.0]
+  sensitivity_joints: [1, 1, 1, 1, 0]   # J5 (forearm rotation, no MyoArm coordinate, tau_r = 0) gets no guidance
 train:
-  steps: 8000
+  steps: 4000
   batch: 256                  # window term
   pose_batch: 2048            # pose term (4-D, cheap: a larger batch for a sharper pose density)
+  pose_jitter_rad: 0.02       # pose term: Gaussian jitter of the library poses (cuff deflection exo vs wearer)
   lr: 2.0e-3
   weight_decay: 1.0e-5
   seed: 0

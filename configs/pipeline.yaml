@@ -20,6 +20,8 @@ collision:                  # fig:anom_coli: the wearer raises the arm and abrup
   reversal_dur_s: 0.08      # ... within this time (velocity v -> -rho v)
   reversal_gain: 2.0        # rho
   retreat_s: 0.4
+  obstacle_at_s: 1.36       # the retreating arm hits an obstacle (reversal_at_s + 2 reversal_dur_s) on the exo joint
+                            # moving fastest then; wall of configs/anomaly.yaml data.collision; null: reversal only
   window_s: 0.6             # metrics over [reversal_at_s, reversal_at_s + window_s]
 singularity:                # fig:anom_sing: arm down towards J1 = J2 = 0 (shoulder_elv -> 0) and up again
   start_qh: [0.5, 0.8, 0.2, 1.0]

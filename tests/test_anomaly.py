@@ -173,27 +173,78 @@ def test_tiny_model_trained_seconds_detects_collisions():
     W = mcfg.window
     m = train_anomaly(mcfg, {"steps": 400, "batch": 128, "lr": 3e-3}, _windows(tr, W), log=None)
     recs = small_heldout()
-    a = auroc(scores(m, _windows(recs["normal"], W, 5)), scores(m, _windows(recs["collision"], W, 1, True)))
+    a = auroc(scores(m, _windows(recs["normal"], W, 5), error=True),
+              scores(m, _windows(recs["collision"], W, 1, True), error=True))
     assert a > 0.8
 
 
-def test_shipped_model_auroc_and_scorer_api():
+@functools.lru_cache(maxsize=1)
+def small_loop() -> dict:
+    """What the pipeline feeds the score, made by the pipeline's own closed loop (policy assistance, passivity
+    controller, exo, wearer): 4 s of two held-out clips (normal), three held-out collision episodes and one
+    singularity approach, simulated together (~30 s)."""
+    from atp_warp.config import load_config
+    from atp_warp.control.anomaly import loop_data as L
+
+    cfg = dataclasses.replace(D.DataConfig.load(), loop={**D.DataConfig.load().loop, "segment_s": 4.0})
+    cfg = dataclasses.replace(cfg, singularity={**cfg.singularity, "dwell_s": [1.5, 1.5], "descent_s": [1.0, 1.0]})
+    normal, nw, _ = L.normal_paths("synthetic/reach_01", cfg, 1, (1.0,), 5)
+    n2, nw2, _ = L.normal_paths("synthetic/circles_02", cfg, 1, (0.5,), 5)
+    coll, cw, obs, spans = L.collision_paths(cfg.motions_heldout, cfg, 3)
+    sing = D.singularity_paths(cfg, 1, seed_offset=7)
+    paths = normal + n2 + coll + sing
+    runs = L.run_episodes(dict(load_config("pipeline")), paths, 8, [None, None] + obs + [None],
+                          nw + nw2 + cw + [D.wearer_from_qh(sing[0], cfg.rate_hz)])
+    assert not any(r["diverged"] for r in runs)
+    def rec(rs):
+        return L._recording(rs, cfg)
+
+    c = rec(runs[2:5])
+    k = np.arange(c.x.shape[1])[None, :]
+    a, b, before = (np.array([sp[m] for sp in spans])[:, None] for m in range(3))
+    c.label = (k >= a) & (k <= b)
+    c.valid &= c.label | (k < before)
+    sg = rec(runs[5:])
+    sg.label = runs[5]["conditioning"][None, :] < cfg.singularity["threshold"]
+    return {"normal": rec(runs[:2]), "collision": c, "singularity": sg}
+
+
+def test_shipped_model_pipeline_normal_scores_like_training_normal():
+    """The shipped f_a on windows the pipeline itself produces: its normal motion is calibrated (the training
+    normal level, e <= 1 at the 99 % quantile; the model trained on the transparent stand-in gave e ~ 2.2 here) and
+    scores below its collisions and its singularity approach."""
     assert SHIPPED.is_file(), "assets/anomaly/anomaly.pt is shipped (python -m atp_warp.control.anomaly.train)"
     from atp_warp.control.anomaly.train import scores
 
     sc = AnomalyScorer()
-    recs = small_heldout()
+    recs = small_loop()
     W = sc.window
-    normal = scores(sc.module, _windows(recs["normal"], W, 5))
+    e_n = scores(sc.module, _windows(recs["normal"], W, 1), error=True)
+    assert np.quantile(e_n, 0.5) < 0.9 and np.quantile(e_n, 0.95) < 1.05, np.quantile(e_n, [0.5, 0.95])
+    s_n = scores(sc.module, _windows(recs["normal"], W, 1))
+    assert np.quantile(s_n, 0.9) < 0.5  # the refiner sees (almost) no score in normal motion [N m]
     for name in ("collision", "singularity"):
-        assert auroc(normal, scores(sc.module, _windows(recs[name], W, 1, True))) > 0.9, name
-    assert np.quantile(normal, 0.5) < 1.0  # calibrated: typical normal interaction scores below 1
-    win = _windows(recs["collision"], W, 1, True)[0]
+        e_a = scores(sc.module, _windows(recs[name], W, 1, True), error=True)
+        assert auroc(e_n, e_a) > 0.9, name
+        assert np.median(e_a) > np.quantile(e_n, 0.9), name
+
+
+def test_shipped_scorer_api_and_sensitivity():
+    from atp_warp.control.anomaly.train import scores
+
+    sc = AnomalyScorer()
+    W = sc.window
+    win = _windows(small_loop()["collision"], W, 1, True)[5]
     s, g = sc.score_and_grad(win)
-    assert np.isfinite(s) and g.shape == (5,) and np.all(np.isfinite(g))
+    assert np.isfinite(s) and s > 1.0 and g.shape == (5,) and np.all(np.isfinite(g))
     assert s == sc.score(win) == sc.score_and_grad(win)[0]  # deterministic
+    assert float(scores(sc.module, win[None])[0]) == pytest.approx(s, rel=1e-6)
     s3, g_tau, g_q = sc.score_and_grads(win)
-    assert s3 == s and g_tau.shape == g_q.shape == (W, 5) and np.allclose(g_tau[-1], g, rtol=1e-5, atol=1e-9)
+    assert s3 == s and g_tau.shape == g_q.shape == (W, 5)
+    m = sc.module  # the refiner's sensitivity: newest grad_rows rows, pose path, J5 masked
+    r, C, mask = int(m.grad_rows), m.pose_response.numpy(), m.sens_mask.numpy()
+    assert r == 7 and mask.tolist() == [1, 1, 1, 1, 0] and C[0] > 0
+    np.testing.assert_allclose(g, mask * (g_tau[-r:].sum(0) - C * g_q[-r:].sum(0)), rtol=1e-5, atol=1e-9)
     fw = FeatureWindow(W)
     for row in win:
         fw.push(row[:5], row[5:10], row[10:13], row[13:16], row[16:21])
@@ -202,6 +253,52 @@ def test_shipped_model_auroc_and_scorer_api():
     bad[3, 2] = np.nan
     with pytest.raises(BadInput):
         sc.score_and_grad(bad)
+
+
+def test_score_is_hinged_error_and_sensitivity_definition():
+    """s = G softplus(b (e − 1)) / b of the calibrated error e, and the refiner's sensitivity is
+    mask · Σ_newest rows (∂s/∂τ_e − C_h ∂s/∂q), both checked against their definitions on a tiny model."""
+    cfg = dataclasses.replace(ModelConfig.load(), hidden=32, blocks=1, pose_hidden=16, pose_blocks=1, grad_rows=3,
+                              pose_response_rad_nm=(0.1, 0.2, 0.0, 0.3, 0.4), sensitivity_joints=(1, 1, 1, 0, 1))
+    torch.manual_seed(0)
+    m = AnomalyModel(cfg).double().eval()
+    w = torch.randn(m.window, 21, dtype=torch.float64)
+    with torch.no_grad():
+        e = m.error(w[None])[0]
+    G, b = cfg.gain_nm, cfg.sharpness
+    assert float(m(w[None])[0]) == pytest.approx(G * float(torch.nn.functional.softplus(b * (e - 1))) / b, rel=1e-9)
+    s, g = m.sensitivity(w)
+    s2, gt, gq = m.score_and_grad(w)
+    assert float(s) == float(s2)
+    ref = (gt[-3:].sum(0) - torch.tensor(cfg.pose_response_rad_nm, dtype=torch.float64) * gq[-3:].sum(0))
+    ref[3] = 0.0
+    assert torch.allclose(g, ref, rtol=1e-7, atol=1e-12) and g[3] == 0 and g[0] != 0
+    h = 1e-4  # a torque offset held over the newest 3 rows, J1: its finite difference is the τ_e part of g
+    wp_, wm = w.clone(), w.clone()
+    wp_[-3:, 16] += h
+    wm[-3:, 16] -= h
+    with torch.no_grad():
+        fd = float((m(wp_[None]) - m(wm[None]))[0]) / (2 * h)
+    assert fd == pytest.approx(float(gt[-3:, 0].sum()), rel=1e-5, abs=1e-9)
+
+
+def test_loop_data_is_the_pipeline_closed_loop():
+    """The batched recorder (batched exo + float32 Warp controller, one pipeline per episode) reproduces the
+    samples that scenarios.run_closed_loop's pipeline pushes into its anomaly window (numpy controller)."""
+    from atp_warp.config import load_config
+    from atp_warp.control import scenarios as S
+    from atp_warp.control.anomaly.loop_data import LoopBatch
+    from atp_warp.control.pipeline import ZeroScorer
+
+    cfg = dict(load_config("pipeline"))
+    _, qh = S.collision_path(cfg["collision"], 0.4)
+    pipe = S.build_pipeline(cfg, guidance=False, scorer=ZeroScorer())
+    ref = S.run_closed_loop(cfg, qh, 100.0, pipe)["features"]
+    got = LoopBatch(cfg, [qh, qh[::-1].copy()]).run()[0]["features"]
+    assert got.shape == ref.shape == (40, 21)
+    scale = np.abs(ref).max(0) + 1e-3
+    assert (np.abs(got - ref) / scale).max() < 0.02
+    assert np.abs(ref[20:, 16:21]).max() > 0.1  # the cuff torque is not trivially zero
 
 
 def test_cli_help_and_bad_input():

@@ -118,6 +118,7 @@ def test_collision_guidance_lowers_refined_torque(cfg):
     """Injected TorqueJumpScorer (known gradient): after the abrupt reversal, ‖τ_d‖ with guidance < without."""
     from atp_warp.hw.stack import GravityAssist
 
+    cfg = {**cfg, "collision": {**cfg["collision"], "obstacle_at_s": None}}  # the reversal alone
     res, runs = S.scenario_collision(cfg, 2.0, scorer=TorqueJumpScorer(), source=GravityAssist())
     t0 = cfg["collision"]["reversal_at_s"]
     assert runs[True]["s"][runs[True]["t"] >= t0].max() > 1.0  # the reversal is scored as anomalous

@@ -11,11 +11,16 @@ wearer_from_qh`); the passivity controller (:class:`~atp_warp.hw.stack.FastContr
 (q, q̇, θ, θ̇, τ_e) at the IMU rate.
 
 * **collision** (fig:anom_coli) — the wearer raises the arm and abruptly reverses against the cuff
-  (:func:`~atp_warp.control.anomaly.data.reversal_warp`); the same run with and without anomaly guidance;
-  metric: mean ‖τ_d‖ (J1..J4) over the window after the reversal, and the score's peak.
+  (:func:`~atp_warp.control.anomaly.data.reversal_warp`), optionally (``obstacle_at_s``) the retreating arm hits
+  an obstacle (:func:`collision_obstacle`); the same run with and without anomaly guidance; metric: mean ‖τ_d‖
+  (J1..J4) over the window after the reversal against the unguided refiner replayed along the same motion
+  (``drop_ratio_same_motion``, :func:`replay_unguided`) and against a second, unguided closed-loop run
+  (``drop_ratio``: the policy-driven loop is chaotic, so this one mixes the guidance with trajectory divergence),
+  and the score's peak.
 * **singularity** (fig:anom_sing) — the arm is lowered towards J1 = J2 = 0 (shoulder_elv → 0), swept there and
   raised; with and without guidance; metric: the corrective bias Δτ_d = τ_d,guided − τ_d,unguided inside the
-  singular region (σ_min(E_h) < threshold) and its projection on ∂σ_min/∂q_m (> 0: towards better conditioning).
+  singular region (σ_min(E_h) < threshold) and its projection on ∂σ_min/∂q_m (> 0: towards better conditioning),
+  against the second run and (``*_same_motion``) against the unguided refiner along the same motion.
 * **refinement** (fig:refinement) — a three-joint compound movement: raw τ_r vs the gravity compensation at the
   measured pose vs τ_d, on J1, J2, J4: total variation per second Σ|Δτ|/T and the power fraction above
   ``hf_cutoff_hz`` (FFT of the mean-removed 100 Hz signal).
@@ -64,10 +69,34 @@ def build_pipeline(cfg: dict, guidance: bool = True, scorer=None, predictor=None
                        predict_points=int(cfg.get("predict_points", 3)))
 
 
-def run_closed_loop(cfg: dict, q_h_traj: np.ndarray, rate_hz: float, pipeline, seconds: float | None = None) -> dict:
+@dataclass(frozen=True)
+class Obstacle:
+    """A one-sided stiff wall on exo joint ``joint`` that appears at ``t_on_s`` where that joint is then (the arm
+    hits something): τ_w = −dir · max(0, k p + d dir q̇_j), p = dir (q_j − q_wall) > 0. It acts on the exo (added to
+    the external torque) but is not part of the measured τ_e (the cuff sensors do not see it); the same law as the
+    transparent-mode data generator (:mod:`atp_warp.control.anomaly.sim`)."""
+
+    joint: int
+    direction: float
+    t_on_s: float
+    stiffness_nm_rad: float = 3000.0
+    damping_nms_rad: float = 30.0
+
+    def torque(self, q_j: float, qd_j: float, q_wall: float) -> float:
+        pen = self.direction * (q_j - q_wall)
+        if pen <= 0.0:
+            return 0.0
+        return -self.direction * max(0.0, self.stiffness_nm_rad * pen + self.damping_nms_rad * self.direction * qd_j)
+
+
+def run_closed_loop(cfg: dict, q_h_traj: np.ndarray, rate_hz: float, pipeline, seconds: float | None = None,
+                    obstacle: Obstacle | None = None) -> dict:
     """Simulate exo + wearer + controller + pipeline along the wearer's q_h(t) [T, 4] sampled at rate_hz.
 
-    Returns the refiner-rate log of the pipeline plus the plant's q and τ_e at the same instants."""
+    Returns the refiner-rate log of the pipeline plus, at the same instants, the plant's q and τ_e, the wearer's
+    q_w, the obstacle torque ``tau_wall`` and ``features`` [n, 21]: the sample (q, q̇, θ, θ̇, τ_e) that the
+    pipeline pushed into its anomaly window at that refiner step (the training data of the anomaly score,
+    :mod:`atp_warp.control.anomaly.loop_data`)."""
     from atp_warp.control.anomaly.data import wearer_from_qh
     from atp_warp.control.passivity.gains import load_gains, load_tanks
     from atp_warp.hw.stack import FastController, TauSchedule
@@ -80,6 +109,9 @@ def run_closed_loop(cfg: dict, q_h_traj: np.ndarray, rate_hz: float, pipeline, s
     T = len(q_h_traj) / rate_hz if seconds is None else min(float(seconds), len(q_h_traj) / rate_hz)
     n = int(round(T / dt))
     tt = np.arange(len(qw)) / rate_hz
+    tk = np.arange(n) * dt  # the wearer at the 1 kHz loop times (linear interpolation of the samples)
+    qw_k = np.stack([np.interp(tk, tt, qw[:, j]) for j in range(5)], axis=1)
+    qdw_k = np.stack([np.interp(tk, tt, qdw[:, j]) for j in range(5)], axis=1)
     K_c = np.asarray(cfg["cuff_stiffness_nm_rad"], float)
     D_c = np.asarray(cfg["cuff_damping_nms_rad"], float)
     plant = ExoBatch(params, 1, "cpu")
@@ -90,12 +122,12 @@ def run_closed_loop(cfg: dict, q_h_traj: np.ndarray, rate_hz: float, pipeline, s
     sched = TauSchedule(pipeline.dt)
     imu_every = max(1, int(round(1.0 / (float(cfg.get("imu_hz", 200.0)) * dt))))
     mf = bool(cfg.get("model_friction", True))
-    log_q, log_te, log_qw = [], [], []
+    log_q, log_te, log_qw, log_x, log_tw = [], [], [], [], []
     n_rec = 0
+    q_wall, tau_w = None, 0.0
     for k in range(n):
         t = k * dt
-        q_w = np.array([np.interp(t, tt, qw[:, j]) for j in range(5)])
-        qd_w = np.array([np.interp(t, tt, qdw[:, j]) for j in range(5)])
+        q_w, qd_w = qw_k[k], qdw_k[k]
         q, qd = q_v[0].astype(float), qd_v[0].astype(float)
         tau_e = K_c * (q_w - q) + D_c * (qd_w - qd)
         st = PlantState(q, qd, th_v[0].astype(float), thd_v[0].astype(float), tau_e)
@@ -107,15 +139,37 @@ def run_closed_loop(cfg: dict, q_h_traj: np.ndarray, rate_hz: float, pipeline, s
                 log_q.append(q.copy())
                 log_te.append(tau_e.copy())
                 log_qw.append(q_w.copy())
+                log_x.append(np.concatenate([st.q, st.qd, st.theta, st.theta_dot, st.tau_e]))
+                log_tw.append(tau_w)
         u = ctrl.step(st, sched.value(t))
         u_v[0][:] = u
         te_v[0][:] = tau_e
+        if obstacle is not None and t + 1e-9 >= obstacle.t_on_s:
+            j = obstacle.joint
+            if q_wall is None:
+                q_wall = q[j]
+            tau_w = obstacle.torque(q[j], qd[j], q_wall)
+            te_v[0][j] += tau_w
         plant.step(model_friction=mf)
         if not np.isfinite(q_v[0]).all():
             raise RuntimeError(f"plant diverged at t = {t:.3f} s")
     out = pipeline.record()
-    out.update(q=np.array(log_q), tau_e=np.array(log_te), q_w=np.array(log_qw))
+    out.update(q=np.array(log_q), tau_e=np.array(log_te), q_w=np.array(log_qw),
+               features=np.array(log_x).reshape(-1, 21), tau_wall=np.array(log_tw),
+               tau_r_seq=np.array([r.tau_r_seq for r in pipeline.records]).reshape(-1, pipeline.N, 5))
     return out
+
+
+def replay_unguided(pipeline, run: dict) -> np.ndarray:
+    """τ_d [n, 5] of a fresh refiner of the pipeline's configuration without the anomaly term (s = 0,
+    ∂f_a/∂τ_e = 0) along a run's own τ_r sequences: the refinement without guidance for the *same* measured
+    motion. Two closed-loop runs cannot give this: the loop (policy τ_h, tanks) is chaotic, and a 1e-6 N m change
+    of τ_d grows to ~4 N m within 0.75 s (docs/anomaly.md), so their difference is mostly trajectory divergence."""
+    from atp_warp.control.refiner import SafeRefiner
+
+    ref = SafeRefiner(pipeline.refiner.cfg)
+    zero = np.zeros(5)
+    return np.array([ref.step(seq, 0.0, zero) for seq in run["tau_r_seq"]]).reshape(-1, 5)
 
 
 # ------------------------------------------------------------------------------------------ metrics
@@ -161,29 +215,62 @@ def _norm4(x):
     return np.linalg.norm(np.asarray(x)[:, :4], axis=1)
 
 
-def guided_pair(cfg: dict, qh: np.ndarray, seconds: float, scorer=None, source=None) -> dict:
+def guided_pair(cfg: dict, qh: np.ndarray, seconds: float, scorer=None, source=None,
+                obstacle: Obstacle | None = None) -> dict:
     """The same closed-loop run with (key True) and without (key False) anomaly guidance."""
     runs = {}
     for g in (True, False):
         pipe = build_pipeline(cfg, guidance=g, scorer=scorer, source=source)
-        runs[g] = run_closed_loop(cfg, qh, 100.0, pipe, seconds)
+        runs[g] = run_closed_loop(cfg, qh, 100.0, pipe, seconds, obstacle=obstacle)
         runs[g]["scorer"] = getattr(pipe.scorer, "name", type(pipe.scorer).__name__)
+        if g:
+            runs[g]["tau_d_unguided_same_motion"] = replay_unguided(pipe, runs[g])
     return runs
+
+
+def collision_obstacle(c: dict, qh: np.ndarray, rate: float = 100.0) -> Obstacle | None:
+    """The obstacle of the collision scenario, on the exo joint that moves fastest when it appears, in its
+    direction of motion; stiffness and damping of the anomaly data's obstacle (``configs/anomaly.yaml``
+    data.collision), so the scenario's collision is of the kind the anomaly score was evaluated on.
+
+    ``collision.obstacle_at_s``: when it appears (fig:anom_coli: 1.36 s, the arm retreating after the abrupt
+    reversal hits an obstacle, docs/anomaly.md); absent or null: never, the wearer's reversal alone, which in this
+    simulation stays a normal interaction (the exo and the policy's τ_d follow it)."""
+    at = c.get("obstacle_at_s")
+    if at is None:
+        return None
+    from atp_warp.control.anomaly.data import wearer_from_qh
+
+    at = float(at)
+    k = int(round(at * rate))
+    if not 0 <= k < len(qh):
+        raise BadInput(f"collision: obstacle_at_s {at} lies outside the simulated {len(qh) / rate} s")
+    _, qdw = wearer_from_qh(qh[max(k - 3, 0):k + 4], rate)
+    v = qdw[min(k, 3)]
+    j = int(np.argmax(np.abs(v[:4])))
+    wall = load_config("anomaly")["data"]["collision"]
+    return Obstacle(j, float(np.sign(v[j]) or 1.0), at, float(wall["wall_stiffness_nm_rad"]),
+                    float(wall["wall_damping_nms_rad"]))
 
 
 def scenario_collision(cfg: dict, seconds: float, scorer=None, source=None) -> tuple[dict, dict]:
     c = cfg["collision"]
     _, qh = collision_path(c, seconds)
-    runs = guided_pair(cfg, qh, seconds, scorer, source)
+    obstacle = collision_obstacle(c, qh)
+    runs = guided_pair(cfg, qh, seconds, scorer, source, obstacle)
     t = runs[True]["t"]
     t0 = float(c["reversal_at_s"])
     win = (t >= t0) & (t <= t0 + float(c["window_s"]))
     if not win.any():
         raise BadInput(f"collision: --seconds {seconds} ends before the reversal at {t0} s")
     ng, nu = _norm4(runs[True]["tau_d"])[win].mean(), _norm4(runs[False]["tau_d"])[win].mean()
+    ns = _norm4(runs[True]["tau_d_unguided_same_motion"])[win].mean()
     res = {"scorer": runs[True]["scorer"], "window_s": [t0, t0 + float(c["window_s"])],
+           "obstacle": None if obstacle is None else {"joint": f"J{obstacle.joint + 1}", "at_s": obstacle.t_on_s},
            "mean_tau_d_norm_guided_nm": float(ng), "mean_tau_d_norm_unguided_nm": float(nu),
            "drop_ratio": float(ng / nu) if nu > 0 else None,
+           "mean_tau_d_norm_unguided_same_motion_nm": float(ns),
+           "drop_ratio_same_motion": float(ng / ns) if ns > 0 else None,
            "peak_s": float(runs[True]["s"].max()), "mean_s_before": float(runs[True]["s"][t < t0].mean()),
            "mean_tau_e_norm_guided_nm": float(_norm4(runs[True]["tau_e"])[win].mean()),
            "mean_tau_e_norm_unguided_nm": float(_norm4(runs[False]["tau_e"])[win].mean())}
@@ -199,21 +286,26 @@ def scenario_singularity(cfg: dict, seconds: float, scorer=None, source=None) ->
     cond = runs[True]["conditioning"]
     region = cond < float(c["threshold"])
     km = default_kinmap()
-    bias = runs[True]["tau_d"] - runs[False]["tau_d"]
-    proj = []
-    for i in np.flatnonzero(region)[::5]:
+    idx = np.flatnonzero(region)[::5]
+    gcs = []
+    for i in idx:
         q = runs[True]["q"][i]
         gc = np.zeros(5)
         for j in (0, 1):
             e = np.zeros(5)
             e[j] = 1e-3
             gc[j] = (km.conditioning(km.inverse(q + e)) - km.conditioning(km.inverse(q - e))) / 2e-3
-        proj.append(float(bias[i] @ gc))
+        gcs.append(gc)
     res = {"scorer": runs[True]["scorer"], "min_conditioning": float(np.nanmin(cond)),
            "time_in_region_s": float(region.sum() * (runs[True]["t"][1] - runs[True]["t"][0])) if len(cond) > 1 else 0.0,
-           "mean_bias_in_region_nm": bias[region].mean(axis=0).tolist() if region.any() else None,
-           "mean_bias_along_conditioning_gradient": float(np.mean(proj)) if proj else None,
-           "peak_s": float(runs[True]["s"].max())}
+           "peak_s": float(runs[True]["s"].max()),
+           "mean_s_in_region": float(runs[True]["s"][region].mean()) if region.any() else None,
+           "mean_s_outside": float(runs[True]["s"][~region].mean()) if (~region).any() else None}
+    for key, other in (("", runs[False]["tau_d"]), ("_same_motion", runs[True]["tau_d_unguided_same_motion"])):
+        bias = runs[True]["tau_d"] - other
+        res["mean_bias_in_region_nm" + key] = bias[region].mean(axis=0).tolist() if region.any() else None
+        res["mean_bias_along_conditioning_gradient" + key] = (
+            float(np.mean([bias[i] @ gc for i, gc in zip(idx, gcs)])) if gcs else None)
     return res, runs
 
 
@@ -275,7 +367,11 @@ def plot(name: str, res: dict, runs: dict, cfg: dict) -> bytes:
         g, u = runs[True], runs[False]
         fig, ax = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
         ax[0].plot(g["t"], _norm4(g["tau_d"]), color="tab:red", label="τ_d with guidance")
-        ax[0].plot(u["t"], _norm4(u["tau_d"]), color="tab:blue", label="τ_d without guidance")
+        if "tau_d_unguided_same_motion" in g:
+            ax[0].plot(g["t"], _norm4(g["tau_d_unguided_same_motion"]), color="k", ls="--", lw=1.0,
+                       label="τ_d without guidance, same motion")
+        ax[0].plot(u["t"], _norm4(u["tau_d"]), color="tab:blue", lw=0.8, alpha=0.7,
+                   label="τ_d without guidance (own run)")
         ax[0].plot(u["t"], _norm4(u["tau_r"]), color="0.7", lw=0.7, label="raw τ_r")
         ax[0].set_ylabel("‖τ‖ J1..J4 [N m]")
         ax[0].legend(fontsize=8)
@@ -297,7 +393,8 @@ def plot(name: str, res: dict, runs: dict, cfg: dict) -> bytes:
             ax[2].plot(g["t"], g["conditioning"], color="k", label="σ_min(E_h)")
             ax[2].axhline(thr, color="r", ls="--", lw=0.8)
             ax2 = ax[2].twinx()
-            ax2.plot(g["t"], g["tau_d"][:, 1] - u["tau_d"][:, 1], color="tab:purple", label="bias Δτ_d J2")
+            ref = g.get("tau_d_unguided_same_motion", u["tau_d"])
+            ax2.plot(g["t"], g["tau_d"][:, 1] - ref[:, 1], color="tab:purple", label="bias Δτ_d J2")
             ax2.set_ylabel("Δτ_d J2 [N m]")
             ax[2].set_ylabel("conditioning")
         ax[-1].set_xlabel("t [s]")

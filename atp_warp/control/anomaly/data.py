@@ -1,5 +1,10 @@
 """Normal and anomalous interaction data of the simulated exoskeleton in transparent mode (paper eq. anomaly_score).
 
+Since the anomaly score runs inside the ATP pipeline, its shipped model is trained on the pipeline's own closed
+loop instead (:mod:`.loop_data`, ``data.generator: pipeline``: this stand-in's windows scored e ~ 2 there). This
+module keeps the transparent stand-in (the intention predictor's data, ``generator: transparent``), the wearer,
+episode and window helpers both generators share, and the configuration.
+
 The paper trains its detector on healthy subjects moving the exoskeleton in transparent mode "rapidly, slowly,
 or in a stationary position". Here the subjects are the synthetic motion library (``synthetic:train``; its
 families cover fast, slow and still motion) and everything below is produced by the same simulator
@@ -76,6 +81,8 @@ class DataConfig:
     seed: int = 0
     collision: dict = dataclasses.field(default_factory=dict)
     singularity: dict = dataclasses.field(default_factory=dict)
+    generator: str = "pipeline"  # pipeline: the ATP pipeline's closed loop (.loop_data); transparent: .sim
+    loop: dict = dataclasses.field(default_factory=dict)  # .loop_data.LOOP_DEFAULTS
 
     @classmethod
     def load(cls, cfg: dict | str = "anomaly") -> "DataConfig":
@@ -92,6 +99,8 @@ class DataConfig:
             v = np.asarray(getattr(out, key), float)
             if v.shape != (n,) or np.any(~np.isfinite(v)) or np.any(v < 0):
                 raise BadInput(f"anomaly config: data.{key} must be {n} numbers >= 0, got {getattr(out, key)!r}")
+        if out.generator not in ("pipeline", "transparent"):
+            raise BadInput(f"anomaly config: data.generator must be pipeline or transparent, got {out.generator!r}")
         if not out.rate_hz > 0 or set(out.noise) != set(NOISE_KEYS):
             raise BadInput(f"anomaly config: data.rate_hz must be > 0 and data.noise must have {NOISE_KEYS}")
         return out
@@ -313,18 +322,16 @@ def _minjerk(q0: np.ndarray, q1: np.ndarray, n: int) -> np.ndarray:
     return q0 + (q1 - q0) * _smoothstep(np.linspace(0.0, 1.0, n))[:, None]
 
 
-def singularity_recording(cfg: DataConfig, n_episodes: int | None = None, device: str = "cpu") -> Recording:
-    """Episodes towards MyoArm's singular pose (module doc): start at a random normal pose, descend to
-    shoulder_elv ∈ ``elevation_rad`` with min-jerk, sweep elv_angle while swaying there, return."""
-    from atp_warp.sim.exo.kinmap import default_kinmap
-
+def singularity_paths(cfg: DataConfig, n_episodes: int | None = None, seed_offset: int = 0) -> list[np.ndarray]:
+    """Wearer paths q_h [T, 4] at ``rate_hz`` towards MyoArm's singular pose (module doc): start at a random
+    normal pose, descend to shoulder_elv ∈ ``elevation_rad`` with min-jerk, sweep elv_angle while swaying there,
+    return."""
     c = cfg.singularity
     rate = cfg.rate_hz
     n_ep = int(c["episodes"] if n_episodes is None else n_episodes)
-    rng = np.random.default_rng([cfg.seed, 3])
-    km = default_kinmap()
-    wq, wqd, conds = [], [], []
+    rng = np.random.default_rng([cfg.seed, 3] + ([seed_offset] if seed_offset else []))
     hold = int(round(cfg.burn_in_s * rate)) + 20
+    out = []
     for _ in range(n_ep):
         start = np.array([rng.uniform(-0.2, 1.7), rng.uniform(0.4, 1.2), rng.uniform(-0.3, 0.8), rng.uniform(0.2, 1.6)])
         low = start.copy()
@@ -338,7 +345,20 @@ def singularity_recording(cfg: DataConfig, n_episodes: int | None = None, device
                               _minjerk(sweep, start, nd), np.repeat(start[None], 30, 0)])
         sway = np.abs(rng.uniform(0.005, 0.03) * np.sin(2 * np.pi * rng.uniform(0.3, 1.0) * np.arange(len(q_h)) / rate))
         q_h[:, 1] = np.clip(q_h[:, 1] + sway * (q_h[:, 1] < 0.1), 0.0, None)
-        qw, qdw = wearer_from_qh(q_h, rate)
+        out.append(q_h)
+    return out
+
+
+def singularity_recording(cfg: DataConfig, n_episodes: int | None = None, device: str = "cpu") -> Recording:
+    """Transparent-mode episodes along :func:`singularity_paths`; anomalous where σ_min(E_h(q_h)) < threshold."""
+    from atp_warp.sim.exo.kinmap import default_kinmap
+
+    c = cfg.singularity
+    rng = np.random.default_rng([cfg.seed, 3, 1])
+    km = default_kinmap()
+    wq, wqd, conds = [], [], []
+    for q_h in singularity_paths(cfg, n_episodes):
+        qw, qdw = wearer_from_qh(q_h, cfg.rate_hz)
         wq.append(qw)
         wqd.append(qdw)
         conds.append(np.array([km.conditioning(q) for q in q_h]))

@@ -2,31 +2,43 @@
 
 Input: a window of the last ``window`` samples (100 Hz, 150 ms, oldest first) of the 21 features of
 :data:`.data.FEATURES` — q [5], q̇ [5], θ [3], θ̇ [3], τ_e [5] (τ_e = the interaction torque on the robot as the
-cuff sensors measure it, N m). Two DDPM terms (Ho et al. 2020; cosine schedule ᾱ_t of Nichol & Dhariwal 2021,
-T steps; ε-prediction by residual MLPs ε_θ(z_t, t), trained with ‖ε_θ(√ᾱ_t z + √(1−ᾱ_t) ε, t) − ε‖² on normal
-windows only):
+cuff sensors measure it, N m), exactly as the ATP pipeline pushes them at each refiner step. Two DDPM terms (Ho
+et al. 2020; cosine schedule ᾱ_t of Nichol & Dhariwal 2021, T steps; ε-prediction trained with
+‖ε̂(√ᾱ_t z + √(1−ᾱ_t) ε, t) − ε‖² on normal windows only — the pipeline's own closed loop, :mod:`.loop_data`):
 
 * **window term** — z_w ∈ R^{21·W}: the window as q − q(t) (relative to the newest sample), q̇, θ − S₂q (spring
   deflection), θ̇, τ_e, each channel standardised with the training mean / std (std floored, :data:`STD_FLOOR`).
   It models how the interaction evolves: a collision (τ_e rising while the motion stops) breaks it.
 * **pose term** — z_p ∈ R⁴: the newest sample's q of J1..J4 minus the training mean, in units of
-  ``pose_scale_rad`` (0.1 rad). It models where the arm is: a pose the normal data never visit (the arm-down
-  singularity) breaks it. It is a separate model because, inside the 336-D window model, a 0.1 rad pose offset
-  drowns in the other channels (held-out AUROC 0.61 for the singularity, against 0.98 for the pose term).
+  ``pose_scale_rad`` (0.1 rad), trained on the exo poses of the whole training clips. It models where the arm
+  is: a pose the normal data never visit (the arm-down singularity) breaks it. It is a separate model because,
+  inside the 336-D window model, a 0.1 rad pose offset drowns in the other channels.
 
-Score (the documented denoising error): for each term, K fixed (step t_k, noise draw ε_k) pairs (``*_levels`` ×
-``*_draws``; ε_k = torch.randn with ``seed``, stored in the model),
+Denoiser (``skip``): ε̂(z_t, t) = √(1−ᾱ_t) z_t + MLP(z_t, t), the optimal denoiser of standardised Gaussian data
+plus a learned residual (a residual MLP with LayerNorm, sinusoidal t embedding). Without the linear path the
+bounded MLP output makes the error saturate off the normal data, and ∂s/∂τ_e vanishes exactly in the anomalies
+that the refiner must react to (pipeline collision at 60 N m cuff load: ∂s/∂τ_e ~ 1e-3 N m⁻¹).
 
-    r(z) = (1/K) Σ_k (1/dim) ‖ε_θ(√ᾱ_{t_k} z + √(1−ᾱ_{t_k}) ε_k, t_k) − ε_k‖²,
-    s = √(½ ((r_w / ref_w)² + (r_p / ref_p)²)),
+Error and score: for each term, K fixed (step t_k, noise draw ε_k) pairs (``*_levels`` × ``*_draws``; ε_k =
+torch.randn with ``seed``, stored in the model),
 
-where ref is each term's ``reference_quantile`` (0.99) on the normal training windows: s ≲ 1 on normal
-interaction, s ≫ 1 on anomalies; lower is more comfortable (paper). The root mean square lets either term raise
-s alone (collisions happen at ordinary poses, the singularity with ordinary interaction). s is a deterministic,
-smooth function of the window, so ∂s/∂τ_e comes from autograd (:meth:`AnomalyModel.score_and_grad`: the
-gradient w.r.t. the τ_e of every sample of the window, N m⁻¹; the refiner's ∂f_a/∂τ_e is its newest row; ∂s/∂q is
-returned too, since the pose term depends on q only). The TorchScript export carries the normalisation, the
-schedule, the fixed draws and the references, so the exported file is the whole f_a.
+    r(z) = (1/K) Σ_k (1/dim) ‖ε̂(√ᾱ_{t_k} z + √(1−ᾱ_{t_k}) ε_k, t_k) − ε_k‖²,
+    e = √(½ ((r_w / ref_w)² + (r_p / ref_p)²))                      (:meth:`AnomalyModel.error`),
+    s = G softplus(β (e − 1)) / β   [N m]                           (``forward``, ``gain_nm`` G, ``sharpness`` β),
+
+where ref is each term's ``reference_quantile`` (0.99) on the normal training windows: e ≲ 1 on normal
+interaction, e ≫ 1 on anomalies (the root mean square lets either term raise e alone). The refinement QP
+(opt_all) weighs s² like ‖τ_d − τ_r‖²_Q with Q = 1 N m⁻², so s is expressed in N m: ≈ 0 while e is at the normal
+level (no guidance in normal motion), G N m per unit of excess error above it. Lower is more comfortable
+(paper). AUROC is computed on e (s is a monotone function of it).
+
+Sensitivity: s is a deterministic, smooth function of the window, so its gradients come from autograd
+(:meth:`AnomalyModel.score_and_grad`: w.r.t. τ_e and q of every sample, per N m and per rad). The refiner's
+∂f_a/∂τ_e (:meth:`AnomalyModel.sensitivity`) is the sensitivity to a robot-side torque change held over the
+refiner horizon (the newest ``grad_rows`` = N_p samples), directly and through the pose the wearer's arm reaches
+under it: mask · Σ_rows (∂s/∂τ_e − C_h ∂s/∂q), C_h = ``pose_response_rad_nm`` (T²/2I); the pose path is what
+lets the pose term (the singularity) act on the torque at all. The TorchScript export carries the
+normalisation, the schedule, the fixed draws, the references, G, β, C_h and the mask, so the file is the whole f_a.
 """
 
 from __future__ import annotations
@@ -63,6 +75,12 @@ class ModelConfig:
     pose_scale_rad: float = 0.1
     seed: int = 1234
     reference_quantile: float = 0.99
+    skip: bool = True
+    gain_nm: float = 1.0
+    sharpness: float = 20.0
+    grad_rows: int = 7
+    pose_response_rad_nm: tuple = (0.0, 0.0, 0.0, 0.0, 0.0)
+    sensitivity_joints: tuple = (1, 1, 1, 1, 1)
 
     @classmethod
     def load(cls, cfg: dict | str = "anomaly") -> "ModelConfig":
@@ -75,9 +93,12 @@ class ModelConfig:
         lv = out.window_levels + out.pose_levels
         if out.window < 2 or not out.window_levels or not out.pose_levels or min(lv) < 1 \
                 or max(lv) > out.diffusion_steps or min(out.window_draws, out.pose_draws) < 1 \
-                or not 0.5 <= out.reference_quantile < 1:
-            raise BadInput(f"anomaly config: need window >= 2, levels in [1, diffusion_steps], draws >= 1 and "
-                           f"reference_quantile in [0.5, 1), got {out}")
+                or not 0.5 <= out.reference_quantile < 1 or not 1 <= out.grad_rows <= out.window \
+                or len(out.pose_response_rad_nm) != 5 or min(out.pose_response_rad_nm) < 0 \
+                or len(out.sensitivity_joints) != 5 or not out.gain_nm > 0 or not out.sharpness > 0:
+            raise BadInput(f"anomaly config: need window >= 2, levels in [1, diffusion_steps], draws >= 1, "
+                           f"reference_quantile in [0.5, 1), grad_rows in [1, window], 5 pose_response_rad_nm >= 0, "
+                           f"5 sensitivity_joints, gain_nm > 0 and sharpness > 0, got {out}")
         return out
 
 
@@ -131,7 +152,7 @@ class _ErrorTerm(nn.Module):
     """One denoising-error term: a DDPM denoiser over z ∈ R^dim and its fixed (level, draw) pairs."""
 
     def __init__(self, dim: int, hidden: int, blocks: int, temb: int, alpha_bar: torch.Tensor, levels, draws: int,
-                 gen: torch.Generator):
+                 gen: torch.Generator, skip: bool = True):
         super().__init__()
         self.dim = dim
         self.steps = int(alpha_bar.shape[0])
@@ -144,18 +165,22 @@ class _ErrorTerm(nn.Module):
         self.register_buffer("lv_tau", lv.float() / self.steps)
         self.register_buffer("eps", torch.randn(len(lv), dim, generator=gen))
         self.register_buffer("ref", torch.ones(()))
+        self.skip = float(skip)
 
     def raw(self, z: torch.Tensor) -> torch.Tensor:
         """(1/K) Σ_k (1/dim) ‖ε_θ(√ᾱ_k z + √(1−ᾱ_k) ε_k, t_k) − ε_k‖² for z [B, dim] → [B]."""
         B, K = z.shape[0], self.eps.shape[0]
         zt = self.lv_a[None] * z[:, None, :] + self.lv_b[None] * self.eps[None]
-        pred = self.denoiser(zt.reshape(B * K, self.dim), self.lv_tau.repeat(B))
-        return ((pred.reshape(B, K, self.dim) - self.eps[None]) ** 2).mean(dim=2).mean(dim=1)
+        pred = self.denoiser(zt.reshape(B * K, self.dim), self.lv_tau.repeat(B)).reshape(B, K, self.dim)
+        pred = pred + self.skip * self.lv_b[None] * zt
+        return ((pred - self.eps[None]) ** 2).mean(dim=2).mean(dim=1)
 
     def loss(self, z: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         """DDPM ε-loss at steps t [B] (1..T) with noise [B, dim]."""
         ab = self.alpha_bar[t - 1][:, None]
-        return ((self.denoiser(ab.sqrt() * z + (1 - ab).sqrt() * noise, t.float() / self.steps) - noise) ** 2).mean()
+        zt = ab.sqrt() * z + (1 - ab).sqrt() * noise
+        pred = self.denoiser(zt, t.float() / self.steps) + self.skip * (1 - ab).sqrt() * zt
+        return ((pred - noise) ** 2).mean()
 
 
 class AnomalyModel(nn.Module):
@@ -169,6 +194,11 @@ class AnomalyModel(nn.Module):
         self.tau_lo, self.tau_hi = TAU_E.start, TAU_E.stop
         self.q_lo, self.q_hi = Q.start, Q.stop
         self.npose = POSE_JOINTS
+        self.grad_rows = int(cfg.grad_rows)
+        self.register_buffer("pose_response", torch.tensor(cfg.pose_response_rad_nm, dtype=torch.float32))
+        self.register_buffer("sens_mask", torch.tensor([float(bool(j)) for j in cfg.sensitivity_joints]))
+        self.gain = float(cfg.gain_nm)
+        self.sharpness = float(cfg.sharpness)
         self.register_buffer("win_mean", torch.zeros(NFEAT))
         self.register_buffer("win_std", torch.tensor(STD_FLOOR))
         self.register_buffer("pose_mean", torch.zeros(POSE_JOINTS))
@@ -176,22 +206,28 @@ class AnomalyModel(nn.Module):
         ab = cosine_alpha_bar(int(cfg.diffusion_steps))
         gen = torch.Generator().manual_seed(int(cfg.seed))
         self.win = _ErrorTerm(self.dim, cfg.hidden, cfg.blocks, cfg.time_embedding, ab, cfg.window_levels,
-                              cfg.window_draws, gen)
+                              cfg.window_draws, gen, cfg.skip)
         self.pose = _ErrorTerm(self.npose, cfg.pose_hidden, cfg.pose_blocks, cfg.time_embedding, ab,
-                               cfg.pose_levels, cfg.pose_draws, gen)
+                               cfg.pose_levels, cfg.pose_draws, gen, cfg.skip)
 
     @torch.jit.ignore
-    def set_normalisation(self, windows: torch.Tensor) -> None:
-        """Window-term mean / std (floored) per channel and the pose mean, from normal windows [M, W, 21]."""
+    def set_normalisation(self, windows: torch.Tensor, poses: torch.Tensor | None = None) -> None:
+        """Window-term mean / std (floored) per channel from normal windows [M, W, 21]; the pose mean from
+        ``poses`` [P, >=4] (q of J1..J4 first) if given, else from the windows' newest samples."""
         f = window_features(windows).reshape(-1, NFEAT)
         self.win_mean.copy_(f.mean(0))
         self.win_std.copy_(torch.maximum(f.std(0), torch.tensor(STD_FLOOR)))
-        self.pose_mean.copy_(windows[:, -1, self.q_lo:self.q_lo + self.npose].mean(0))
+        q = windows[:, -1, self.q_lo:self.q_lo + self.npose] if poses is None else poses[:, :self.npose]
+        self.pose_mean.copy_(q.mean(0))
+
+    def pose_z(self, q: torch.Tensor) -> torch.Tensor:
+        """The pose term's input from q [B, >=4] (J1..J4 first): (q − mean) / pose_scale_rad."""
+        return (q[:, :self.npose] - self.pose_mean) / self.pose_scale
 
     def inputs(self, w: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
         """Windows [B, W, 21] (physical units) → (window-term z [B, D], pose-term z [B, 4])."""
         zw = (window_features(w) - self.win_mean) / self.win_std
-        zp = (w[:, -1, self.q_lo:self.q_lo + self.npose] - self.pose_mean) / self.pose_scale
+        zp = self.pose_z(w[:, -1, self.q_lo:self.q_hi])
         return zw.reshape(w.shape[0], self.dim), zp
 
     def raw_terms(self, w: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
@@ -199,10 +235,17 @@ class AnomalyModel(nn.Module):
         zw, zp = self.inputs(w)
         return self.win.raw(zw), self.pose.raw(zp)
 
-    def forward(self, w: torch.Tensor) -> torch.Tensor:
-        """Anomaly score s [B] of windows [B, W, 21]: √(½ ((r_win / ref_win)² + (r_pose / ref_pose)²))."""
+    @torch.jit.export
+    def error(self, w: torch.Tensor) -> torch.Tensor:
+        """Calibrated denoising error e [B] of windows [B, W, 21]: √(½ ((r_win / ref_win)² + (r_pose / ref_pose)²))
+        (1 = the ``reference_quantile`` of normal training windows)."""
         rw, rp = self.raw_terms(w)
         return torch.sqrt(0.5 * ((rw / self.win.ref) ** 2 + (rp / self.pose.ref) ** 2))
+
+    def forward(self, w: torch.Tensor) -> torch.Tensor:
+        """Anomaly score s [B] (N m) of windows [B, W, 21]: s = G softplus(β (e − 1)) / β (module doc)."""
+        b = self.sharpness
+        return self.gain * torch.nn.functional.softplus(b * (self.error(w) - 1.0)) / b
 
     @torch.jit.export
     def score_and_grad(self, w: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -213,6 +256,16 @@ class AnomalyModel(nn.Module):
         g = torch.autograd.grad([s], [x])[0]
         assert g is not None
         return s.detach(), g[:, self.tau_lo:self.tau_hi], g[:, self.q_lo:self.q_hi]
+
+    @torch.jit.export
+    def sensitivity(self, w: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
+        """(s [], ∂f_a/∂τ_e [5]) of one window [W, 21]: the refiner's linearised score sensitivity to the
+        robot-side interaction torque (module doc): over the newest ``grad_rows`` samples (a torque change the
+        refiner holds over its horizon), directly and through the pose the wearer's arm takes under it,
+        Σ_rows (∂s/∂τ_e − C_h ∂s/∂q) with C_h = ``pose_response`` (rad per N m of wearer-side torque)."""
+        s, g_tau, g_q = self.score_and_grad(w)
+        r = self.grad_rows
+        return s, self.sens_mask * (g_tau[-r:].sum(0) - self.pose_response * g_q[-r:].sum(0))
 
     @torch.jit.export
     def diffusion_loss(self, w: torch.Tensor, t_win: torch.Tensor, n_win: torch.Tensor, w_pose: torch.Tensor,
@@ -325,6 +378,10 @@ class AnomalyScorer:
         return float(s), g_tau.numpy().astype(float), g_q.numpy().astype(float)
 
     def score_and_grad(self, window) -> tuple[float, np.ndarray]:
-        """(s, ∂s/∂τ_e [5] of the newest sample): what the refiner's linearised score needs."""
+        """(s, ∂f_a/∂τ_e [5]): what the refiner's linearised score needs (:meth:`AnomalyModel.sensitivity`; a
+        model file without it: ∂s/∂τ_e of the newest sample)."""
+        if hasattr(self.module, "sensitivity"):
+            s, g = self.module.sensitivity(self._tensor(window))
+            return float(s), g.numpy().astype(float)
         s, g_tau, _ = self.score_and_grads(window)
         return s, g_tau[-1]

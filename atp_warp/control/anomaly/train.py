@@ -2,17 +2,21 @@
 
     python -m atp_warp.control.anomaly.train --out assets        # → assets/anomaly/, assets/intention/
 
-Steps (CPU, one thread; 4 min 45 s measured on the shared 2-core dev box: data 1.5 min, most of it the kinematic
-map, f_a training 2.6 min, intention training 0.4 min):
+Steps (CPU, one thread; 5.0 min from scratch on the 2-core dev box when quiet, 2026-12-13; up to ~17 min while 4
+other jobs load it; docs/anomaly.md):
 
-1. Data (:mod:`.data`): transparent-mode recordings of the ``synthetic:train`` and ``synthetic:heldout`` clips,
-   collision episodes (with and without the obstacle) on the held-out clips, singularity episodes.
-2. Anomaly model (:mod:`.model`): both DDPM terms trained on normal training windows only; each error term is
-   calibrated by its ``reference_quantile`` on normal training windows; AUROC of held-out normal windows against
-   the anomalous windows of each scenario. Exported to ``OUT/anomaly/anomaly.pt`` (TorchScript, checked equal to
-   the eager model) with ``OUT/anomaly/metrics.json``.
-3. Intention predictor (:mod:`atp_warp.control.intention`): trained on the training recordings, RMSE on the
-   held-out recordings beside the constant-velocity baseline; ``OUT/intention/intention.pt`` + ``metrics.json``.
+1. Data (``data.generator``): ``pipeline`` (default, :mod:`.loop_data`) — the ATP pipeline's own closed loop:
+   normal segments of the ``synthetic:train`` clips at 0.5×/1×/1.5× speed and still holds (6.1 min of motion,
+   2.0 min wall), held-out segments, collision and reversal episodes on the held-out clips, singularity episodes
+   (1.5 min together), the exo poses of the training clips for the pose term (4 s);
+   ``transparent`` (:mod:`.data`) — the batched stand-in law, used by the intention predictor.
+2. Anomaly model (:mod:`.model`): both DDPM terms trained on normal training windows only (4000 steps, 1.3 min);
+   each error term is calibrated by its ``reference_quantile`` on normal training windows; AUROC of held-out
+   normal windows against the anomalous windows of each scenario. Exported to ``OUT/anomaly/anomaly.pt``
+   (TorchScript, checked equal to the eager model) with ``OUT/anomaly/metrics.json``.
+3. Intention predictor (:mod:`atp_warp.control.intention`): trained on the transparent-mode training recordings,
+   RMSE on the held-out recordings beside the constant-velocity baseline; ``OUT/intention/intention.pt`` +
+   ``metrics.json``. ``--only anomaly`` skips it.
 
 ``--cache DIR`` keeps the simulated recordings (npz) between runs. Bad input ⇒ one line on stderr, exit 2.
 """
@@ -41,25 +45,40 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def build_recordings(dcfg: D.DataConfig, cache: str | None = None, log=_log) -> dict[str, D.Recording]:
-    """{'train', 'heldout', 'collision', 'reversal', 'singularity'} recordings (loaded from / saved to cache)."""
-    makers = {
-        "train": lambda: D.normal_recording(dcfg.motions_train, dcfg, 0, dcfg.train_speeds),
-        "heldout": lambda: D.normal_recording(dcfg.motions_heldout, dcfg, 1),
-        "collision": lambda: D.collision_recording(dcfg.motions_heldout, dcfg),
-        "reversal": lambda: D.collision_recording(dcfg.motions_heldout, dcfg, obstacle=False),
-        "singularity": lambda: D.singularity_recording(dcfg),
-    }
+def build_recordings(dcfg: D.DataConfig, cache: str | None = None, log=_log,
+                     names: tuple[str, ...] | None = None) -> dict[str, D.Recording]:
+    """{'train', 'heldout', 'collision', 'reversal', 'singularity'} recordings of ``dcfg.generator`` (loaded
+    from / saved to ``cache`` as ``<generator>_<name>.npz``)."""
+    if dcfg.generator == "pipeline":
+        from . import loop_data as L
+
+        makers = {
+            "train": lambda: L.normal_loop_recording(dcfg.motions_train, dcfg, log=log),
+            "heldout": lambda: L.normal_loop_recording(dcfg.motions_heldout, dcfg, heldout=True, log=log),
+            "collision": lambda: L.collision_loop_recording(dcfg.motions_heldout, dcfg, log=log),
+            "reversal": lambda: L.collision_loop_recording(dcfg.motions_heldout, dcfg, obstacle=False, log=log),
+            "singularity": lambda: L.singularity_loop_recording(dcfg, log=log),
+            "poses": lambda: L.library_poses(dcfg.motions_train, dcfg),
+        }
+    else:
+        makers = {
+            "train": lambda: D.normal_recording(dcfg.motions_train, dcfg, 0, dcfg.train_speeds),
+            "heldout": lambda: D.normal_recording(dcfg.motions_heldout, dcfg, 1),
+            "collision": lambda: D.collision_recording(dcfg.motions_heldout, dcfg),
+            "reversal": lambda: D.collision_recording(dcfg.motions_heldout, dcfg, obstacle=False),
+            "singularity": lambda: D.singularity_recording(dcfg),
+        }
     out = {}
-    for name, make in makers.items():
-        path = Path(cache) / f"{name}.npz" if cache else None
+    for name in (tuple(makers) if names is None else names):
+        make = makers[name]
+        path = Path(cache) / f"{dcfg.generator}_{name}.npz" if cache else None
         if path is not None and path.is_file():
             z = np.load(path)
             out[name] = D.Recording(z["x"], z["length"], z["label"], z["valid"])
             continue
         t = time.perf_counter()
         out[name] = make()
-        log(f"data {name}: {out[name].x.shape[0]} episodes, {int(out[name].length.sum())} samples "
+        log(f"data {dcfg.generator} {name}: {out[name].x.shape[0]} episodes, {int(out[name].length.sum())} samples "
             f"({time.perf_counter() - t:.0f} s)")
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -69,14 +88,20 @@ def build_recordings(dcfg: D.DataConfig, cache: str | None = None, log=_log) -> 
 
 
 def train_anomaly(mcfg: ModelConfig, tcfg: dict, train_w: np.ndarray, steps: int | None = None,
-                  log=_log) -> AnomalyModel:
-    """Fit both denoisers on normal windows [M, W, 21] and calibrate the score (``reference_quantile``)."""
+                  log=_log, poses: np.ndarray | None = None) -> AnomalyModel:
+    """Fit both denoisers on normal windows [M, W, 21] and calibrate the score (``reference_quantile``).
+
+    ``poses`` [P, 5]: normal exo poses for the pose term (default: the windows' newest samples), jittered by
+    ``pose_jitter_rad`` (the cuff deflection between the wearer's pose and the exo's) during training and used
+    for its calibration."""
     torch.manual_seed(int(tcfg.get("seed", 0)))
     X = torch.from_numpy(np.ascontiguousarray(train_w, np.float32))
+    P = X[:, -1, :5] if poses is None else torch.from_numpy(np.ascontiguousarray(poses[:, :5], np.float32))
     model = AnomalyModel(mcfg)
-    model.set_normalisation(X[torch.randperm(len(X), generator=torch.Generator().manual_seed(0))[:50000]])
-    steps = int(tcfg.get("steps", 8000) if steps is None else steps)
+    model.set_normalisation(X[torch.randperm(len(X), generator=torch.Generator().manual_seed(0))[:50000]], P)
+    steps = int(tcfg.get("steps", 4000) if steps is None else steps)
     batch, lr = int(tcfg.get("batch", 256)), float(tcfg.get("lr", 2e-3))
+    jitter = float(tcfg.get("pose_jitter_rad", 0.0))
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=float(tcfg.get("weight_decay", 1e-5)))
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(steps, 1), pct_start=0.05)
     g = torch.Generator().manual_seed(int(tcfg.get("seed", 0)))
@@ -85,10 +110,12 @@ def train_anomaly(mcfg: ModelConfig, tcfg: dict, train_w: np.ndarray, steps: int
     model.train()
     pb = int(tcfg.get("pose_batch", 4 * batch))
     for it in range(steps):
-        idx, idx_p = torch.randint(len(X), (batch,), generator=g), torch.randint(len(X), (pb,), generator=g)
+        idx, idx_p = torch.randint(len(X), (batch,), generator=g), torch.randint(len(P), (pb,), generator=g)
         t_w, t_p = torch.randint(1, T + 1, (batch,), generator=g), torch.randint(1, T + 1, (pb,), generator=g)
-        loss = model.diffusion_loss(X[idx], t_w, torch.randn(batch, model.win.dim, generator=g),
-                                    X[idx_p], t_p, torch.randn(pb, model.pose.dim, generator=g))
+        zw, _ = model.inputs(X[idx])
+        q = P[idx_p] + jitter * torch.randn(pb, 5, generator=g)
+        loss = (model.win.loss(zw, t_w, torch.randn(batch, model.win.dim, generator=g))
+                + model.pose.loss(model.pose_z(q), t_p, torch.randn(pb, model.pose.dim, generator=g)))
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -97,7 +124,10 @@ def train_anomaly(mcfg: ModelConfig, tcfg: dict, train_w: np.ndarray, steps: int
             log(f"anomaly step {it} loss {loss.item():.4f} ({time.perf_counter() - t0:.0f} s)")
     model.eval()
     sub = X[torch.randperm(len(X), generator=g)[:20000]]
-    rw, rp = raw_terms(model, sub)
+    rw, _ = raw_terms(model, sub)
+    with torch.no_grad():
+        ps = P[torch.randperm(len(P), generator=g)[:20000]]
+        rp = torch.cat([model.pose.raw(model.pose_z(ps[i:i + 4096])) for i in range(0, len(ps), 4096)]).numpy()
     q = mcfg.reference_quantile
     model.win.ref.fill_(float(np.quantile(rw, q)))
     model.pose.ref.fill_(float(np.quantile(rp, q)))
@@ -112,25 +142,37 @@ def raw_terms(model: torch.nn.Module, w, batch: int = 2048) -> tuple[np.ndarray,
     return torch.cat([p[0] for p in parts]).numpy(), torch.cat([p[1] for p in parts]).numpy()
 
 
-def scores(model: torch.nn.Module, w, batch: int = 2048) -> np.ndarray:
-    """s [M] of windows [M, W, 21] (eager or TorchScript model)."""
+def scores(model: torch.nn.Module, w, batch: int = 2048, error: bool = False) -> np.ndarray:
+    """s [M] (or, ``error``, the calibrated error e [M]) of windows [M, W, 21] (eager or TorchScript model)."""
     X = torch.as_tensor(np.asarray(w, np.float32))
+    f = model.error if error else model
     with torch.no_grad():
-        return torch.cat([model(X[i:i + batch]) for i in range(0, len(X), batch)]).numpy()
+        return torch.cat([f(X[i:i + batch]) for i in range(0, len(X), batch)]).numpy()
 
 
 def evaluate_anomaly(model: torch.nn.Module, recs: dict[str, D.Recording], window: int, stride: int = 5) -> dict:
-    """AUROC of held-out normal windows vs each scenario's anomalous windows, score quantiles, counts."""
-    normal = scores(model, D.windows(recs["heldout"], D.window_ends(recs["heldout"], window, stride), window))
-    out = {"normal_heldout": {"windows": int(len(normal)),
-                              "s_quantiles_50_90_99": np.quantile(normal, [0.5, 0.9, 0.99]).round(4).tolist()}}
+    """AUROC of held-out normal windows vs each scenario's anomalous windows, quantiles of the calibrated error e
+    and of the score s (N m), counts; and the same quantiles on the normal training windows."""
+    def q(x, p):
+        return np.quantile(x, p).round(4).tolist()
+
+    out = {}
+    for name in ("train", "heldout"):
+        r = recs[name]
+        w = D.windows(r, D.window_ends(r, window, stride), window)
+        e, s = scores(model, w, error=True), scores(model, w)
+        out[f"normal_{name}"] = {"windows": int(len(e)), "e_quantiles_50_90_99": q(e, [0.5, 0.9, 0.99]),
+                                 "s_quantiles_50_90_99": q(s, [0.5, 0.9, 0.99])}
+        if name == "heldout":
+            normal = e
     for name in SCENARIOS:
         if name not in recs:
             continue
         r = recs[name]
-        s = scores(model, D.windows(r, D.window_ends(r, window, 1, anomalous=True), window))
-        out[name] = {"auroc": round(auroc(normal, s), 4), "windows": int(len(s)),
-                     "s_quantiles_10_50_90": np.quantile(s, [0.1, 0.5, 0.9]).round(4).tolist()}
+        w = D.windows(r, D.window_ends(r, window, 1, anomalous=True), window)
+        e, s = scores(model, w, error=True), scores(model, w)
+        out[name] = {"auroc": round(auroc(normal, e), 4), "windows": int(len(e)),
+                     "e_quantiles_10_50_90": q(e, [0.1, 0.5, 0.9]), "s_quantiles_10_50_90": q(s, [0.1, 0.5, 0.9])}
     return out
 
 
@@ -141,7 +183,10 @@ def run_anomaly(cfg: dict, recs: dict[str, D.Recording], out_dir: Path, steps: i
     tr = recs["train"]
     train_w = D.windows(tr, D.window_ends(tr, W), W)
     t0 = time.perf_counter()
-    model = train_anomaly(mcfg, tcfg, train_w, steps, log)
+    poses = None
+    if "poses" in recs:  # library poses + the closed-loop training poses
+        poses = np.concatenate([recs["poses"].x[0, :, :5], train_w[:, -1, :5]])
+    model = train_anomaly(mcfg, tcfg, train_w, steps, log, poses)
     train_s = time.perf_counter() - t0
     path = out_dir / "anomaly" / "anomaly.pt"
     scripted = save_script(model, path)
@@ -150,7 +195,8 @@ def run_anomaly(cfg: dict, recs: dict[str, D.Recording], out_dir: Path, steps: i
     metrics = {
         "model": str(path), "bytes": path.stat().st_size,
         "parameters": int(sum(p.numel() for p in model.parameters())),
-        "config": dataclasses.asdict(mcfg), "train": {**tcfg, "steps": int(tcfg.get("steps", 8000) if steps is None else steps),
+        "config": dataclasses.asdict(mcfg),
+        "train": {**tcfg, "steps": int(tcfg.get("steps", 4000) if steps is None else steps),
                                                      "windows": int(len(train_w)), "seconds": round(train_s, 1)},
         "rate_hz": float(D.DataConfig.load(cfg).rate_hz),
         "reference": {"window": float(model.win.ref), "pose": float(model.pose.ref)},
@@ -217,12 +263,16 @@ def main(argv: list[str] | None = None) -> int:
 
         wp.config.quiet = True
         out_dir = Path(args.out)
-        recs = build_recordings(dcfg, args.cache)
         report = {}
         if args.only in ("both", "anomaly"):
+            recs = build_recordings(dcfg, args.cache)
             report["anomaly"] = run_anomaly(cfg, recs, out_dir, args.steps)
         if args.only in ("both", "intention"):
-            report["intention"] = run_intention(args.intention_config, recs, dcfg.rate_hz, out_dir,
+            # the intention predictor keeps the transparent-mode recordings (60 min of motion at 3 speeds; the
+            # closed-loop data of the anomaly score are 8 min): its inputs, q_m and q̇_m, are the wearer's motion
+            irecs = build_recordings(dataclasses.replace(dcfg, generator="transparent"), args.cache,
+                                     names=("train", "heldout"))
+            report["intention"] = run_intention(args.intention_config, irecs, dcfg.rate_hz, out_dir,
                                                 args.intention_steps)
     except BadInput as e:
         print(str(e), file=sys.stderr)
