@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import functools
 import sys
 from typing import Callable
@@ -21,3 +22,10 @@ def guarded(main: Callable[..., int | None]) -> Callable[..., int]:
             return 2
 
     return wrapper
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse whose usage errors are bad input too: :class:`BadInput` (one line, exit 2 under :func:`guarded`)."""
+
+    def error(self, message: str):
+        raise BadInput(f"{self.prog}: {message}")

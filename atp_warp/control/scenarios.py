@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from atp_warp.cli import guarded
+from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput, atomic_write, load_config
 
 SCENARIOS = ("collision", "singularity", "refinement")
@@ -409,13 +409,8 @@ def plot(name: str, res: dict, runs: dict, cfg: dict) -> bytes:
 RUNNERS = {"collision": scenario_collision, "singularity": scenario_singularity, "refinement": scenario_refinement}
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # usage errors are bad input: one line, exit 2
-        raise BadInput(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m atp_warp.control.scenarios",
+    p = Parser(prog="python -m atp_warp.control.scenarios",
                 description="The ATP pipeline's paper scenarios (collision, singularity, refinement ablation) in "
                             "closed-loop simulation; writes scenarios.json and PNG plots.")
     p.add_argument("--scenario", default="all", choices=SCENARIOS + ("all",))

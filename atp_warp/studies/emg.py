@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from atp_warp.cli import guarded
+from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput, atomic_write, load_config, load_yaml
 
 from .emg_proxy import EMGProxy, level_summary, pct_change, trial_levels
@@ -262,13 +262,8 @@ def plot(summary: dict, conds: list, paper: dict, groups, title: str = "") -> by
 
 
 # ------------------------------------------------------------------------------------------ CLI
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # usage errors are bad input: one line, exit 2
-        raise BadInput(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m atp_warp.studies.emg",
+    p = Parser(prog="python -m atp_warp.studies.emg",
                 description="The paper's EMG study in simulation: MyoArm-24 muscle activation (BB, TB, DELT) on five "
                             "tasks under no exo / gravity compensation / open-loop / ATP; writes emg.json and emg.png.")
     p.add_argument("--out", required=True, help="output folder")

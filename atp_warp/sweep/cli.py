@@ -14,17 +14,12 @@ import sys
 import time
 from pathlib import Path
 
-from atp_warp.cli import guarded
+from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # usage errors are bad input too: one line, exit 2
-        raise BadInput(f"{self.prog}: {message}")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="sweep.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(prog="sweep.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default=None, help="sweep config (configs/sweeps/*.yaml)")
     ap.add_argument("--out", default=None, help="output folder: results.csv, summary.json, plot_*.png")
     ap.add_argument("--shard", default=None, metavar="K/W",

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from atp_warp.cli import Parser
 from atp_warp.config import BadInput, atomic_write, load_config
 
 from . import data as D
@@ -236,13 +237,8 @@ def run_intention(icfg_name: str, recs: dict[str, D.Recording], rate_hz: float, 
     return metrics
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # usage errors are bad input too: one line, exit 2
-        raise BadInput(f"{self.prog}: {message}")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m atp_warp.control.anomaly.train", description=__doc__.split("\n\n")[0])
+    p = Parser(prog="python -m atp_warp.control.anomaly.train", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", required=True, help="output folder: OUT/anomaly/ and OUT/intention/ (assets to ship)")
     p.add_argument("--config", default="anomaly", help="anomaly config name under configs/ (default: anomaly)")
     p.add_argument("--intention-config", default="intention", help="intention config name (default: intention)")

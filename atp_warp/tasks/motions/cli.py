@@ -14,18 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from atp_warp.cli import guarded
+from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput
 from atp_warp.sim.myoarm import INDEPENDENT
 from atp_warp.tasks.motions import library
 from atp_warp.tasks.motions.clip import resample, save_clip
 from atp_warp.tasks.motions.importers import load_motion_file
 from atp_warp.tasks.motions.resolve import HELDOUT_FRACTION, resolve_motions
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # argparse's usage errors are bad input too: one line, exit 2
-        raise BadInput(f"{self.prog}: {message}")
 
 
 def _positive_fps(s: str) -> float:
@@ -39,10 +34,10 @@ def _positive_fps(s: str) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="atp-motions", description="Motion clips for atp-warp: the synthetic library, files "
+    p = Parser(prog="atp-motions", description="Motion clips for atp-warp: the synthetic library, files "
                 "(CONTRACTS §1 .npz, AMASS .npz, .bvh, .csv) and folders of them.")
-    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
-    common = _Parser(add_help=False)
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=Parser)
+    common = Parser(add_help=False)
     common.add_argument("--fps", type=_positive_fps, default=None, help="resample to this rate (Hz)")
     common.add_argument("--clip-to-range", action="store_true",
                         help="clip angles outside the MyoArm ranges instead of rejecting the clip")
