@@ -61,8 +61,10 @@ def main(argv: list[str] | None = None) -> int:
     sec = time.perf_counter() - t0
     single = {"impl": "numpy controller + numpy exo + numpy wearer" + (" + proxsuite refiner" if args.refiner else ""),
               "steps": r1.steps, "seconds": sec, "pair_steps_per_s": r1.steps / sec}
+    print(f"sweep bench: single {single['pair_steps_per_s']:.0f} pair-steps/s", file=sys.stderr, flush=True)
     batched = []
-    for n in args.nworld:
+    for n in args.nworld:  # progress on stderr: building 10⁵ pairs in Python takes a while (a GPU slot is short)
+        print(f"sweep bench: {n} pairs: building and compiling ...", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         PairBatch(pairs(min(n, 4)), tab, device=dev).run(10)  # compile or load the modules
         warm = time.perf_counter() - t0
@@ -74,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
                         "speedup_vs_single": n * r.steps / sec / single["pair_steps_per_s"],
                         "first_compile_or_cache_load_s": warm, "graph": dev.is_cuda,
                         "nan_pairs": int((r.nonfinite | (r.flags != 0)).sum())})
+        print(f"sweep bench: {n} pairs: {batched[-1]['pair_steps_per_s']:.0f} pair-steps/s", file=sys.stderr, flush=True)
     name = dev.name if dev.is_cuda else cpu_name()
     emit({"bench": "sweep", "device": str(dev), "device_name": name, "refiner": bool(args.refiner),
           "control_dt_s": 0.001, "single": single, "batched": batched,
