@@ -57,3 +57,20 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+
+def yaml_choice(d: dict, key: str, choices: tuple[str, ...], src: str, default=None, prefix: str = "") -> str:
+    """``d[key]`` (or ``default``) if it is one of ``choices``, else :class:`BadInput` naming ``src: prefix+key``."""
+    v = d.get(key, default)
+    if isinstance(v, bool) or v not in choices:
+        raise BadInput(f"{src}: {prefix}{key} must be {' or '.join(choices)}, got {v!r}")
+    return v
+
+
+def yaml_bool(d: dict, key: str, src: str, default: bool, prefix: str = "") -> bool:
+    """``d[key]`` (or ``default``) if it is a YAML boolean, else :class:`BadInput` naming ``src: prefix+key``."""
+    v = d.get(key, default)
+    if not isinstance(v, bool):
+        raise BadInput(f"{src}: {prefix}{key} must be true or false, got {v!r}")
+    return v

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from atp_warp.config import CONFIGS, BadInput, load_yaml
+from atp_warp.config import CONFIGS, BadInput, load_yaml, yaml_bool, yaml_choice
 
 from .yaml_codec import FrameSpec, frame_from_dict, raw_frame
 
@@ -265,16 +265,10 @@ def load_hw(config: str | Path | None = None) -> HwConfig:
     slack = loop.get("timer_slack_us", 1.0)
     if slack is not None and (isinstance(slack, bool) or not isinstance(slack, (int, float)) or not slack >= 0):
         raise BadInput(f"{src}: loop.timer_slack_us must be null or a number >= 0, got {slack!r}")
-    gc_run = loop.get("gc_during_run", False)
-    if not isinstance(gc_run, bool):
-        raise BadInput(f"{src}: loop.gc_during_run must be true or false, got {gc_run!r}")
+    gc_run = yaml_bool(loop, "gc_during_run", src, False, "loop.")
     assist = d.get("assist") or {}
-    models = assist.get("models", "trained")
-    if models not in ("trained", "standin"):
-        raise BadInput(f"{src}: assist.models must be trained or standin, got {models!r}")
-    guidance = assist.get("guidance", True)
-    if not isinstance(guidance, bool):
-        raise BadInput(f"{src}: assist.guidance must be true or false, got {guidance!r}")
+    models = yaml_choice(assist, "models", ("trained", "standin"), src, "trained", "assist.")
+    guidance = yaml_bool(assist, "guidance", src, True, "assist.")
 
     ctl = _get(d, "controller", src)
     cal_file = Path(str(_get(d, "calibration", src)))

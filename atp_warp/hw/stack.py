@@ -319,16 +319,14 @@ class LaneStats:
                 "refined": self.results, "work_ms": self._ms(self.work), "latency_ms": self._ms(self.latency)}
 
 
-class InlineLane:
-    """The assistance core called synchronously in the loop (deterministic). ``log``: keep every result."""
+class _Lane:
+    """What both lanes share: a label, counters, the first error and (``log``) every (t, τ) result."""
 
-    def __init__(self, core: AssistCore, label: str = "inline", log: bool = False):
-        self.core = core
+    def __init__(self, label: str, log: bool):
         self.label = label
         self.stats = LaneStats()
         self.error: str | None = None
         self.log: list[tuple[float, np.ndarray]] | None = [] if log else None
-        self._out = None
 
     @property
     def samples(self) -> int:
@@ -337,6 +335,15 @@ class InlineLane:
     @property
     def results(self) -> int:
         return self.stats.results
+
+
+class InlineLane(_Lane):
+    """The assistance core called synchronously in the loop (deterministic). ``log``: keep every result."""
+
+    def __init__(self, core: AssistCore, label: str = "inline", log: bool = False):
+        super().__init__(label, log)
+        self.core = core
+        self._out = None
 
     def submit(self, x: np.ndarray) -> None:
         st = self.stats
@@ -415,7 +422,7 @@ def _lane_main(conn, spec: StackSpec, nice: int, cpu: int | None) -> None:
             pass
 
 
-class ProcessLane:
+class ProcessLane(_Lane):
     """The assistance core in a child process (spawn), fed through a pipe; never blocks the loop.
 
     nice: the child's niceness (absolute, at least the loop's: a loop started with ``nice -n -10`` or ``chrt``
@@ -431,10 +438,7 @@ class ProcessLane:
                                 name="atp-assist-lane")
         self.proc.start()
         child.close()
-        self.label = f"process: {spec.label()}"
-        self.stats = LaneStats()
-        self.error: str | None = None
-        self.log: list[tuple[float, np.ndarray]] | None = [] if log else None
+        super().__init__(f"process: {spec.label()}", log)
         self._consumed = 0
         self._clock = None  # the loop clock's now(), for the latency (set by the driver)
         if not self._conn.poll(ready_timeout_s):
@@ -448,14 +452,6 @@ class ProcessLane:
         if msg[0] != "ready":
             self.close()
             raise BadInput(f"assist lane: {msg[1]}")
-
-    @property
-    def samples(self) -> int:
-        return self.stats.samples
-
-    @property
-    def results(self) -> int:
-        return self.stats.results
 
     def submit(self, x: np.ndarray) -> None:
         if self.error is None:

@@ -26,7 +26,7 @@ import dataclasses
 import math
 from typing import Any
 
-from atp_warp.config import BadInput
+from atp_warp.config import BadInput, yaml_bool, yaml_choice
 
 REJECT_DLC = "bad_dlc"
 REJECT_CONST = "bad_content"
@@ -147,12 +147,8 @@ def field_from_dict(name: str, d: Any, dlc: int, src: str) -> Field:
     length = _int(d, "length", src, 1, 8)
     if byte + length > dlc:
         raise BadInput(f"{src}: bytes {byte}..{byte + length - 1} do not fit a frame of dlc {dlc}")
-    endian = d.get("endian", "little")
-    if endian not in ("little", "big"):
-        raise BadInput(f"{src}: endian must be little or big, got {endian!r}")
-    signed = d.get("signed", False)
-    if not isinstance(signed, bool):
-        raise BadInput(f"{src}: signed must be true or false, got {signed!r}")
+    endian = yaml_choice(d, "endian", ("little", "big"), src, "little")
+    signed = yaml_bool(d, "signed", src, False)
     scale = _float(d, "scale", src, 1.0)
     if scale == 0:
         raise BadInput(f"{src}: scale must not be 0")

@@ -135,6 +135,10 @@ class BatchedBackend:
 
         self.cfg = cfg or BackendConfig()
         self._mjw, self._wp = mjw, wp
+        import mujoco_warp._src.forward as fwd_src  # the two velocity kernels of fwd_velocity (see _outputs)
+        from mujoco_warp._src import smooth as smooth_src
+
+        self._fwd_src, self._smooth_src = fwd_src, smooth_src
         self.mjm = _model(self.cfg)
         self.nworld = self.cfg.nworld
         self.dt = self.mjm.opt.timestep * self.cfg.nsubsteps
@@ -197,10 +201,7 @@ class BatchedBackend:
         (``fwd_position``/``fwd_velocity``'s other stages) are left to the next ``step``, which recomputes them
         anyway; this runs over every world on each control step with a reset (tested against a full
         ``forward`` in tests/test_myoarm.py)."""
-        import mujoco_warp._src.forward as fwd
-        from mujoco_warp._src import smooth
-
-        wp, m, d = self._wp, self.m, self.d
+        wp, m, d, fwd, smooth = self._wp, self.m, self.d, self._fwd_src, self._smooth_src
         smooth.kinematics(m, d)
         smooth.com_pos(m, d)
         smooth.tendon(m, d)

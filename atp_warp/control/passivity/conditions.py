@@ -86,13 +86,7 @@ def evaluate(g: Gains) -> list[Condition]:
 
 def require(g: Gains) -> list[Condition]:
     """Raise :class:`BadInput` (one line: every violated condition with its margin) unless all hold."""
-    conds = evaluate(g)
-    bad = [c for c in conds if not c.ok]
-    if bad:
-        parts = "; ".join(f"{c.name} violated ({c.formula}: {c.lhs:.6g} vs {c.rhs:.6g}, margin {c.margin:.6g})"
-                          for c in bad)
-        raise BadInput(f"controller gains '{g.name}': {parts}")
-    return conds
+    return _all_hold(evaluate(g), f"controller gains '{g.name}'")
 
 
 def evaluate_tanks(t: TankParams, dt: float) -> list[Condition]:
@@ -109,7 +103,11 @@ def evaluate_tanks(t: TankParams, dt: float) -> list[Condition]:
 
 def require_tanks(t: TankParams, dt: float, src: str = "tanks") -> list[Condition]:
     """Raise :class:`BadInput` (one line, every violated tank condition with its margin) unless all hold."""
-    conds = evaluate_tanks(t, dt)
+    return _all_hold(evaluate_tanks(t, dt), src)
+
+
+def _all_hold(conds: list[Condition], src: str) -> list[Condition]:
+    """``conds`` if every one holds, else :class:`BadInput` naming each violated one with its margin."""
     bad = [c for c in conds if not c.ok]
     if bad:
         parts = "; ".join(f"{c.name} violated ({c.formula}: {c.lhs:.6g} vs {c.rhs:.6g}, margin {c.margin:.6g})"
