@@ -4,6 +4,9 @@
 #   bash bench/gpu_session.sh train     # train on synthetic:train for $TRAIN_MIN minutes, evaluate on synthetic:heldout,
 #                                       # then the env bench again (warm kernel cache; SKIP_ENV=1 skips it);
 #                                       # RESUME=ckpt continues a run; TRAIN_ARGS="--set ... --task-set ..." overrides
+#   bash bench/gpu_session.sh ab        # two trainings side by side on the one GPU for TRAIN_S seconds each
+#                                       # (TRAIN_ARGS_A / TRAIN_ARGS_B, NUM_ENVS each, RESUME= for both), each evaluated
+#                                       # on synthetic:heldout: an A/B of a training change in one call
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_ITERS, T4_FAMILIES, NUM_ENVS)
 # Everything lands in $OUT (at most 8 files come back): session.log and the JSON / checkpoint files named below.
 set -uo pipefail
@@ -28,6 +31,27 @@ case "${1:-bench}" in
       --json "$OUT/play_heldout.json" >> "$log" 2>&1
     [ -n "${SKIP_ENV:-}" ] || timeout 90 python bench/env_step.py --device cuda:0 --nworld 1024 8192 --steps 30 \
       --out "$OUT/env_gpu.json" >> "$log" 2>&1
+    ;;
+  ab)
+    minutes=$(python -c "print(${TRAIN_S:-300} / 60)")
+    for v in a b; do
+      args=TRAIN_ARGS_${v^^}
+      timeout $(( ${TRAIN_S:-300} + 150 )) python train.py --device cuda --num-envs ${NUM_ENVS:-4096} \
+        --max-iterations 100000 --max-minutes "$minutes" --motions synthetic:train --log-dir "$OUT/$v" \
+        ${RESUME:+--resume "$RESUME"} ${!args:-} > "/tmp/train_$v.log" 2>&1 &
+      sleep 20   # the second one finds the first one's kernels in the cache
+    done
+    wait
+    rm -rf "$OUT/a/exported" "$OUT/b/exported"
+    for v in a b; do
+      timeout 150 python play.py --motion synthetic:heldout --checkpoint "$OUT/$v/model_latest.pt" \
+        --json "$OUT/play_$v.json" > "/tmp/play_$v.log" 2>&1 &
+    done
+    wait
+    for v in a b; do
+      { args=TRAIN_ARGS_${v^^}; echo "== $v: ${!args:-}"; grep -v "^it " "/tmp/train_$v.log" | tail -5; grep "^it " "/tmp/train_$v.log" | \
+        awk 'NR % 50 == 1'; grep "^it " "/tmp/train_$v.log" | tail -2; cat "/tmp/play_$v.log"; } >> "$log"
+    done
     ;;
   table4)   # Table IV at scale: joint vs per-family policies (T4_ITERS per policy; policies stay on the device)
     timeout 560 python -m atp_warp.tasks.table4 --device cuda --num-envs ${NUM_ENVS:-4096} --iterations ${T4_ITERS:-150} \

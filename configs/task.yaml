@@ -8,6 +8,8 @@ rsi_noise_rad: 0.0        # episode starts at q_h_ref + U(±this) per coordinate
 reward:
   sigma_p0: 0.3           # initial σ_p  (rad²: compared with mean(e_p²))
   sigma_v0: 30.0          # initial σ_ṗ  ((rad/s)²)
+  sigma_p_min: 0.0        # floor on σ_p (0 = the paper: σ only shrinks, to ~0.002 rad² on the H100 run, where
+  sigma_v_min: 0.0        # floor on σ_ṗ  a 0.2 rad error already earns ~0 reward; see docs/design.md)
   lambda_a: 1.5           # λ_a, energy weight
   alpha_p: 0.001          # α_p, memory of ē_p
   alpha_v: 0.001          # α_ṗ, memory of ē_ṗ

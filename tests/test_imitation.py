@@ -78,8 +78,10 @@ def test_step_reward_and_observation_match_numpy():
         np.testing.assert_allclose(obs[w].numpy(), expect, rtol=1e-5, atol=1e-5)
 
 
-def test_sigma_adaptation_follows_the_recursion():
-    task = make_task(n=2, terminate_err_rad=10.0)
+@pytest.mark.parametrize("floor", [(0.0, 0.0), (0.299, 29.9)])
+def test_sigma_adaptation_follows_the_recursion(floor):
+    # floor (σ_p,min, σ_ṗ,min): (0, 0) is the paper's rule; the second one binds after the first step
+    task = make_task(n=2, terminate_err_rad=10.0, sigma_p_min=floor[0], sigma_v_min=floor[1])
     ebar_p, ebar_v, sig_p, sig_v = 0.3, 30.0, 0.3, 30.0
     G, q_ref, qd_ref = myoarm.info().G, task.motions.q_h.numpy(), task.motions.qd_h.numpy()
     for _ in range(5):
@@ -88,9 +90,10 @@ def test_sigma_adaptation_follows_the_recursion():
         mp = np.mean([np.mean((task.backend.worlds[w].mjd.qpos - G @ q_ref[int(frame[w]) + 1]) ** 2) for w in range(2)])
         mv = np.mean([np.mean((task.backend.worlds[w].mjd.qvel - G @ qd_ref[int(frame[w]) + 1]) ** 2) for w in range(2)])
         ebar_p, ebar_v = 0.999 * ebar_p + 0.001 * mp, 0.999 * ebar_v + 0.001 * mv
-        sig_p, sig_v = min(sig_p, ebar_p), min(sig_v, ebar_v)
+        sig_p, sig_v = max(floor[0], min(sig_p, ebar_p)), max(floor[1], min(sig_v, ebar_v))
     assert float(task.ebar_p) == pytest.approx(ebar_p, rel=1e-4)
     assert float(task.sigma_p) == pytest.approx(sig_p, rel=1e-4) and sig_p < 0.3
+    assert (sig_p == floor[0]) == (floor[0] > 0) and (ebar_p < floor[0]) == (floor[0] > 0)
     assert float(task.sigma_v) == pytest.approx(sig_v, rel=1e-4)
 
 

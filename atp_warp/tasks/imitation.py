@@ -50,6 +50,8 @@ class TaskConfig:
     terminate_err_rad: float = 0.5
     sigma_p0: float = 0.3
     sigma_v0: float = 30.0
+    sigma_p_min: float = 0.0  # floor on σ_p (0: the paper's σ ← min(σ, ē) without a floor)
+    sigma_v_min: float = 0.0  # floor on σ_ṗ
     lambda_a: float = 1.5
     alpha_p: float = 0.001
     alpha_v: float = 0.001
@@ -82,6 +84,7 @@ class TaskConfig:
             control_dt=c["control_dt"], physics_dt=c["physics_dt"], max_episode_s=c["max_episode_s"],
             terminate_err_rad=c["terminate_err_rad"], rsi_noise_rad=c.get("rsi_noise_rad", 0.0),
             sigma_p0=r["sigma_p0"], sigma_v0=r["sigma_v0"],
+            sigma_p_min=r.get("sigma_p_min", 0.0), sigma_v_min=r.get("sigma_v_min", 0.0),
             lambda_a=r["lambda_a"], alpha_p=r["alpha_p"], alpha_v=r["alpha_v"], energy_norm=r["energy_norm"],
             scale_qvel=s["qvel"], scale_ten_length=s["ten_length"], scale_ten_velocity=s["ten_velocity"],
             scale_force=s["force"], action_offset=c.get("action", {}).get("offset", 0.0),
@@ -245,7 +248,8 @@ class ImitationTask:
         return self.observations(), reward, terminated, time_out, info
 
     def _adapt_sigma(self, mse_p: torch.Tensor, mse_v: torch.Tensor, valid: torch.Tensor) -> None:
-        """ē ← (1−α)ē + α·mean(e²) with the batch mean over finite worlds; σ ← min(σ, ē) (no host sync)."""
+        """ē ← (1−α)ē + α·mean(e²) with the batch mean over finite worlds; σ ← max(σ_min, min(σ, ē)) (no host
+        sync; σ_min = 0 is the paper's rule)."""
         c, v = self.cfg, valid.float()
         n = v.sum()
         has = n > 0
@@ -253,5 +257,5 @@ class ImitationTask:
         mv = torch.where(has, (torch.where(valid, mse_v, 0.0) * v).sum() / n.clamp(min=1), self.ebar_v)
         self.ebar_p = (1 - c.alpha_p) * self.ebar_p + c.alpha_p * mp
         self.ebar_v = (1 - c.alpha_v) * self.ebar_v + c.alpha_v * mv
-        self.sigma_p = torch.minimum(self.sigma_p, self.ebar_p)
-        self.sigma_v = torch.minimum(self.sigma_v, self.ebar_v)
+        self.sigma_p = torch.minimum(self.sigma_p, self.ebar_p).clamp(min=c.sigma_p_min)
+        self.sigma_v = torch.minimum(self.sigma_v, self.ebar_v).clamp(min=c.sigma_v_min)

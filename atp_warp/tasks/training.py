@@ -155,6 +155,10 @@ def train(args: TrainArgs, log=print) -> dict:
         except RuntimeError as e:
             raise BadInput(f"{args.resume}: checkpoint does not fit this policy ({str(e).splitlines()[0]})") from None
         start_it = int(ckpt.get("iter", 0)) + 1
+        if cfg["algorithm"]["schedule"] == "fixed":  # the checkpoint's optimizer brings its adapted lr: a fixed
+            runner.alg.learning_rate = float(cfg["algorithm"]["learning_rate"])  # schedule means the configured one
+            for group in runner.alg.optimizer.param_groups:
+                group["lr"] = runner.alg.learning_rate
         env.task.sigma_p.fill_(ckpt.get("sigma_p", task_cfg.sigma_p0))
         env.task.sigma_v.fill_(ckpt.get("sigma_v", task_cfg.sigma_v0))
     alg = runner.alg
