@@ -12,13 +12,13 @@ import argparse
 import json
 import sys
 
-from atp_warp.cli import guarded
+from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput, atomic_write
 
 
 @guarded
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--motion", default="synthetic/free_motion_00",
                     help="clip file, folder, or library name (default: the held-out 5-minute free-motion clip)")
     ap.add_argument("--checkpoint", default=None, help="policy.pt (TorchScript) or model_*.pt; default: assets/policy")

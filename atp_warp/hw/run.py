@@ -34,7 +34,7 @@ import sys
 import time
 from pathlib import Path
 
-from atp_warp.cli import guarded
+from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput, atomic_write
 
 from .hwconfig import load_hw
@@ -50,7 +50,7 @@ def _cpu() -> str:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m atp_warp.hw.run", description=__doc__.split("\n\n")[0],
+    p = Parser(prog="python -m atp_warp.hw.run", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="The JSON keys are described in the module docstring and the README.")
     p.add_argument("--virtual", action="store_true", help="run against the virtual device (virtual CAN buses)")

@@ -90,6 +90,12 @@ class TaskConfig:
             scale_force=s["force"], action_offset=c.get("action", {}).get("offset", 0.0),
             action_scale=c.get("action", {}).get("scale", 1.0),
         )
+        fields = {f.name: f.type for f in dataclasses.fields(cls)}
+        for key, value in overrides.items():
+            if key not in fields:
+                raise BadInput(f"--task-set {key}: no such task field (one of {', '.join(fields)})")
+            if fields[key] == "float" and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise BadInput(f"--task-set {key}={value!r}: expected a number")
         return dataclasses.replace(cfg, **overrides)
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from atp_warp.cli import guarded
+from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput, atomic_write
 from atp_warp.sim import myoarm
 from atp_warp.tasks.motions import FAMILIES, resolve_motions
@@ -71,7 +71,7 @@ def format_table(res: dict) -> str:
 
 @guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--families", nargs="+", default=list(FAMILIES), help="clip families (default: all)")
     ap.add_argument("--iterations", type=int, default=3, help="PPO iterations per policy")
     ap.add_argument("--num-envs", type=int, default=8)

@@ -59,7 +59,12 @@ def ppo_config(overrides: dict | None = None) -> dict:
         node = cfg
         *path, last = key.split(".")
         for p in path:
-            node = node[p]
+            node = node.get(p) if isinstance(node, dict) else None
+        if not isinstance(node, dict) or last not in node:
+            raise BadInput(f"--set {key}: no such key in configs/ppo.yaml")
+        if isinstance(node[last], (int, float)) and not isinstance(node[last], bool) and (
+                isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise BadInput(f"--set {key}={value!r}: expected a number like {node[last]!r}")
         node[last] = value
     return cfg
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from atp_warp.cli import guarded
+from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput, atomic_write
 from atp_warp.sim import myoarm
 
@@ -89,7 +89,7 @@ def to_csv(table: list[dict]) -> str:
 
 @guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+    ap = Parser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     ap.add_argument("history", nargs="+", help="history.json files of train.py (a run and its resumes)")
     ap.add_argument("--out", required=True, help="PNG to write")

@@ -21,7 +21,6 @@ without tanks; net work per surface cycle). Writes ``DIR/sea1d.json`` and ``DIR/
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -29,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from atp_warp.cli import guarded
+from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput, atomic_write, load_config
 
 from . import conditions
@@ -399,7 +398,7 @@ def run_study(out_dir, scenarios=SCENARIOS, duration: float | None = None, confi
 
 @guarded
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m atp_warp.control.passivity.sea1d", description=(
+    ap = Parser(prog="python -m atp_warp.control.passivity.sea1d", description=(
         "The paper's single-joint SEA study of the passivity-based controller: moving contact surface with "
         "unilateral contact; scenarios tracking (tanks never active), torque_tank, observer_tank (one tank "
         "activated), ablation (with/without tanks, net work per cycle). Writes DIR/sea1d.json and DIR/<scenario>.png."))

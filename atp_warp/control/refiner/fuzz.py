@@ -14,7 +14,7 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from atp_warp.cli import guarded
+from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput, atomic_write
 
 from .qp import RefinerConfig
@@ -64,7 +64,7 @@ def fuzz(n: int, seed: int = 0, p_bad: float = 0.02, progress: bool = False) -> 
 
 @guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=1_000_000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--p-bad", type=float, default=0.02, help="probability of a corrupted entry")

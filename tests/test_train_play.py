@@ -1,0 +1,106 @@
+"""train.py and play.py end to end on the CPU (mujoco C loop physics, a few envs, one or two PPO iterations):
+checkpoint + history + TorchScript/ONNX export, resume (iteration count, fixed-schedule lr, σ floors), play's
+CONTRACTS §2 JSON from the trained checkpoint, and bad input as one line with exit 2."""
+
+import json
+
+import pytest
+import torch
+
+import play
+import train
+from atp_warp.tasks.imitation import OBS_DIM
+
+CLIP = "synthetic/elbow_flexion_00"
+FAST = ["--num-envs", "2", "--motions", CLIP, "--set", "num_steps_per_env=4", "--set", "algorithm.num_mini_batches=1"]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("run")
+    assert train.main([*FAST, "--max-iterations", "1", "--log-dir", str(d), "--seed", "3"]) == 0
+    return d
+
+
+def history(d):
+    h = json.loads((d / "history.json").read_text())
+    return h if isinstance(h, list) else h["history"]
+
+
+def test_train_writes_checkpoint_history_and_exports(run):
+    ckpt = torch.load(run / "model_latest.pt", weights_only=False)
+    assert ckpt["obs_dim"] == OBS_DIM and ckpt["iter"] == 0
+    assert [r["iter"] for r in history(run)] == [0]
+    assert (run / "exported" / "policy.pt").stat().st_size > 0 and (run / "exported" / "policy.onnx").stat().st_size > 0
+    assert not list(run.glob("*.tmp*"))  # atomic writes leave no temporaries
+    jit = torch.jit.load(str(run / "exported" / "policy.pt"))
+    a = jit(torch.zeros(1, OBS_DIM))
+    assert a.shape == (1, 24) and torch.isfinite(a).all()
+
+
+def test_resume_continues_with_the_configured_fixed_lr_and_sigma_floors(run, tmp_path):
+    out = tmp_path / "resumed"
+    rc = train.main([*FAST, "--max-iterations", "1", "--log-dir", str(out), "--resume", str(run / "model_latest.pt"),
+                     "--set", "algorithm.schedule=fixed", "--set", "algorithm.learning_rate=2e-4",
+                     "--task-set", "sigma_p_min=0.2999", "--task-set", "sigma_v_min=29.99"])
+    assert rc == 0
+    (rec,) = history(out)
+    assert rec["iter"] == 1 and rec["lr"] == pytest.approx(2e-4)  # not the checkpoint's adapted lr
+    assert rec["sigma_p"] == pytest.approx(0.2999) and rec["sigma_v"] == pytest.approx(29.99)  # above ē: bind
+
+
+def test_play_tracks_with_the_trained_checkpoint(run, tmp_path):
+    js = tmp_path / "play.json"
+    assert play.main(["--motion", CLIP, "--checkpoint", str(run / "model_latest.pt"), "--seconds", "0.5",
+                      "--json", str(js)]) == 0
+    d = json.loads(js.read_text())
+    assert d["motion"] == CLIP and d["backend"] == "cpu"
+    assert set(d["rmse_rad"]) == {"elv_angle", "shoulder_elv", "shoulder_rot", "elbow_flexion"}
+    assert all(v >= 0 for v in d["rmse_rad"].values()) and d["rmse_mean_rad"] >= 0 and d["realtime_factor"] > 0
+    assert d["seconds"] == pytest.approx(0.5, abs=0.02) and d["control_dt"] == 0.01
+    assert len(d["torque_ref_nm"]["rms"]) == len(d["torque_ref_nm"]["max_abs"]) == 4
+
+
+@pytest.mark.parametrize("argv, expect", [
+    (["--task-set", "no_such_field=1"], "no such task field"),
+    (["--task-set", "rsi_noise_rad=abc"], "expected a number"),
+    (["--set", "algorithm.no_such_key=1"], "no such key in configs/ppo.yaml"),
+    (["--set", "algorithm.learning_rate=fast"], "expected a number"),
+    (["--set", "learning_rate"], "expected KEY=VALUE"),
+    (["--motions", "no_such_library"], "no_such_library"),
+    (["--num-envs", "0"], "--num-envs"),
+    (["--device", "tpu"], "--device"),
+    (["--bogus-flag"], "unrecognized arguments"),
+])
+def test_train_bad_input_is_one_line_and_exit_2(argv, expect, tmp_path, capsys):
+    assert train.main([*FAST, "--max-iterations", "1", "--log-dir", str(tmp_path / "x"), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and expect in err[0]
+    assert not (tmp_path / "x" / "model_latest.pt").exists()
+
+
+def test_checkpoint_of_the_wrong_shape_is_exit_2(run, tmp_path, capsys):
+    ckpt = torch.load(run / "model_latest.pt", weights_only=False)
+    wrong_obs = dict(ckpt, obs_dim=OBS_DIM - 1)
+    torch.save(wrong_obs, tmp_path / "obs.pt")
+    sd = dict(ckpt["actor_state_dict"])
+    key = next(k for k, v in sd.items() if v.ndim == 2)
+    sd[key] = torch.zeros(sd[key].shape[0] + 1, sd[key].shape[1])
+    torch.save(dict(ckpt, actor_state_dict=sd), tmp_path / "shape.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    for bad in ("obs.pt", "shape.pt", "junk.pt"):
+        assert play.main(["--motion", CLIP, "--checkpoint", str(tmp_path / bad), "--seconds", "0.1"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error:") and bad in err[0]
+    assert train.main([*FAST, "--max-iterations", "1", "--log-dir", str(tmp_path / "r"),
+                       "--resume", str(tmp_path / "shape.pt")]) == 2
+    assert "does not fit" in capsys.readouterr().err
+
+
+def test_play_bad_motion_is_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,q0,q1,q2,q3\n0,0,0,0,nan\n")
+    for motion in ("no_such_library/clip", str(bad)):
+        assert play.main(["--motion", motion, "--seconds", "0.1"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error:")
