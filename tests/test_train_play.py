@@ -104,3 +104,35 @@ def test_play_bad_motion_is_exit_2(tmp_path, capsys):
         assert play.main(["--motion", motion, "--seconds", "0.1"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error:")
+
+
+LEARN = ["--num-envs", "16", "--motions", CLIP, "--set", "algorithm.schedule=fixed",
+         "--set", "actor.distribution_cfg.init_std=0.5", "--task-set", "sigma_p_min=0.05", "--task-set", "sigma_v_min=5"]
+
+
+def deterministic_rmse(run_dir):
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.training import evaluate_policy
+
+    policy = torch.jit.load(str(run_dir / "exported" / "policy.pt"))
+    return float(evaluate_policy(policy, resolve_motions(CLIP), num_envs=32, steps=100, seed=123).mean())
+
+
+def test_short_seeded_training_on_elbow_flexion_lowers_tracking_rmse(tmp_path):
+    """PPO with the paper's reward (λ_a = 1.5) on one elbow-flexion clip, 160 iterations × 16 envs per seed, lr
+    1e-3, initial std 0.5 and σ floors (0.05 rad², 5 (rad/s)²; the paper's σ shrinks with ē and leaves a few
+    thousand samples nothing stationary to learn). Tracking: the deterministic policy's RMSE over 32 seeded RSI
+    starts × 1 s, against the untrained policy (same seed, lr 0: only the observation normaliser fitted).
+    Measured on the dev box for seeds 0, 1, 2: 0.478 → 0.436, 0.616 → 0.443, 0.495 → 0.305 (mean −25 %); four
+    other settings (λ_a 0.1, 48 envs, adaptive lr, 80 iterations) gave −13 … −23 % on the seed mean, while single
+    seeds moved by +6 … −38 %: the test asserts on the mean of three seeds."""
+    base, trained = [], []
+    for seed in (0, 1, 2):
+        for tag, extra, out in (("base", ["--max-iterations", "1", "--set", "algorithm.learning_rate=0.0"], base),
+                                ("trained", ["--max-iterations", "160", "--set", "algorithm.learning_rate=1e-3"],
+                                 trained)):
+            d = tmp_path / f"{tag}{seed}"
+            assert train.main([*LEARN, *extra, "--seed", str(seed), "--log-dir", str(d)]) == 0
+            out.append(deterministic_rmse(d))
+    b, t = sum(base) / 3, sum(trained) / 3
+    assert t < 0.9 * b, (base, trained)
