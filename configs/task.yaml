@@ -4,6 +4,7 @@ control_dt: 0.01          # s, policy period (100 Hz) ...
 physics_dt: 0.002         # s, ... over 5 MuJoCo steps of 2 ms (the model's own timestep)
 max_episode_s: 10.0       # time-out (bootstrapped) after this long, or at the clip's end
 terminate_err_rad: 0.5    # early termination: max |q_h - q_h_ref| over the 4 coordinates passes this bound
+rsi_clip_weight: uniform  # RSI picks a clip uniformly (the paper) or by duration (every frame equally likely)
 rsi_noise_rad: 0.0        # episode starts at q_h_ref + U(±this) per coordinate (0: on the reference, the paper's RSI)
 reward:
   sigma_p0: 0.3           # initial σ_p  (rad²: compared with mean(e_p²))

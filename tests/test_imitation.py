@@ -155,3 +155,19 @@ def test_rsi_noise_starts_off_the_reference_inside_the_range():
     assert make_task(n=2).backend.qpos.abs().sum() > 0 and task.cfg.without_resets().rsi_noise_rad == 0.0
     with pytest.raises(BadInput, match="rsi_noise_rad"):
         make_task(n=2, rsi_noise_rad=0.6, terminate_err_rad=0.5)
+
+
+@pytest.mark.parametrize("weight, expect_long", [("uniform", 0.5), ("duration", (900 - 2) / (900 - 2 + 100 - 2))])
+def test_rsi_clip_choice_uniform_or_by_duration(weight, expect_long):
+    task = make_task(n=2, clips=[elbow_clip(seconds=1.0), elbow_clip(seconds=9.0)], rsi_clip_weight=weight)
+    clips = task.sample_clips(20000)
+    assert set(clips.tolist()) == {0, 1}
+    assert float((clips == 1).float().mean()) == pytest.approx(expect_long, abs=0.01)
+
+
+def test_bad_task_overrides_are_bad_input():
+    from atp_warp.config import BadInput
+
+    for over in ({"rsi_clip_weight": "often"}, {"no_such": 1}, {"lambda_a": "x"}):
+        with pytest.raises(BadInput):
+            TaskConfig.from_yaml(**over)

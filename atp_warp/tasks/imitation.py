@@ -38,8 +38,11 @@ import math
 import numpy as np
 import torch
 
-from atp_warp.config import BadInput, load_config
+from atp_warp.config import BadInput, load_config, yaml_choice
 from atp_warp.sim import myoarm
+
+
+RSI_CLIP_WEIGHTS = ("uniform", "duration")
 
 
 @dataclasses.dataclass
@@ -59,6 +62,7 @@ class TaskConfig:
     action_offset: float = 0.0  # a = clip(action_offset + action_scale * x, 0, 1)
     action_scale: float = 1.0
     rsi_noise_rad: float = 0.0  # reference-state initialisation off the reference: q_h,0 = q_h,ref + U(±this)
+    rsi_clip_weight: str = "uniform"  # RSI clip choice: uniform over clips (the paper) or by duration (frames)
     scale_qvel: float = 0.1
     scale_ten_length: float = 5.0
     scale_ten_velocity: float = 2.0
@@ -83,6 +87,7 @@ class TaskConfig:
         cfg = cls(
             control_dt=c["control_dt"], physics_dt=c["physics_dt"], max_episode_s=c["max_episode_s"],
             terminate_err_rad=c["terminate_err_rad"], rsi_noise_rad=c.get("rsi_noise_rad", 0.0),
+            rsi_clip_weight=yaml_choice(c, "rsi_clip_weight", RSI_CLIP_WEIGHTS, "configs/task.yaml", "uniform"),
             sigma_p0=r["sigma_p0"], sigma_v0=r["sigma_v0"],
             sigma_p_min=r.get("sigma_p_min", 0.0), sigma_v_min=r.get("sigma_v_min", 0.0),
             lambda_a=r["lambda_a"], alpha_p=r["alpha_p"], alpha_v=r["alpha_v"], energy_norm=r["energy_norm"],
@@ -96,6 +101,8 @@ class TaskConfig:
                 raise BadInput(f"--task-set {key}: no such task field (one of {', '.join(fields)})")
             if fields[key] == "float" and (isinstance(value, bool) or not isinstance(value, (int, float))):
                 raise BadInput(f"--task-set {key}={value!r}: expected a number")
+            if key == "rsi_clip_weight":
+                yaml_choice(overrides, key, RSI_CLIP_WEIGHTS, "--task-set")
         return dataclasses.replace(cfg, **overrides)
 
 
@@ -196,7 +203,7 @@ class ImitationTask:
             return
         m, N, dev = self.motions, self.N, self.device
         if clip is None:
-            clip = torch.randint(0, m.num_clips, (N,), generator=self.gen, device=dev)
+            clip = self.sample_clips(N)
         if frame is None:
             if self.rsi:
                 u = torch.rand(N, generator=self.gen, device=dev)
@@ -213,6 +220,14 @@ class ImitationTask:
             q_h = (m.q_h[g] + self.cfg.rsi_noise_rad * u).clamp(self.range_h[:, 0], self.range_h[:, 1])
             qpos = q_h @ self.G.T
         self.backend.reset(mask, qpos=qpos, qvel=m.pd_r[g], act=torch.zeros(N, myoarm.NU, device=dev))
+
+    def sample_clips(self, n: int) -> torch.Tensor:
+        """[n] clip indices for RSI: uniform over clips (the paper), or by duration (``rsi_clip_weight:
+        duration``: every frame equally likely, so a 4-min clip gets its share of the library's poses)."""
+        m = self.motions
+        if self.cfg.rsi_clip_weight == "duration":
+            return torch.multinomial((m.length - 2).float(), n, replacement=True, generator=self.gen)
+        return torch.randint(0, m.num_clips, (n,), generator=self.gen, device=self.device)
 
     # ----------------------------------------------------------------------------------------------- step
     def _target_index(self) -> torch.Tensor:
