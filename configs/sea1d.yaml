@@ -23,9 +23,11 @@ contact:                       # Hunt-Crossley unilateral contact: tau_e = -(k p
 
 # Study-level patch of configs/tanks.yaml (the scenarios patch it further): the single joint's observer port
 # carries well under 0.3 W, so a 20 mJ reserve satisfies the tank condition L > P_max_w tau_s (docs/passivity.md);
-# the exo's default (L = 1.5 J for 20 W) would leave every scenario's observer tank in its reserve.
+# the exo's default (L = 1.5 J for 20 W) would leave every scenario's observer tank in its reserve. The single
+# joint keeps the first-order lambda_o lag: with order 2 and this small reserve one of the 12 random worlds of
+# tests/test_passivity.py leaks 12 mJ (tolerance 10 mJ; order 1: <= 5 mJ); its SEA has no transients to smooth.
 tanks:
-  observer: {U: 1.0, L: 0.02, P_max_w: 0.3}
+  observer: {U: 1.0, L: 0.02, P_max_w: 0.3, order: 1}
 
 # tau_d(t) = bias + amp1 cos(2 pi f t + phase) (f = the surface frequency, phase in rad). With phase = pi the
 # command pushes harder while the surface recedes: the joint does net work on the surface every cycle (the

@@ -55,12 +55,40 @@ def test_observer_scale_lag_reserve_cap_and_compensated_rate_by_hand():
     tk, dt = Tank(3.0, 1.5, 0.05, 2.0, 0.05, 0.05, 20.0), 1e-3
     assert T.reserve_cap(3.0, 1.5) == 1.0 and T.reserve_cap(0.75, 1.5) == 0.5 and T.reserve_cap(-1.0, 1.5) == 0.0
     assert T.reserve_cap(1e-9, 0.0) == 1.0 and T.reserve_cap(0.0, 0.0) == 0.0
-    nxt, rate = T.observer_scale_next(1.0, 0.0, 2.0, tk, dt)  # above L: the lag alone, λ̇ = −λ/τ = −20/s
-    assert nxt == pytest.approx(0.98) and rate == pytest.approx(-20.0)
-    nxt, rate = T.observer_scale_next(0.6, 1.0, 0.6, tk, dt)  # below L: the cap H/L = 0.4 binds (rate −200/s)
+    nxt, rate, nu = T.observer_scale_next(1.0, 0.0, 2.0, tk, dt)  # above L: the lag alone, λ̇ = −λ/τ = −20/s
+    assert nxt == pytest.approx(0.98) and rate == pytest.approx(-20.0) and nu == pytest.approx(-20.0)
+    nxt, rate, nu = T.observer_scale_next(0.6, 1.0, 0.6, tk, dt)  # below L: the cap H/L = 0.4 binds (rate −200/s)
     assert nxt == pytest.approx(0.4) and rate == pytest.approx(-20.0)  # compensated part clipped at −1/τ
-    nxt, rate = T.observer_scale_next(0.39, 1.0, 0.9, tk, dt)  # rising under the cap 0.6: the lag, (1 − 0.39)/τ
+    assert nu == pytest.approx(-200.0)  # the realised rate
+    nxt, rate, _ = T.observer_scale_next(0.39, 1.0, 0.9, tk, dt)  # rising under the cap 0.6: the lag, (1 − 0.39)/τ
     assert nxt == pytest.approx(0.39 + 0.61 * 0.02) and rate == pytest.approx(12.2)
+
+
+def test_second_order_observer_scale_by_hand_and_against_the_closed_form():
+    """order 2: ν' = ν + dt(ω²(λ* − λ) − 2ων), λ' = λ + dt ν', ω = 2/τ. One step by hand; a full drop 1 → 0
+    follows the critically damped step response λ(t) = (1 + ωt)e^{−ωt}, its rate is continuous (starts at 0)
+    and peaks at ω/e = 0.74/τ, inside the −1/τ clip (so the compensation stays exact)."""
+    tk, dt = Tank(3.0, 1.5, 0.05, 2.0, 0.05, 0.05, 20.0, order=2), 1e-4
+    w = 2.0 / 0.05
+    nxt, rate, nu = T.observer_scale_next(0.8, 0.2, 2.0, tk, dt, nu=-3.0)
+    nu_hand = -3.0 + dt * (w * w * (0.2 - 0.8) - 2 * w * -3.0)
+    assert nu == pytest.approx(nu_hand) and nxt == pytest.approx(0.8 + dt * nu_hand) and rate == pytest.approx(nu_hand)
+    lam, nu, rates = 1.0, 0.0, []
+    for _ in range(int(0.2 / dt)):
+        lam, rate, nu = T.observer_scale_next(lam, 0.0, 2.0, tk, dt, nu)
+        rates.append(rate)
+    t = 0.2
+    assert lam == pytest.approx((1 + w * t) * np.exp(-w * t), abs=2e-3)
+    assert abs(rates[0]) < 0.01 * w and min(rates) == pytest.approx(-w / np.e, rel=0.01) and min(rates) > -1 / 0.05
+    assert np.max(np.abs(np.diff(rates))) < 0.01 * w  # no step in λ̇ (order 1 steps by 1/τ at once)
+
+
+def test_torque_scale_rises_limited_and_drops_at_once():
+    tk, dt = Tank(1.0, 0.005, 0.05, 0.5, 0.05, rise_s=0.01), 1e-3
+    assert T.torque_scale(1.0, 0.0, tk, dt) == pytest.approx(0.1)  # 0 → 1 wanted: +dt/rise_s
+    assert T.torque_scale(0.05, 0.0, tk, dt) == pytest.approx(0.05)  # small rise: λ_f*
+    assert T.torque_scale(0.2, 0.9, tk, dt) == pytest.approx(0.2)  # drops at once (λ_f ≤ λ_f* always)
+    assert T.torque_scale(0.7, 0.3, dataclasses.replace(tk, rise_s=0.0), dt) == 0.7  # rise_s = 0: the paper
 
 
 def test_controller_compensates_the_rate_of_the_applied_observer_scale():

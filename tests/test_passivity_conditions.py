@@ -123,8 +123,8 @@ def test_sweep_plan_rejects_pairs_breaking_a_tank_condition():
 
 def test_cli_violating_tanks_exit_2_before_any_output(tmp_path):
     text = open("configs/sea1d.yaml").read()
-    assert "observer: {U: 1.0, L: 0.02, P_max_w: 0.3}" in text
-    (tmp_path / "bad.yaml").write_text(text.replace("P_max_w: 0.3}", "P_max_w: 3.0}"))
+    assert "observer: {U: 1.0, L: 0.02, P_max_w: 0.3, order: 1}" in text
+    (tmp_path / "bad.yaml").write_text(text.replace("P_max_w: 0.3,", "P_max_w: 3.0,"))
     p = _cli("--config", str(tmp_path / "bad"), tmp_path=tmp_path)  # load_config: an absolute name is a path
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()

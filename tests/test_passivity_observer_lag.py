@@ -23,11 +23,14 @@ TOL_J = 0.05
 FORMER = {"controller.set": "exo", "assist.latency_s": 0.03, "disturbance.fight.time_s": 1.0,
           "tanks.torque.H0": 0.1, "tanks.torque.U": 5.0, "tanks.torque.L": 0.005, "tanks.observer.H0": 0.1,
           "tanks.observer.U": 1.0, "tanks.observer.L": 0.005, "motion.clip": "lateral_raise_02",
-          "controller.theta_d_filter_hz": 40.0}
+          "controller.theta_d_filter_hz": 40.0, "tanks.observer.order": 1, "tanks.torque.rise_s": 0.0}
 VARIANTS = {
     "reserve": {"tanks.observer.L": 1.5, "tanks.observer.U": 5.0, "tanks.observer.H0": 1.6},  # passes the check
     "former": {},  # observer_reserve violated: L_o = 5 mJ < 20 W × 50 ms
     "paper": {"tanks.observer.tau_s": 0.0},  # observer_lag violated: λ_o = λ_o* at once, nothing compensated
+    # configs/tanks.yaml's smoothing: 2nd-order λ_o lag, λ_f rises over >= 10 ms
+    "smooth": {"tanks.observer.L": 1.5, "tanks.observer.U": 5.0, "tanks.observer.H0": 1.6, "tanks.observer.order": 2,
+               "tanks.torque.rise_s": 0.01},
 }
 
 
@@ -42,7 +45,7 @@ def runs():
     tab = motion_table("synthetic:train", STEPS * 1e-3 + 0.2, float(speed))
     pairs = {k: build_pair({**FORMER, **v}, tab.names) for k, v in VARIANTS.items()}
     violated = {k: gain_violations(p.gains, p.tanks) for k, p in pairs.items()}
-    res = PairBatch(list(pairs.values()), tab, device="cpu", log=[0, 1, 2]).run(STEPS)
+    res = PairBatch(list(pairs.values()), tab, device="cpu", log=[0, 1, 2, 3]).run(STEPS)
     F = {k: i for i, k in enumerate(TRACE_FIELDS)}
     return {k: (res.traces[i], F, res, i) for i, k in enumerate(pairs)}, violated
 
@@ -50,7 +53,7 @@ def runs():
 def test_start_up_check_names_the_broken_tank_condition(runs):
     _, violated = runs
     assert violated == {"reserve": [], "former": ["observer_reserve (margin -0.995)"],
-                        "paper": ["observer_lag (margin -0.001)"]}
+                        "paper": ["observer_lag (margin -0.001)"], "smooth": []}
 
 
 def test_formerly_failing_pair_keeps_the_energy_balance_with_a_compensated_observer_scale(runs):
@@ -69,3 +72,14 @@ def test_the_tank_parameters_the_check_rejects_do_break_the_balance(runs):
     assert np.diff(former[:, F["margin"]]).min() < -1.0  # the reserve is too small: λ_o must drop uncompensated
     assert paper[:, F["margin"]][-1] < -1.0  # the paper's instantaneous λ_o*: H̄ grows with no port power
     assert np.diff(paper[:, F["margin"]]).min() < -1.0
+
+
+def test_smoothed_tank_scales_keep_the_balance(runs):
+    """The exo's tank smoothing (2nd-order λ_o lag, rise-limited λ_f) on the same pair: the compensation stays
+    exact (λ̇_o continuous, within −1/τ_o) and the balance holds."""
+    tr, F, res, i = runs[0]["smooth"]
+    m = tr[:, F["margin"]]
+    assert np.all(np.isfinite(tr)) and res.flags[i] == 0
+    assert tr[:, F["lam_o"]].min() < 0.5 and tr[:, F["H_o"]].min() > 0.5
+    assert m[-1] >= -TOL_J, m[-1]
+    assert np.diff(m).min() > -0.15, np.diff(m).min()

@@ -14,7 +14,7 @@ from atp_warp.control.passivity.controller_warp import PassivityController  # no
 from atp_warp.control.passivity.gains import load_gains, load_tanks  # noqa: E402
 
 DT = 1e-3
-STATE = ("q_hat", "eta_q", "w_tau", "theta_hat_d", "eta_e", "theta_d_f", "theta_d_f_dot", "lam_f", "lam_o",
+STATE = ("q_hat", "eta_q", "w_tau", "theta_hat_d", "eta_e", "theta_d_f", "theta_d_f_dot", "lam_f", "lam_o", "nu_o",
          "u_prev", "H_f", "H_o")
 INPUTS = (("q", "q"), ("qd", "qd"), ("theta", "theta"), ("theta_dot", "theta_dot"), ("tau_e", "tau_e"),
           ("tau_d", "tau_d"), ("mass_matrix", "M"), ("coriolis_matrix", "C"), ("gravity", "g"),

@@ -6,7 +6,7 @@ e.g. ``controller.K_v[2]``, ``cuff.stiffness_nm_rad[3]``; a scalar given for a v
 * ``controller.set`` (a set of configs/controller.yaml, default ``exo``) and ``controller.<gain>`` for every gain
   of :class:`~atp_warp.control.passivity.gains.Gains` but the plant's K, B (K_p, K_d, K_v, K_q, K_s, K_theta,
   K_e, alpha_theta, beta_e, beta_q, k_g, zeta, sgn_eps, tau_dot_cutoff_hz, theta_d_filter_hz);
-* ``tanks.enabled`` and ``tanks.{torque,observer}.{U,L,delta,H0,eps_w,tau_s,P_max_w}`` (configs/tanks.yaml);
+* ``tanks.enabled`` and ``tanks.{torque,observer}.{U,L,delta,H0,eps_w,tau_s,P_max_w,rise_s,order}`` (configs/tanks.yaml);
 * ``refiner.enabled`` (default false) and ``refiner.{Q,R,w_s}`` (configs/refiner.yaml);
 * every entry of configs/wearer.yaml but its model constants: ``wearer.*``, ``cuff.*``, ``assist.*``,
   ``plant.friction_scale``, ``disturbance.{collision,reversal,fight}.*``, ``motion.clip``.
@@ -37,7 +37,7 @@ from .wearer import NJ, Wearer, model_constants
 
 GAIN_FIELDS = ("K_p", "K_d", "K_v", "K_q", "K_s", "K_theta", "K_e", "alpha_theta", "beta_e", "beta_q", "k_g",
                "zeta", "sgn_eps", "tau_dot_cutoff_hz", "theta_d_filter_hz")
-TANK_FIELDS = ("U", "L", "delta", "H0", "eps_w", "tau_s", "P_max_w")
+TANK_FIELDS = ("U", "L", "delta", "H0", "eps_w", "tau_s", "P_max_w", "rise_s", "order")
 REFINER_FIELDS = ("Q", "R", "w_s")
 CONSTANTS = ("wearer.armature_kgm2", "assist.reference_mass_kg", "assist.reference_height_m", "motion.spec",
              "motion.max_speed_rad_s")
@@ -76,7 +76,7 @@ def _defaults(controller_set: str) -> dict[str, Any]:
     out["tanks.enabled"] = True
     for t in ("torque", "observer"):
         for k in TANK_FIELDS:
-            out[f"tanks.{t}.{k}"] = (tk.get(t) or {}).get(k, 0.0)
+            out[f"tanks.{t}.{k}"] = (tk.get(t) or {}).get(k, 1 if k == "order" else 0.0)
     rc = RefinerConfig.load()
     out["refiner.enabled"] = False
     out["refiner.Q"], out["refiner.R"], out["refiner.w_s"] = rc.Q.tolist(), rc.R.tolist(), rc.w_s

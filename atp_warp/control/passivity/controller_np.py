@@ -64,6 +64,7 @@ from .tanks import (
     lam_rate,
     observer_rate,
     observer_scale_next,
+    torque_scale,
     observer_tank,
     reserve_cap,
     torque_rate,
@@ -143,6 +144,7 @@ class PassivityControllerNP:
         self.theta_d_f_dot = np.zeros(3)  # θ̇_d,f
         self.lam_f = 1.0  # applied λ_f (follows λ_f*, tanks.py)
         self.lam_o = 1.0  # applied λ_o
+        self.nu_o = 0.0  # its rate, a state when the observer lag is of order 2 (tanks.observer_scale_next)
         self.u_prev = np.zeros(NJ)  # the last applied command (S₁u in the joint observer)
 
     def _safe(self, flag: int) -> Command:
@@ -196,7 +198,8 @@ class PassivityControllerNP:
         P_f = float(qd @ F_f)
         tf = torque_tank(P_f, self.H_f, tk.torque) if tk.enabled else _NO_TANK
         lag_f = tk.enabled and tk.torque.tau_s > dt
-        lam_f = (1.0 if init else self.lam_f) if lag_f else tf["target"]
+        lam_f = ((1.0 if init else self.lam_f) if lag_f else
+                 tf["target"] if init or not tk.enabled else torque_scale(tf["target"], self.lam_f, tk.torque, dt))
         if tk.enabled and P_f <= 0 and self.H_f <= 0:
             lam_f = 0.0  # an empty tank stops paying
         F_bar = lam_f * F_f
@@ -222,8 +225,9 @@ class PassivityControllerNP:
         tau_in = tau_e + np.concatenate([self.u_prev[:2] * s1, spring + tau_f_hat])
         eta_q_dot = np.linalg.solve(M, tau_in - C @ eta_q - grav + g.K_q * q_t)
         lam_f_next = lam_f + dt * lam_rate(lam_f, tf["target"], tk.torque.tau_s, dt) if lag_f else lam_f
-        lam_o_next, lam_o_dot = (observer_scale_next(lam_o, to["target"], self.H_o + dt * rate_o, tk.observer, dt)
-                                 if lag_o else (lam_o, 0.0))
+        lam_o_next, lam_o_dot, nu_o_next = (
+            observer_scale_next(lam_o, to["target"], self.H_o + dt * rate_o, tk.observer, dt,
+                                0.0 if init else self.nu_o) if lag_o else (lam_o, 0.0, 0.0))
         qh_ddot_bar = lam_o * (eta_q_dot + g.beta_q * (qd - qh_dot)) + lam_o_dot * qh_dot
 
         # 5. r = M q̂̈̄ + C q̂̇̄ + g − K_v q̃̇̄ − F̄_f; direct drive S₁u = S₁ r (equ:u_direct); θ_d (equ:desire_th)
@@ -265,7 +269,7 @@ class PassivityControllerNP:
             "q_hat": q_hat + dt * qh_dot, "eta_q": eta_q + dt * eta_q_dot, "w_tau": w_tau + dt * tau_t_dot,
             "theta_hat_d": theta_hat_d + dt * thh_dot, "eta_e": eta_e + dt * eta_e_dot,
             "theta_d_f": th_f + dt * th_f_dot, "theta_d_f_dot": th_f_dot + dt * th_f_ddot,
-            "lam_f": lam_f_next, "lam_o": lam_o_next, "u_prev": u,
+            "lam_f": lam_f_next, "lam_o": lam_o_next, "nu_o": nu_o_next, "u_prev": u,
             "H_f": self.H_f + dt * rate_f, "H_o": self.H_o + dt * rate_o,
         }
         return Command(u, theta_d * c, F_bar, qh_dot_bar, tank, parts, 0), new

@@ -84,11 +84,13 @@ class PassivityParamsWarp:
     delta_f: float
     eps_f: float
     tau_f: float
+    rise_f: float  # λ_f rises at most dt/rise_f per sample (0: λ_f*)
     U_o: float
     L_o: float
     delta_o: float
     eps_o: float
     tau_o: float
+    order_o: int  # order of the λ_o lag (1 or 2)
     u_abort: vec5  # |u| above this: flag 4, safe torque off (controller_np)
 
 
@@ -113,6 +115,8 @@ def params_to_warp(gains: Gains, tanks: TankParams) -> PassivityParamsWarp:
         setattr(p, f"delta_{suffix}", f(t.delta))
         setattr(p, f"eps_{suffix}", f(t.eps_w))
         setattr(p, f"tau_{suffix}", f(t.tau_s))
+    p.rise_f = f(tanks.torque.rise_s)
+    p.order_o = int(tanks.observer.order)
     return p
 
 
@@ -180,6 +184,7 @@ def passivity_step_kernel(
     q_hat: wp.array(dtype=vec5), eta_q: wp.array(dtype=vec5), w_tau: wp.array(dtype=vec5),
     theta_hat_d: wp.array(dtype=wp.vec3), eta_e: wp.array(dtype=wp.vec3), th_f: wp.array(dtype=wp.vec3),
     th_f_dot: wp.array(dtype=wp.vec3), lam_f_s: wp.array(dtype=wp.float32), lam_o_s: wp.array(dtype=wp.float32),
+    nu_o_s: wp.array(dtype=wp.float32),
     u_prev: wp.array(dtype=vec5),
     H_f: wp.array(dtype=wp.float32), H_o: wp.array(dtype=wp.float32), initialized: wp.array(dtype=wp.int32),
     u_out: wp.array(dtype=vec5), theta_d_out: wp.array(dtype=wp.vec3), F_bar_out: wp.array(dtype=vec5),
@@ -237,6 +242,8 @@ def passivity_step_kernel(
             lam_f = lam_f_s[i]
             if init:
                 lam_f = 1.0
+        elif p.tanks != 0 and p.rise_f > 0.0 and not init:  # rises limited, drops at once (tanks.torque_scale)
+            lam_f = wp.min(tf[3], lam_f_s[i] + dt / p.rise_f)
         if p.tanks != 0 and P_f <= 0.0 and Hf <= 0.0:
             lam_f = 0.0
         F_bar = lam_f * F_f
@@ -272,9 +279,20 @@ def passivity_step_kernel(
             lam_f_next = lam_f + dt * (tf[3] - lam_f) / p.tau_f
         lam_o_next = lam_o
         lam_o_dot = float(0.0)
+        nu_o_next = float(0.0)
         if lag_o:  # lag towards λ_o*, capped by the reserve at the next energy; compensated rate (tanks.py)
-            lam_o_next = wp.min(lam_o + dt * (to[3] - lam_o) / p.tau_o, _reserve_cap(Ho + dt * rate_o, p.L_o))
+            cap = _reserve_cap(Ho + dt * rate_o, p.L_o)
+            if p.order_o == 2:
+                w = 2.0 / p.tau_o
+                nu = nu_o_s[i]
+                if init:
+                    nu = 0.0
+                nu_free = nu + dt * (w * w * (to[3] - lam_o) - 2.0 * w * nu)
+                lam_o_next = wp.min(wp.max(lam_o + dt * nu_free, 0.0), cap)
+            else:
+                lam_o_next = wp.min(lam_o + dt * (to[3] - lam_o) / p.tau_o, cap)
             lam_o_dot = wp.max((lam_o_next - lam_o) / dt, -1.0 / p.tau_o)
+            nu_o_next = (lam_o_next - lam_o) / dt
 
         # 4. η̇_q and the corrected desired acceleration
         up = u_prev[i]
@@ -347,6 +365,7 @@ def passivity_step_kernel(
             th_f_dot[i] = vf + dt * af
             lam_f_s[i] = lam_f_next
             lam_o_s[i] = lam_o_next
+            nu_o_s[i] = nu_o_next
             u_prev[i] = u
             H_f[i] = Hf + dt * rate_f
             H_o[i] = Ho + dt * rate_o
@@ -430,6 +449,7 @@ class PassivityController(ControllerBase):
         self.q_hat, self.eta_q, self.w_tau, self.u_prev = z(vec5), z(vec5), z(vec5), z(vec5)
         self.theta_hat_d, self.eta_e, self.theta_d_f, self.theta_d_f_dot = z(wp.vec3), z(wp.vec3), z(wp.vec3), z(wp.vec3)
         self.lam_f, self.lam_o, self.H_f, self.H_o = z(wp.float32), z(wp.float32), z(wp.float32), z(wp.float32)
+        self.nu_o = z(wp.float32)
         self.initialized = z(wp.int32)
         self.reset()
 
@@ -476,5 +496,5 @@ class PassivityController(ControllerBase):
             x.q, x.qd, x.theta, x.theta_dot, x.tau_e, x.tau_d, x.mass_matrix, x.coriolis_matrix, x.gravity,
             x.tau_f_hat,
             self.q_hat, self.eta_q, self.w_tau, self.theta_hat_d, self.eta_e, self.theta_d_f, self.theta_d_f_dot,
-            self.lam_f, self.lam_o, self.u_prev, self.H_f, self.H_o, self.initialized,
+            self.lam_f, self.lam_o, self.nu_o, self.u_prev, self.H_f, self.H_o, self.initialized,
             y.u, y.theta_d, y.F_f_bar, y.q_hat_dot_bar, y.tank, y.storage, y.flags])

@@ -91,6 +91,8 @@ class Tank:
     eps_w: float  # one-sided smoothing width of γ over the port power [W]; 0 = hard switch
     tau_s: float = 0.0  # lag of the applied λ behind λ* [s]; ≤ dt: λ = λ* (the paper)
     P_max_w: float = 0.0  # design bound of the port power |P| [W] (observer: the reserve condition L ≥ P_max τ)
+    rise_s: float = 0.0  # torque tank: the applied λ_f rises at most at 1/rise_s (falls at once); 0 = λ_f* (the paper)
+    order: int = 1  # observer tank: order of the lag of λ_o behind λ_o* (1, or 2: critically damped, continuous λ̇_o)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,17 +201,23 @@ def control_dt(config: str = "controller") -> float:
     return dt
 
 
+def _order(v: Any) -> int:
+    """The observer lag's order: 1 or 2 (0 where it is neither, which the caller's check rejects)."""
+    return int(v) if not isinstance(v, bool) and isinstance(v, (int, float)) and v in (1, 2) else 0
+
+
 def tank_from_dict(cfg: dict[str, Any], src: str) -> Tank:
     """One tank; requires 0 ≤ L < L + δ ≤ U and L ≤ H0 (a tank may start anywhere up to U)."""
     if not isinstance(cfg, dict):
         raise BadInput(f"{src}: expected a mapping")
     t = Tank(U=_num(cfg, "U", src), L=_num(cfg, "L", src), delta=_num(cfg, "delta", src),
              H0=_num(cfg, "H0", src), eps_w=_num(cfg, "eps_w", src, 0.0), tau_s=_num(cfg, "tau_s", src, 0.0),
-             P_max_w=_num(cfg, "P_max_w", src, 0.0))
+             P_max_w=_num(cfg, "P_max_w", src, 0.0), rise_s=_num(cfg, "rise_s", src, 0.0),
+             order=_order(cfg.get("order", 1)))
     if not (t.L >= 0 and t.delta > 0 and t.L + t.delta <= t.U and t.eps_w >= 0 and 0 <= t.H0 <= t.U
-            and t.tau_s >= 0 and t.P_max_w >= 0):
+            and t.tau_s >= 0 and t.P_max_w >= 0 and t.rise_s >= 0 and t.order in (1, 2)):
         raise BadInput(f"{src}: need 0 <= L, delta > 0, L + delta <= U, 0 <= H0 <= U, eps_w >= 0, tau_s >= 0, "
-                       f"P_max_w >= 0; got {t}")
+                       f"P_max_w >= 0, rise_s >= 0, order 1 or 2; got {t}")
     return t
 
 

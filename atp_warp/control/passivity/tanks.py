@@ -42,7 +42,9 @@ The tanks are charged for the scale actually applied:
 
 so tab:passiv's tank-related term is R = −(1 − β_f) λ_f max(P_f, 0) + (1 − β_o) λ_o min(P_o, 0) ≤ 0 for every
 applied λ ∈ [0, 1]. The torque tank's λ_f does not enter H̄ (F̄_f only enters the ports): it is the paper's
-λ_f* (``tau_s`` ≤ dt, the default) or the same lag without the reserve cap.
+λ_f* (``tau_s`` ≤ dt, the default), optionally with its rises limited (``rise_s``, :func:`torque_scale`), or the
+same lag without the reserve cap. Observer ``order`` 2 makes the λ_o lag critically damped (continuous λ̇_o):
+both smooth θ_d, whose single-sample jumps came from these scales (docs/passivity.md, item 3).
 
 Tank state names (for reports): ``full`` H > U, ``normal`` L + δ ≤ H ≤ U, ``transition`` L ≤ H < L + δ,
 ``empty`` H < L. Everything here is numpy (hardware path); :mod:`.controller_warp` has the Warp twins.
@@ -103,11 +105,30 @@ def reserve_cap(H: float, L: float) -> float:
     return 1.0 if H > 0 else 0.0
 
 
-def observer_scale_next(lam: float, target: float, H_next: float, t: Tank, dt: float) -> tuple[float, float]:
-    """(λ_{k+1}, λ̇_k) of the applied observer scale (module docstring): the lag towards λ*, capped by the
-    reserve at the next sample's energy; λ̇ = (λ_{k+1} − λ_k)/dt clipped at −1/τ (the compensated rate)."""
-    nxt = min(lam + dt * (target - lam) / t.tau_s, reserve_cap(H_next, t.L))
-    return nxt, max((nxt - lam) / dt, -1.0 / t.tau_s)
+def observer_scale_next(lam: float, target: float, H_next: float, t: Tank, dt: float,
+                        nu: float = 0.0) -> tuple[float, float, float]:
+    """(λ_{k+1}, λ̇_k, ν_{k+1}) of the applied observer scale (module docstring): the lag towards λ*, capped by
+    the reserve at the next sample's energy; λ̇ = (λ_{k+1} − λ_k)/dt clipped at −1/τ (the compensated rate).
+
+    ``t.order`` 1: λ' = λ + dt (λ* − λ)/τ. 2: critically damped, ω = 2/τ, with its rate ν as a state
+    (ν' = ν + dt (ω²(λ* − λ) − 2ων), λ' = λ + dt ν'): λ̇ is continuous, so the compensating feed-forward
+    M λ̇_o q̂̇ has no steps (a full step of λ* peaks at ω/e = 0.74/τ, inside the −1/τ bound); ν_{k+1} is the
+    realised rate (the cap may bind)."""
+    cap = reserve_cap(H_next, t.L)
+    if t.order == 2:
+        w = 2.0 / t.tau_s
+        nu_free = nu + dt * (w * w * (target - lam) - 2.0 * w * nu)
+        nxt = min(max(lam + dt * nu_free, 0.0), cap)
+    else:
+        nxt = min(lam + dt * (target - lam) / t.tau_s, cap)
+    return nxt, max((nxt - lam) / dt, -1.0 / t.tau_s), (nxt - lam) / dt
+
+
+def torque_scale(target: float, lam_prev: float, t: Tank, dt: float) -> float:
+    """Applied λ_f: the paper's λ_f* (``rise_s`` = 0), or λ_f* with its rises limited to dt/rise_s per sample
+    (drops at once). λ_f ≤ λ_f* always, so the tank never pays more than under the paper's law (R ≤ 0 holds);
+    without the limit λ_f jumps 0 → 1 in one sample where P_f changes sign in the band, and θ_d with it."""
+    return min(target, lam_prev + dt / t.rise_s) if t.rise_s > 0 else target
 
 
 def torque_rate(lam_f: float, P_f: float, beta_f: float) -> float:
