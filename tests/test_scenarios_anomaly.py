@@ -38,7 +38,8 @@ def test_collision_guidance_lowers_refined_torque(cfg):
     before, win = (t > 0.5) & (t < t0), (t >= t0) & (t <= t0 + cfg["collision"]["window_s"])
     assert g["s"][before].max() < 1.0 and g["s"][win].max() > 10.0
     assert res["mean_tau_d_norm_unguided_same_motion_nm"] > 5.0
-    assert res["drop_ratio_same_motion"] < 0.96, res  # measured 0.924; without guidance exactly 1
+    # measured 0.964 (0.924 before the tank-scale smoothing of docs/passivity.md item 3); without guidance exactly 1
+    assert res["drop_ratio_same_motion"] < 0.98, res
     d = np.linalg.norm(g["tau_d"] - g["tau_d_unguided_same_motion"], axis=1)
     assert d[before].mean() < 0.1 and d[win].mean() > 2.0
 
