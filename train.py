@@ -13,27 +13,8 @@ LOG_DIR/model_latest.pt and the exported actor LOG_DIR/exported/policy.{pt,onnx}
 import argparse
 import sys
 
-from atp_warp.cli import Parser, guarded
+from atp_warp.cli import Parser, guarded, parse_key_values
 from atp_warp.config import BadInput
-
-
-def parse_set(items, flag: str = "--set") -> dict:
-    """KEY=VALUE pairs; VALUE is read as YAML, and a number YAML 1.1 leaves a string (``1e-4``) as a float."""
-    import yaml
-
-    out = {}
-    for item in items or []:
-        k, sep, v = item.partition("=")
-        if not sep or not k:
-            raise BadInput(f"{flag} {item!r}: expected KEY=VALUE")
-        value = yaml.safe_load(v)
-        if isinstance(value, str):
-            try:
-                value = float(value)
-            except ValueError:
-                pass
-        out[k] = value
-    return out
 
 
 @guarded
@@ -76,8 +57,8 @@ def main(argv=None):
     clips = resolve_motions(args.motions)
     res = train(TrainArgs(motions=clips, num_envs=args.num_envs, device=args.device, physics=args.physics,
                           max_iterations=args.max_iterations, seed=args.seed, resume=args.resume,
-                          log_dir=args.log_dir, max_minutes=args.max_minutes, ppo_overrides=parse_set(args.set),
-                          task_overrides=parse_set(args.task_set, "--task-set")))
+                          log_dir=args.log_dir, max_minutes=args.max_minutes, ppo_overrides=parse_key_values(args.set, "--set"),
+                          task_overrides=parse_key_values(args.task_set, "--task-set")))
     if res["rank"] == 0:
         print(f"checkpoint {res['checkpoint']}; exported {res['exported']['policy.pt']} and {res['exported']['policy.onnx']}")
     return 0

@@ -29,3 +29,23 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str):
         raise BadInput(f"{self.prog}: {message}")
+
+
+def parse_key_values(items, flag: str) -> dict:
+    """``KEY=VALUE`` flags (``--set``, ``--task-set``, ``--gain``) as a dict; VALUE is read as YAML, and a number
+    YAML 1.1 leaves a string (``1e-4``) becomes a float. A malformed item is :class:`BadInput`."""
+    import yaml
+
+    out = {}
+    for item in items or []:
+        k, sep, v = item.partition("=")
+        if not sep or not k:
+            raise BadInput(f"{flag} {item!r}: expected KEY=VALUE")
+        value = yaml.safe_load(v)
+        if isinstance(value, str):
+            try:
+                value = float(value)
+            except ValueError:
+                pass
+        out[k] = value
+    return out

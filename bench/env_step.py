@@ -77,8 +77,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     import torch
     import warp as wp
-    import yaml
 
+    from atp_warp.cli import parse_key_values
     from atp_warp.tasks.motions import resolve_motions
 
     device = args.device or "cpu"
@@ -87,8 +87,7 @@ def main(argv=None) -> int:
            "device_name": torch.cuda.get_device_name(0) if device.startswith("cuda") else "cpu",
            "warp": wp.config.version, "env": [bench_env(n, args.steps, device, clips) for n in args.nworld]}
     if args.train_iters:
-        over = dict(kv.split("=", 1) for kv in args.train_set)
-        over = {k: yaml.safe_load(v) for k, v in over.items()}
+        over = parse_key_values(args.train_set, "--train-set")
         res["train"] = [bench_train(n, args.train_iters, device, clips, over) for n in args.nworld]
     emit(res, args.out)
     return 0

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from atp_warp.cli import Parser, guarded
+from atp_warp.cli import Parser, guarded, parse_key_values
 from atp_warp.config import BadInput, atomic_write, load_config
 
 from . import conditions
@@ -339,15 +339,12 @@ SCENARIOS = ("tracking", "torque_tank", "observer_tank", "ablation")
 
 
 def _override(g: Gains, items: list[str]) -> Gains:
-    for it in items:
-        k, sep, v = it.partition("=")
-        if not sep or k not in {f.name for f in dataclasses.fields(Gains)} or k in ("name", "active"):
-            raise BadInput(f"--gain {it!r}: expected NAME=NUMBER with NAME a gain of the set")
-        try:
-            val = float(v)
-        except ValueError:
-            raise BadInput(f"--gain {it!r}: {v!r} is not a number") from None
-        g = g.replace(**{k: val})
+    for k, val in parse_key_values(items, "--gain").items():
+        if k not in {f.name for f in dataclasses.fields(Gains)} or k in ("name", "active"):
+            raise BadInput(f"--gain {k}: expected NAME=NUMBER with NAME a gain of the set")
+        if isinstance(val, bool) or not isinstance(val, (int, float)):
+            raise BadInput(f"--gain {k}={val!r}: not a number")
+        g = g.replace(**{k: float(val)})
     return g
 
 
