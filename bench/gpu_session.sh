@@ -15,6 +15,19 @@ export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
 OUT=${OUT:-out/gpu}; mkdir -p "$OUT"
 log="$OUT/session.log"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >> "$log" 2>&1
+# train_run DIR SECONDS ENVS ARGS...: one train.py run on synthetic:train (RESUME= continues a checkpoint)
+train_run() {
+  local dir=$1 secs=$2 envs=$3; shift 3
+  timeout $(( secs + 150 )) python train.py --device cuda --num-envs "$envs" --max-iterations 100000 \
+    --max-minutes "$(python -c "print($secs / 60)")" --motions synthetic:train --log-dir "$dir" \
+    ${RESUME:+--resume "$RESUME"} "$@"
+}
+# heldout DIR JSON: play the run's checkpoint on synthetic:heldout (its exported actor is dropped: re-exported on
+# the CPU from the checkpoint, which keeps the file count low)
+heldout() {
+  rm -rf "$1/exported"
+  timeout 150 python play.py --motion synthetic:heldout --checkpoint "$1/model_latest.pt" --json "$2"
+}
 case "${1:-bench}" in
   bench)
     timeout 240 python bench/physics.py --device cuda:0 --nworld 1024 8192 32768 --steps 100 \
@@ -23,34 +36,27 @@ case "${1:-bench}" in
       --out "$OUT/env_gpu.json" >> "$log" 2>&1
     ;;
   train)
-    timeout $(( ${TRAIN_MIN:-7} * 60 + 90 )) python train.py --device cuda --num-envs ${NUM_ENVS:-8192} \
-      --max-iterations 100000 --max-minutes ${TRAIN_MIN:-7} --motions synthetic:train --log-dir "$OUT/run" \
-      ${RESUME:+--resume "$RESUME"} ${TRAIN_ARGS:---set algorithm.num_learning_epochs=1} >> "$log" 2>&1
-    rm -rf "$OUT/run/exported"   # re-exported on the CPU from the checkpoint (keeps the file count low)
-    timeout 120 python play.py --motion synthetic:heldout --checkpoint "$OUT/run/model_latest.pt" \
-      --json "$OUT/play_heldout.json" >> "$log" 2>&1
+    # shellcheck disable=SC2086
+    train_run "$OUT/run" $(( ${TRAIN_MIN:-7} * 60 )) "${NUM_ENVS:-8192}" \
+      ${TRAIN_ARGS:---set algorithm.num_learning_epochs=1} >> "$log" 2>&1
+    heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
     [ -n "${SKIP_ENV:-}" ] || timeout 90 python bench/env_step.py --device cuda:0 --nworld 1024 8192 --steps 30 \
       --out "$OUT/env_gpu.json" >> "$log" 2>&1
     ;;
   ab)
-    minutes=$(python -c "print(${TRAIN_S:-300} / 60)")
     for v in a b; do
       args=TRAIN_ARGS_${v^^}
-      timeout $(( ${TRAIN_S:-300} + 150 )) python train.py --device cuda --num-envs ${NUM_ENVS:-4096} \
-        --max-iterations 100000 --max-minutes "$minutes" --motions synthetic:train --log-dir "$OUT/$v" \
-        ${RESUME:+--resume "$RESUME"} ${!args:-} > "/tmp/train_$v.log" 2>&1 &
+      # shellcheck disable=SC2086
+      train_run "$OUT/$v" "${TRAIN_S:-300}" "${NUM_ENVS:-4096}" ${!args:-} > "/tmp/train_$v.log" 2>&1 &
       sleep 20   # the second one finds the first one's kernels in the cache
     done
     wait
-    rm -rf "$OUT/a/exported" "$OUT/b/exported"
-    for v in a b; do
-      timeout 150 python play.py --motion synthetic:heldout --checkpoint "$OUT/$v/model_latest.pt" \
-        --json "$OUT/play_$v.json" > "/tmp/play_$v.log" 2>&1 &
-    done
+    for v in a b; do heldout "$OUT/$v" "$OUT/play_$v.json" > "/tmp/play_$v.log" 2>&1 & done
     wait
     for v in a b; do
-      { args=TRAIN_ARGS_${v^^}; echo "== $v: ${!args:-}"; grep -v "^it " "/tmp/train_$v.log" | tail -5; grep "^it " "/tmp/train_$v.log" | \
-        awk 'NR % 50 == 1'; grep "^it " "/tmp/train_$v.log" | tail -2; cat "/tmp/play_$v.log"; } >> "$log"
+      { args=TRAIN_ARGS_${v^^}; echo "== $v: ${!args:-}"; grep -v "^it " "/tmp/train_$v.log" | tail -5
+        grep "^it " "/tmp/train_$v.log" | awk 'NR % 50 == 1'; grep "^it " "/tmp/train_$v.log" | tail -2
+        cat "/tmp/play_$v.log"; } >> "$log"
     done
     ;;
   table4)   # Table IV at scale: joint vs per-family policies (T4_ITERS per policy; policies stay on the device)
