@@ -267,25 +267,13 @@ class ATPPipeline:
             self._tau_r_due = False
         return self._tau_r
 
-    @tau_r.setter
-    def tau_r(self, value) -> None:
-        self._tau_r = np.asarray(value, float)
-        self._tau_r_due = False
-
     # ---- pieces ------------------------------------------------------------------------------------------
     def _tau_h(self, t: float, q_h: np.ndarray) -> np.ndarray:
-        src = self.source
-        if hasattr(src, "tau_h"):  # the sources of hw.stack and any user object
-            return np.asarray(src.tau_h(t, q_h), float)
-        if hasattr(src, "ref"):  # hw.stack.PolicyAssist
-            return np.asarray(src.ref.update(q_h, t), float)
-        if hasattr(src, "g"):  # hw.stack.GravityAssist
-            return np.asarray(src.g.torque_h(q_h), float)
-        return np.zeros(4)  # hw.stack.ZeroAssist
+        return np.asarray(self.source.tau_h(t, q_h), float)  # hw.stack's sources and any object with tau_h
 
     def _stateless(self):
-        g = getattr(self.source, "g", None)
-        return g.torque_h if g is not None and not hasattr(self.source, "ref") else None
+        """The source's τ_h(q_h) where it depends on the pose alone (``stateless``: GravityAssist), else None."""
+        return (lambda q_h: self.source.tau_h(0.0, q_h)) if getattr(self.source, "stateless", False) else None
 
     def predicted_tau_r(self, q_m: np.ndarray) -> np.ndarray:
         """τ_r at the N_p future points: J⁻ᵀ(f⁻¹(q̂_m)) τ_h at ``predict_points`` of them, linear in between."""

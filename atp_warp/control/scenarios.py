@@ -133,8 +133,8 @@ def run_closed_loop(cfg: dict, q_h_traj: np.ndarray, rate_hz: float, pipeline, s
         st = PlantState(q, qd, th_v[0].astype(float), thd_v[0].astype(float), tau_e)
         if k % imu_every == 0:
             pipeline.step(t, st.q, st.qd, st.theta, st.theta_dot, st.tau_e)
-            if len(pipeline.records) > n_rec:
-                n_rec = len(pipeline.records)
+            if pipeline.refined > n_rec:
+                n_rec = pipeline.refined
                 sched.set(t, -pipeline.tau_d)
                 log_q.append(q.copy())
                 log_te.append(tau_e.copy())

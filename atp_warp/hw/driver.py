@@ -268,17 +268,22 @@ class Driver:
         self.stats = stats = LoopStats(T, n)
         old_switch = sys.getswitchinterval()
         sys.setswitchinterval(self.cfg.switch_interval_s)
-        old_aff = None
-        if self.cfg.loop_cpu is not None:
-            old_aff = os.sched_getaffinity(0)
-            os.sched_setaffinity(0, {self.cfg.loop_cpu})
-        old_nice = None
-        if self.cfg.loop_nice is not None:
-            old_nice = os.getpriority(os.PRIO_PROCESS, 0)
-            try:
-                os.setpriority(os.PRIO_PROCESS, 0, self.cfg.loop_nice)  # Linux: this thread
-            except PermissionError:
-                raise RuntimeError(f"loop.nice = {self.cfg.loop_nice} needs CAP_SYS_NICE (or root)") from None
+        old_aff = old_nice = None
+        try:  # a failing start-up step puts back what the steps before it changed
+            if self.cfg.loop_cpu is not None:
+                old_aff = os.sched_getaffinity(0)
+                os.sched_setaffinity(0, {self.cfg.loop_cpu})
+            if self.cfg.loop_nice is not None:
+                old_nice = os.getpriority(os.PRIO_PROCESS, 0)
+                try:
+                    os.setpriority(os.PRIO_PROCESS, 0, self.cfg.loop_nice)  # Linux: this thread
+                except PermissionError:
+                    raise RuntimeError(f"loop.nice = {self.cfg.loop_nice} needs CAP_SYS_NICE (or root)") from None
+        except BaseException:
+            sys.setswitchinterval(old_switch)
+            if old_aff is not None:
+                os.sched_setaffinity(0, old_aff)
+            raise
         old_slack = _timer_slack(self.cfg.timer_slack_us)
         gc_was = gc.isenabled()
         if not self.cfg.gc_during_run:

@@ -129,6 +129,8 @@ class GravityAssist:
     """The paper's baseline: MyoArm gravity compensation τ_h,grav(q_h) (:class:`MyoArmGravity`); stateless, so
     :class:`~atp_warp.control.pipeline.ATPPipeline` evaluates it at the predicted poses too."""
 
+    stateless = True  # τ_h depends on q_h alone: the pipeline may evaluate it at predicted poses
+
     def __init__(self):
         from atp_warp.sim.exo.gravity import MyoArmGravity
 
@@ -440,7 +442,6 @@ class ProcessLane(_Lane):
         child.close()
         super().__init__(f"process: {spec.label()}", log)
         self._consumed = 0
-        self._clock = None  # the loop clock's now(), for the latency (set by the driver)
         if not self._conn.poll(ready_timeout_s):
             self.close()
             raise RuntimeError(f"assist lane did not start within {ready_timeout_s} s")

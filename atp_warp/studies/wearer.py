@@ -57,7 +57,6 @@ from atp_warp.sim import myoarm
 from atp_warp.tasks.imitation import TaskConfig
 
 CONDITIONS = ("no_exo", "gravity", "open_loop", "atp")
-EXO_CONDITIONS = ("gravity", "atp")
 
 
 class JointForceMap:
@@ -128,7 +127,6 @@ class Wearer:
         self.m, self.d = self.tr.sim.mjm, self.tr.sim.mjd
         self.fmap = JointForceMap(self.m)
         self.ind = myoarm.info().independent_idx
-        self.G = self.tr.G
 
     def reset(self, q_h: np.ndarray, qd_h: np.ndarray | None = None) -> None:
         self.tr.reset(q_h, qd_h)
@@ -197,22 +195,6 @@ class Assistance:
                            guidance=self.guidance, predict_points=int(self.pipeline_cfg.get("predict_points", 3)))
         self.scorer, self.predictor = pipe.scorer, pipe.predictor  # stateless: reused over trials
         return pipe
-
-
-def _imu_pose_kwarg(pipe):
-    """``q_h=`` for ATPPipeline.step when it takes the IMU pose (the paper's experiments measure q_h with IMUs);
-    older pipelines map the exoskeleton's q_m through f⁻¹ instead."""
-    import inspect
-
-    if "q_h" in inspect.signature(pipe.step).parameters:
-        return lambda q_h: {"q_h": q_h}
-    return lambda q_h: {}
-
-
-def _refined(pipe) -> int:
-    """Refiner steps so far (``ATPPipeline.refined``, or its record count)."""
-    n = getattr(pipe, "refined", None)
-    return int(n) if n is not None else len(pipe.records)
 
 
 def _imu_every(cfg: dict, dt: float) -> int:
@@ -304,7 +286,6 @@ def _exo(kind: str):
         imu_every = _imu_every(pc, dt_e)
         mf = bool(pc.get("model_friction", True))
         state = {"k": 0, "n_rec": 0}
-        imu = _imu_pose_kwarg(pipe)
 
         def step(t0: float) -> np.ndarray:
             qh_k = wearer.q_h
@@ -323,10 +304,9 @@ def _exo(kind: str):
                     tau_e = K_c * (q_w + e * dt_e * qd_w - q) + D_c * (qd_w - qd)
                     st = PlantState(q, qd, th_v[0].astype(float), thd_v[0].astype(float), tau_e)
                     if k % imu_every == 0:
-                        pipe.step(t, st.q, st.qd, st.theta, st.theta_dot, st.tau_e, **imu(q_h))
-                        n_ref = _refined(pipe)
-                        if n_ref > state["n_rec"]:  # a refiner step: ramp to the new look-ahead τ_d
-                            state["n_rec"] = n_ref
+                        pipe.step(t, st.q, st.qd, st.theta, st.theta_dot, st.tau_e, q_h=q_h)  # IMU pose
+                        if pipe.refined > state["n_rec"]:  # a refiner step: ramp to the new look-ahead τ_d
+                            state["n_rec"] = pipe.refined
                             sched.set(t, -alpha * pipe.tau_d)
                     u_v[0][:] = ctrl.step(st, sched.value(t))
                     te_v[0][:] = tau_e

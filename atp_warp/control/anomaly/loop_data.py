@@ -138,9 +138,9 @@ class LoopBatch:
                     for i, pipe in enumerate(self.pipes):
                         if k >= steps[i]:
                             continue
-                        n_rec = len(pipe.records)
+                        n_rec = pipe.refined
                         pipe.step(t, q[i], qd[i], th[i], thd[i], tau_e[i])
-                        if len(pipe.records) > n_rec:
+                        if pipe.refined > n_rec:
                             fresh = True
                             logs[i]["features"].append(np.concatenate([q[i], qd[i], th[i], thd[i], tau_e[i]]))
                             logs[i]["tau_wall"].append(tau_w[i])

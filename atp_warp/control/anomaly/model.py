@@ -267,15 +267,6 @@ class AnomalyModel(nn.Module):
         r = self.grad_rows
         return s, self.sens_mask * (g_tau[-r:].sum(0) - self.pose_response * g_q[-r:].sum(0))
 
-    @torch.jit.export
-    def diffusion_loss(self, w: torch.Tensor, t_win: torch.Tensor, n_win: torch.Tensor, w_pose: torch.Tensor,
-                       t_pose: torch.Tensor, n_pose: torch.Tensor) -> torch.Tensor:
-        """Sum of both DDPM ε-losses: the window term on windows w [B, W, 21], the pose term on the newest samples
-        of w_pose [Bp, W, 21] (its own, larger batch); steps t in 1..T, noise [B, D] and [Bp, 4]."""
-        zw, _ = self.inputs(w)
-        _, zp = self.inputs(w_pose)
-        return self.win.loss(zw, t_win, n_win) + self.pose.loss(zp, t_pose, n_pose)
-
 
 def auroc(normal: "torch.Tensor | list | object", anomalous) -> float:
     """Area under the ROC curve of scores (anomalous should score higher), Mann–Whitney U with tied ranks."""
