@@ -384,3 +384,21 @@ def test_cli_sim_clock_json_and_bad_input(tmp_path, capsys, monkeypatch):
     assert hwrun.main(["--virtual", "--seconds", "0.05", "--sim-clock", "--out", str(tmp_path / "r2")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "anomaly.pt" in err[0] and "--models standin" in err[0]
+
+
+@pytest.mark.parametrize("key, value, expect", [
+    ("cpu", -1, "loop.cpu must be null or an integer >= 0"), ("cpu", True, "loop.cpu"),
+    ("nice", 30, "loop.nice must be null or an integer in [-20, 19]"), ("lane_nice", None, "loop.lane_nice"),
+    ("lane", "thread", "loop.lane must be process or inline"), ("timer_slack_us", -1, "loop.timer_slack_us"),
+    ("gc_during_run", "yes", "loop.gc_during_run"),
+])
+def test_loop_settings_are_checked(key, value, expect, tmp_path):
+    import re
+
+    import yaml
+
+    d = yaml.safe_load(open("configs/hw.yaml"))
+    d["loop"][key] = value
+    (tmp_path / "hw.yaml").write_text(yaml.safe_dump(d))
+    with pytest.raises(BadInput, match=re.escape(expect)):
+        load_hw(tmp_path / "hw.yaml")

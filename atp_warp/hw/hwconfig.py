@@ -158,6 +158,17 @@ def _num(d: dict, key: str, src: str, positive: bool = True, allow_none: bool = 
     return float(v)
 
 
+def _int_opt(d: dict, key: str, src: str, lo: int, hi: int | None, default, none_ok: bool = True):
+    """``loop.<key>``: an integer in [lo, hi] (hi None: no upper bound), or null where ``none_ok``."""
+    v = d.get(key, default)
+    if v is None and none_ok:
+        return None
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+        what = "an integer" + (f" in [{lo}, {hi}]" if hi is not None else f" >= {lo}")
+        raise BadInput(f"{src}: loop.{key} must be {'null or ' if none_ok else ''}{what}, got {v!r}")
+    return v
+
+
 def _per_joint(v: Any, src: str, key: str) -> np.ndarray:
     try:
         a = np.asarray(v, dtype=float)
@@ -246,22 +257,10 @@ def load_hw(config: str | Path | None = None) -> HwConfig:
         torque_limit, tl_src = np.asarray(default_params().torque_limit, float).copy(), "exo"
     else:
         torque_limit, tl_src = _per_joint(tl, f"{src}: limits", "torque_nm"), str(path)
-    lane = loop.get("lane", "process")
-    if lane not in ("process", "inline"):
-        raise BadInput(f"{src}: loop.lane must be process or inline, got {lane!r}")
-    cpus = {}
-    for key in ("cpu", "lane_cpu"):
-        v = loop.get(key)
-        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
-            raise BadInput(f"{src}: loop.{key} must be null or a core number >= 0, got {v!r}")
-        cpus[key] = v
-    loop_nice = loop.get("nice")
-    if loop_nice is not None and (isinstance(loop_nice, bool) or not isinstance(loop_nice, int)
-                                  or not -20 <= loop_nice <= 19):
-        raise BadInput(f"{src}: loop.nice must be null or an integer in [-20, 19], got {loop_nice!r}")
-    nice = loop.get("lane_nice", 0)
-    if isinstance(nice, bool) or not isinstance(nice, int) or not 0 <= nice <= 19:
-        raise BadInput(f"{src}: loop.lane_nice must be an integer in [0, 19], got {nice!r}")
+    lane = yaml_choice(loop, "lane", ("process", "inline"), src, "process", "loop.")
+    cpus = {key: _int_opt(loop, key, src, 0, None, None) for key in ("cpu", "lane_cpu")}
+    loop_nice = _int_opt(loop, "nice", src, -20, 19, None)
+    nice = _int_opt(loop, "lane_nice", src, 0, 19, 0, none_ok=False)
     slack = loop.get("timer_slack_us", 1.0)
     if slack is not None and (isinstance(slack, bool) or not isinstance(slack, (int, float)) or not slack >= 0):
         raise BadInput(f"{src}: loop.timer_slack_us must be null or a number >= 0, got {slack!r}")
