@@ -57,6 +57,12 @@ def _cross(a, b) -> np.ndarray:
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
+def _perp(w) -> np.ndarray:
+    """A vector perpendicular to the unit axis w (the reference point of subproblem 1 about w)."""
+    p = _cross(w, [1.0, 0.0, 0.0])
+    return p if np.linalg.norm(p) > 0.5 else _cross(w, [0.0, 1.0, 0.0])
+
+
 def _sp1(w: np.ndarray, p: np.ndarray, q: np.ndarray) -> float:
     """Paden–Kahan 1: the angle θ with Rot(w, θ) p = q (projections on the plane ⟂ w)."""
     u = p - w * (w @ p)
@@ -191,6 +197,14 @@ class KinMap:
         return np.column_stack([self.b[0], R1 @ self.b[1], R1 @ rotation(self.b[1], q_m[1]) @ self.b[2]])
 
     # ---- the map -----------------------------------------------------------------------------------------
+    @functools.cached_property
+    def _perp_m(self) -> np.ndarray:  # about the exo's J3 axis (constant: computed once)
+        return _perp(self.b[2])
+
+    @functools.cached_property
+    def _perp_h(self) -> np.ndarray:  # about the humerus' shoulder_rot axis
+        return _perp(self.w_r)
+
     def forward(self, q_h: np.ndarray, near: np.ndarray | None = None) -> np.ndarray:
         """f: q_h [4] → q_m [5] (q_m5 = 0, J5 is not mapped).
 
@@ -201,8 +215,7 @@ class KinMap:
         q_h = np.asarray(q_h, dtype=float)
         Rt = self.humerus_rotation(q_h)
         sols = []
-        p = _cross(self.b[2], [1.0, 0.0, 0.0])
-        p = p if np.linalg.norm(p) > 0.5 else _cross(self.b[2], [0.0, 1.0, 0.0])
+        p = self._perp_m
         for q1, q2 in _sp2(self.b[0], self.b[1], self.b[2], Rt @ self.b[2]):
             R12 = rotation(self.b[0], q1) @ rotation(self.b[1], q2)
             q3 = _sp1(self.b[2], p, R12.T @ Rt @ p)
@@ -224,8 +237,7 @@ class KinMap:
         if abs(theta) < 1e-12:
             phi = 0.0  # arm down: the plane of elevation is undefined, pick 0
         R12 = rotation(self.w_e, phi) @ rotation(self.w_s, theta)
-        p = _cross(self.w_r, [1.0, 0.0, 0.0])
-        p = p if np.linalg.norm(p) > 0.5 else _cross(self.w_r, [0.0, 1.0, 0.0])
+        p = self._perp_h
         psi_rel = _sp1(self.w_r, p, R12.T @ Rt @ p)  # ψ − φ
         q_h = np.array([phi, theta, _wrap(psi_rel + phi), q_m[3]])
         for _ in range(self.max_newton):
