@@ -189,10 +189,9 @@ class Assistance:
 
     def pipeline(self, kind: str, q_h0: np.ndarray):
         """A fresh ATPPipeline (new refiner and buffers) around :meth:`source`; scorer and predictor built once."""
-        from atp_warp.control.pipeline import ATPPipeline
+        from atp_warp.control.scenarios import build_pipeline
 
-        pipe = ATPPipeline(self.source(kind, q_h0), scorer=self.scorer, predictor=self.predictor,
-                           guidance=self.guidance, predict_points=int(self.pipeline_cfg.get("predict_points", 3)))
+        pipe = build_pipeline(self.pipeline_cfg, self.guidance, self.scorer, self.predictor, self.source(kind, q_h0))
         self.scorer, self.predictor = pipe.scorer, pipe.predictor  # stateless: reused over trials
         return pipe
 
