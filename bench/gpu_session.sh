@@ -7,6 +7,10 @@
 #   bash bench/gpu_session.sh ab        # two trainings side by side on the one GPU for TRAIN_S seconds each
 #                                       # (TRAIN_ARGS_A / TRAIN_ARGS_B, NUM_ENVS each, RESUME= for both), each evaluated
 #                                       # on synthetic:heldout: an A/B of a training change in one call
+#   bash bench/gpu_session.sh cont      # on the same warm machine after `ab`: continue the better of a / b (score:
+#                                       # worse of held-out mean / 0.05 and free_motion_00 / 0.04) for TRAIN_S at
+#                                       # NUM_ENVS with its own arguments, evaluate, then the sweep bench (its kernels
+#                                       # compiled during the training)
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_ITERS, T4_FAMILIES, NUM_ENVS)
 # Everything lands in $OUT (at most 8 files come back): session.log and the JSON / checkpoint files named below.
 set -uo pipefail
@@ -57,7 +61,29 @@ case "${1:-bench}" in
       { args=TRAIN_ARGS_${v^^}; echo "== $v: ${!args:-}"; grep -v "^it " "/tmp/train_$v.log" | tail -5
         grep "^it " "/tmp/train_$v.log" | awk 'NR % 50 == 1'; grep "^it " "/tmp/train_$v.log" | tail -2
         cat "/tmp/play_$v.log"; } >> "$log"
+      mkdir -p "/tmp/ab_keep/$v"; cp "$OUT/$v/model_latest.pt" "$OUT/play_$v.json" "/tmp/ab_keep/$v/"
+      printf '%s' "${!args:-}" > "/tmp/ab_keep/$v/args"
     done
+    ;;
+  cont)
+    best=$(python - <<'PY'
+import json
+def score(v):
+    d = json.load(open(f"/tmp/ab_keep/{v}/play_{v}.json"))
+    free = [c["rmse_mean_rad"] for c in d["clips"] if c["motion"].startswith("free_motion")]
+    return max(d["rmse_mean_over_clips_rad"] / 0.05, max(free) / 0.04)
+print(min("ab", key=score))
+PY
+)
+    echo "== cont: continuing $best: $(cat "/tmp/ab_keep/$best/args")" >> "$log"
+    timeout 200 python bench/sweep.py --device cuda:0 --nworld 64 --steps 20 --single-steps 20 > /tmp/sweep_warm.log 2>&1 &
+    # shellcheck disable=SC2046
+    RESUME="/tmp/ab_keep/$best/model_latest.pt" train_run "$OUT/run" "${TRAIN_S:-360}" "${NUM_ENVS:-8192}" \
+      $(cat "/tmp/ab_keep/$best/args") >> "$log" 2>&1
+    wait
+    heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
+    timeout "${SWEEP_S:-150}" python bench/sweep.py --device cuda:0 --nworld 8192 65536 --steps 500 \
+      --single-steps 300 --out "$OUT/sweep_gpu.json" >> "$log" 2>&1
     ;;
   table4)   # Table IV at scale: joint vs per-family policies (T4_ITERS per policy; policies stay on the device)
     timeout 560 python -m atp_warp.tasks.table4 --device cuda --num-envs ${NUM_ENVS:-4096} --iterations ${T4_ITERS:-150} \
