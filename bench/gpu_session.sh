@@ -32,6 +32,16 @@ heldout() {
   rm -rf "$1/exported"
   timeout 150 python play.py --motion synthetic:heldout --checkpoint "$1/model_latest.pt" --json "$2"
 }
+# the sweep bench (bench/sweep.py): sweep_warm compiles its kernels in the background (e.g. during a training),
+# sweep_bench waits for that and measures
+sweep_warm() {
+  timeout 200 python bench/sweep.py --device cuda:0 --nworld 64 --steps 20 --single-steps 20 > /tmp/sweep_warm.log 2>&1 &
+}
+sweep_bench() {
+  wait
+  timeout "${SWEEP_S:-150}" python bench/sweep.py --device cuda:0 --nworld 8192 65536 --steps 500 \
+    --single-steps 300 --out "$OUT/sweep_gpu.json" >> "$log" 2>&1
+}
 case "${1:-bench}" in
   bench)
     timeout 240 python bench/physics.py --device cuda:0 --nworld 1024 8192 32768 --steps 100 \
@@ -39,12 +49,14 @@ case "${1:-bench}" in
     timeout 300 python bench/env_step.py --device cuda:0 --nworld 1024 4096 8192 --steps 30 --train-iters 4 \
       --out "$OUT/env_gpu.json" >> "$log" 2>&1
     ;;
-  train)
+  train)   # SWEEP=1: the sweep bench after the training instead of the env bench
+    [ -z "${SWEEP:-}" ] || sweep_warm
     # shellcheck disable=SC2086
-    train_run "$OUT/run" $(( ${TRAIN_MIN:-7} * 60 )) "${NUM_ENVS:-8192}" \
+    train_run "$OUT/run" "${TRAIN_S:-$(( ${TRAIN_MIN:-7} * 60 ))}" "${NUM_ENVS:-8192}" \
       ${TRAIN_ARGS:---set algorithm.num_learning_epochs=1} >> "$log" 2>&1
     heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
-    [ -n "${SKIP_ENV:-}" ] || timeout 90 python bench/env_step.py --device cuda:0 --nworld 1024 8192 --steps 30 \
+    [ -z "${SWEEP:-}" ] || sweep_bench
+    [ -n "${SKIP_ENV:-}${SWEEP:-}" ] || timeout 90 python bench/env_step.py --device cuda:0 --nworld 1024 8192 --steps 30 \
       --out "$OUT/env_gpu.json" >> "$log" 2>&1
     ;;
   ab)
@@ -76,14 +88,13 @@ print(min("ab", key=score))
 PY
 )
     echo "== cont: continuing $best: $(cat "/tmp/ab_keep/$best/args")" >> "$log"
-    timeout 200 python bench/sweep.py --device cuda:0 --nworld 64 --steps 20 --single-steps 20 > /tmp/sweep_warm.log 2>&1 &
+    sweep_warm
     # shellcheck disable=SC2046
     RESUME="/tmp/ab_keep/$best/model_latest.pt" train_run "$OUT/run" "${TRAIN_S:-360}" "${NUM_ENVS:-8192}" \
       $(cat "/tmp/ab_keep/$best/args") >> "$log" 2>&1
     wait
     heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
-    timeout "${SWEEP_S:-150}" python bench/sweep.py --device cuda:0 --nworld 8192 65536 --steps 500 \
-      --single-steps 300 --out "$OUT/sweep_gpu.json" >> "$log" 2>&1
+    sweep_bench
     ;;
   table4)   # Table IV at scale: joint vs per-family policies (T4_ITERS per policy; policies stay on the device)
     timeout 560 python -m atp_warp.tasks.table4 --device cuda --num-envs ${NUM_ENVS:-4096} --iterations ${T4_ITERS:-150} \
