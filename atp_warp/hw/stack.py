@@ -35,6 +35,8 @@ calibrated sensor state q, q̇, θ, θ̇, τ_e and the IMU pose q_h.
 
 from __future__ import annotations
 
+import collections
+import math
 import multiprocessing as mp
 import os
 import time
@@ -80,7 +82,10 @@ class FastController:
     """Passivity controller + dynamics + friction estimate: ``step(sensor_state, tau_d) -> u [5]``."""
 
     def __init__(self, params, gains, tanks, dt: float):
-        from atp_warp.control.passivity.controller_np import PassivityControllerNP, Sensors
+        from atp_warp.control.passivity.controller_np import (
+            PassivityControllerNP,
+            Sensors,
+        )
         from atp_warp.sim.exo.dynamics import friction_torque
 
         self.params = params
@@ -236,8 +241,9 @@ SAMPLE_LEN = 26
 def pack_sample(t: float, st, out: np.ndarray | None = None) -> np.ndarray:
     """One assistance-lane sample [26] from the loop time and a :class:`~.interface.SensorState`."""
     x = np.empty(SAMPLE_LEN) if out is None else out
-    x[0] = t
-    x[1:6], x[6:11], x[11:14], x[14:17], x[17:22], x[22:26] = st.q, st.qd, st.theta, st.theta_dot, st.tau_e, st.q_h
+    x[SAMPLE_SLICES["t"]] = t
+    for name in ("q", "qd", "theta", "theta_dot", "tau_e", "q_h"):
+        x[SAMPLE_SLICES[name]] = getattr(st, name)
     return x
 
 
@@ -252,8 +258,9 @@ class AssistCore:
         """One sample [26]; the robot-side τ_d [5] when the refiner ran on it, else None."""
         p = self.pipeline
         n0 = p.refined
-        out = p.step(float(x[0]), x[1:6], x[6:11], x[11:14], x[14:17], x[17:22],
-                     q_h=x[22:26] if self.imu_pose else None)
+        f = {name: x[sl] for name, sl in SAMPLE_SLICES.items()}
+        out = p.step(float(f["t"][0]), f["q"], f["qd"], f["theta"], f["theta_dot"], f["tau_e"],
+                     q_h=f["q_h"] if self.imu_pose else None)
         return np.array(out, float) if p.refined != n0 else None
 
     def warmup(self, n: int = 3) -> None:
@@ -296,25 +303,42 @@ class TauSchedule:
 
 
 # ---------------------------------------------------------------------------------------------------------
+class _Times(collections.deque):
+    """The last ``maxlen`` durations (s) and the largest one seen since the start."""
+
+    def __init__(self, maxlen: int):
+        super().__init__(maxlen=maxlen)
+        self.max = -math.inf
+
+    def append(self, x: float) -> None:
+        super().append(x)
+        self.max = max(self.max, x)
+
+
 class LaneStats:
     """What a lane reports: samples in, processed, dropped (the worker skipped to a newer one), refined
-    results, the worker's compute time per processed sample and the result latency (sample → in the loop)."""
+    results, the worker's compute time per processed sample and the result latency (sample → in the loop).
+
+    Times are kept for the last :data:`WINDOW` samples only (median and p99 over those; max over the whole
+    run), so that a lane running for hours holds a bounded amount of memory."""
+
+    WINDOW = 1 << 16
 
     def __init__(self):
         self.samples = 0
         self.processed = 0
         self.dropped = 0
         self.results = 0
-        self.work: list[float] = []
-        self.latency: list[float] = []
+        self.work = _Times(self.WINDOW)
+        self.latency = _Times(self.WINDOW)
 
     @staticmethod
-    def _ms(x: list[float]) -> dict:
-        if not x:
+    def _ms(x: _Times) -> dict:
+        if not len(x):
             return {}
         a = 1e3 * np.asarray(x)
         return {"median": round(float(np.median(a)), 4), "p99": round(float(np.percentile(a, 99)), 4),
-                "max": round(float(a.max()), 4)}
+                "max": round(1e3 * x.max, 4)}
 
     def summary(self) -> dict:
         return {"samples": self.samples, "processed": self.processed, "dropped": self.dropped,
