@@ -51,7 +51,45 @@ def bench_env(nworld: int, steps: int, device: str, clips) -> dict:
     env = nworld * cfg.nsubsteps * steps / (time.perf_counter() - t)
     return {"nworld": nworld, "raw_physics_steps_per_s": raw, "env_physics_steps_per_s": env,
             "env_control_steps_per_s": env / cfg.nsubsteps, "env_over_raw": env / raw,
-            "graph": be._graph is not None, "nan_resets": int(task.nan_resets)}
+            "graph": be._graph is not None, "nan_resets": int(task.nan_resets),
+            "breakdown_ms": breakdown(task, acts, tdev)}
+
+
+def _ms_per_call(fn, reps: int, device) -> float:
+    fn()
+    _sync(device)
+    t = time.perf_counter()
+    for _ in range(reps):
+        fn()
+    _sync(device)
+    return 1e3 * (time.perf_counter() - t) / reps
+
+
+def breakdown(task, acts, device) -> dict:
+    """Where an env step's time goes, each piece timed alone in a loop (ms per control step): the captured
+    substeps, the reset graph (the masked state reset and the stages the observation reads, over every world),
+    a whole masked reset (the graph, the staging copies and the RSI sampling), the observation, and one
+    full ``task.step``; ``reset_step_fraction``: the share of control steps that had any reset."""
+    import torch
+
+    be, reps = task.backend, max(5, acts.shape[0] // 2)
+    done = torch.zeros(task.N, dtype=torch.bool, device=device)
+    done[: max(1, task.N // 64)] = True  # ~1.5 % of the worlds, the order of the training's reset rate
+    k = iter(range(10**9))
+    resets = []
+
+    def step():
+        before = task.episode_length.clone()
+        task.step(acts[next(k) % acts.shape[0]])
+        resets.append((task.episode_length < before + 1).any())
+
+    out = {"substeps": _ms_per_call(be.step, reps, device),
+           "reset_graph": _ms_per_call(lambda: be._launch(be._graph_reset, be._reset_kernels), reps, device),
+           "reset_worlds": _ms_per_call(lambda: task.reset_worlds(done), reps, device),
+           "observation": _ms_per_call(task.observations, reps, device),
+           "env_step": _ms_per_call(step, reps, device)}
+    out["reset_step_fraction"] = float(torch.stack(resets).float().mean())
+    return out
 
 
 def bench_train(nworld: int, iters: int, device: str, clips, overrides: dict) -> dict:

@@ -145,3 +145,57 @@ def test_reset_outputs_match_a_full_forward(batched4):
     for name, tol in (("ten_length", 1e-5), ("ten_velocity", 1e-4), ("actuator_force", 2e-3), ("qfrc_actuator", 2e-3)):
         ref = getattr(s, name)[0].numpy()
         np.testing.assert_allclose(getattr(b, name)[2].numpy(), ref, rtol=tol, atol=tol * np.abs(ref).max(), err_msg=name)
+
+
+def test_lean_reset_equals_mujoco_warp_reset_data(batched4):
+    """The backend's masked reset (state only + the observed outputs) against mujoco_warp.reset_data + the same
+    state + a full forward, from the same history (one world diverged to NaN): same outputs right after the
+    reset and the same trajectory over the next steps, the NaN world clean again, unmasked worlds untouched."""
+    import mujoco_warp as mjw
+    import warp as wp
+
+    b = batched4
+    info = myoarm.info()
+    rng = np.random.default_rng(5)
+    rows = lambda f: torch.tensor(np.stack([f() for _ in range(4)]), dtype=torch.float32)  # noqa: E731
+    q = rows(lambda: info.G @ rng.uniform(info.range_h[:, 0] + 0.2, info.range_h[:, 1] - 0.2))
+    qd = rows(lambda: info.G @ rng.uniform(-1.5, 1.5, 4))
+    act = rows(lambda: rng.uniform(0.1, 0.9, 24))
+    mask = torch.tensor([True, True, False, True])
+    ctrl = torch.tensor(rng.uniform(0, 1, (8, 4, 24)), dtype=torch.float32)
+    fields = ("qpos", "qvel", "act", "ten_length", "ten_velocity", "actuator_force", "qfrc_actuator")
+
+    def history():
+        b.reset()
+        for k in range(3):
+            b.step(ctrl[k])
+        b.qvel[1] = float("nan")  # world 1 diverges and is reset below
+        b.step(ctrl[3])
+        assert not torch.isfinite(b.qpos[1]).all()
+
+    def after(reset):
+        history()
+        reset()
+        out = [{f: getattr(b, f).clone() for f in fields}]
+        for k in range(4, 8):
+            b.step(ctrl[k])
+            out.append({f: getattr(b, f).clone() for f in fields})
+        return out
+
+    def reference():
+        mask_wp = wp.array(mask.numpy(), dtype=bool, device=b.device)
+        with wp.ScopedDevice(b.device):
+            mjw.reset_data(b.m, b.d, reset=mask_wp)
+            for name, v in (("qpos", q), ("qvel", qd), ("act", act)):
+                t = getattr(b, name)
+                t.copy_(torch.where(mask[:, None], v, t))
+            mjw.forward(b.m, b.d)
+
+    lean, ref = after(lambda: b.reset(mask, qpos=q, qvel=qd, act=act)), after(reference)
+    for k, (x, y) in enumerate(zip(lean, ref)):
+        for f in fields:
+            np.testing.assert_allclose(x[f][mask].numpy(), y[f][mask].numpy(), rtol=1e-5, atol=1e-5,
+                                       err_msg=f"{f} after {k} steps")
+            assert torch.isfinite(x[f][mask]).all()
+        np.testing.assert_array_equal(x["qpos"][~mask].numpy(), y["qpos"][~mask].numpy())
+    assert (lean[-1]["qpos"][mask] - q[mask]).abs().max() > 1e-3  # the steps moved the reset worlds

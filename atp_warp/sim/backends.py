@@ -36,6 +36,42 @@ class BackendConfig:
     graph: bool | None = None  # capture the substeps in a CUDA graph; None: on CUDA devices only
 
 
+_STATE_KERNEL = None
+
+
+def _state_kernel():
+    """The masked state reset of :meth:`BatchedBackend.reset` (built on first use: Warp is imported lazily)."""
+    global _STATE_KERNEL
+    if _STATE_KERNEL is None:
+        import warp as wp
+
+        @wp.kernel(enable_backward=False)
+        def set_state(mask: wp.array(dtype=bool), qpos_in: wp.array2d(dtype=float), qvel_in: wp.array2d(dtype=float),
+                      act_in: wp.array2d(dtype=float), time: wp.array(dtype=float), qpos: wp.array2d(dtype=float),
+                      qvel: wp.array2d(dtype=float), act: wp.array2d(dtype=float), ctrl: wp.array2d(dtype=float),
+                      qacc_warmstart: wp.array2d(dtype=float), qacc: wp.array2d(dtype=float),
+                      act_dot: wp.array2d(dtype=float), qfrc_applied: wp.array2d(dtype=float)):
+            w = wp.tid()
+            if not mask[w]:
+                return
+            time[w] = 0.0
+            for i in range(qpos.shape[1]):
+                qpos[w, i] = qpos_in[w, i]
+            for i in range(qvel.shape[1]):
+                qvel[w, i] = qvel_in[w, i]
+                qacc_warmstart[w, i] = 0.0
+                qacc[w, i] = 0.0
+                qfrc_applied[w, i] = 0.0
+            for i in range(act.shape[1]):
+                act[w, i] = act_in[w, i]
+                act_dot[w, i] = 0.0
+            for i in range(ctrl.shape[1]):
+                ctrl[w, i] = 0.0
+
+        _STATE_KERNEL = set_state
+    return _STATE_KERNEL
+
+
 def _model(cfg: BackendConfig) -> mujoco.MjModel:
     model = myoarm.build_model().__copy__()
     if cfg.timestep is not None:
@@ -150,6 +186,7 @@ class BatchedBackend:
             self.m = mjw.put_model(self.mjm, batch_sizes={"actuator_gainprm": nw, "actuator_biasprm": nw})
             self.d = mjw.put_data(self.mjm, mjd, nworld=nw, nconmax=1, njmax=self.cfg.njmax)
             self._reset_mask = wp.zeros(nw, dtype=bool)
+            self._state_in = {f: wp.zeros_like(getattr(self.d, f)) for f in ("qpos", "qvel", "act")}
         for name in STATE_FIELDS:
             setattr(self, name, wp.to_torch(getattr(self.d, name)))
         self._gainprm = wp.to_torch(self.m.actuator_gainprm)
@@ -157,17 +194,19 @@ class BatchedBackend:
         self._gain0 = self._gainprm[:, :, 2].clone()
         self._bias0 = self._biasprm[:, :, 2].clone()  # differs from _gain0 for one MyoArm muscle
         self._mask_t = wp.to_torch(self._reset_mask)
+        self._state_in_t = {f: wp.to_torch(a) for f, a in self._state_in.items()}
+        self._qpos0 = torch.as_tensor(self.mjm.qpos0, dtype=self.qpos.dtype, device=self.qpos.device)
         self.torch_device = self.qpos.device
         use_graph = self.cfg.graph if self.cfg.graph is not None else self.device.is_cuda
-        self._graph = self._graph_reset = self._graph_outputs = None
+        self._graph = self._graph_reset = None
         self._forward()  # compile (or load from ~/.cache/warp) before any capture
         self._substeps()
         self._reset_kernels()
-        self._outputs()
         if use_graph:
             self._graph = self._capture(self._substeps)
             self._graph_reset = self._capture(self._reset_kernels)
-            self._graph_outputs = self._capture(self._outputs)
+        with wp.ScopedDevice(self.device):
+            mjw.reset_data(self.m, self.d)  # every field at its default once; later resets set the state only
         self.reset()
 
     def _capture(self, fn):
@@ -192,7 +231,18 @@ class BatchedBackend:
             self._mjw.forward(self.m, self.d)
 
     def _reset_kernels(self) -> None:
-        self._mjw.reset_data(self.m, self.d, reset=self._reset_mask)
+        """The masked reset: the state (qpos, qvel, act from the staging arrays; time, ctrl, the solver's warm
+        start, qacc, act_dot, qfrc_applied zeroed) of the worlds in the mask, then the outputs the observation
+        reads (:meth:`_outputs`). ``mujoco_warp.reset_data`` also clears fields this backend never changes or that
+        the next step recomputes before reading (M, contacts, constraint counts, xfrc_applied, mocap,
+        eq_active, sensordata), at ~7 launches over every world; the reset path runs on almost every control
+        step, so it sets the integrated state only (equivalence with reset_data: tests/test_myoarm.py)."""
+        d, si = self.d, self._state_in
+        self._wp.launch(_state_kernel(), dim=d.nworld,
+                        inputs=[self._reset_mask, si["qpos"], si["qvel"], si["act"]],
+                        outputs=[d.time, d.qpos, d.qvel, d.act, d.ctrl, d.qacc_warmstart, d.qacc, d.act_dot,
+                                 d.qfrc_applied])
+        self._outputs()
 
     def _outputs(self) -> None:
         """Recompute what the observation reads after a reset — tendon lengths and velocities, actuator forces,
@@ -223,20 +273,22 @@ class BatchedBackend:
     def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None, act=None) -> None:
         """Reset the worlds where ``mask`` [N] is True (all when None) and write the given state.
 
-        qpos / qvel / act are full [N, n] tensors (rows of unmasked worlds are ignored), so that no host sync
-        is needed; the outputs the observation reads are recomputed (see :meth:`_outputs`).
+        qpos / qvel / act are full [N, n] tensors or rows [n] (rows of unmasked worlds are ignored), so that no
+        host sync is needed; absent, the model's qpos0 and zeros. One captured graph on CUDA
+        (:meth:`_reset_kernels`): the state, then the outputs the observation reads (:meth:`_outputs`).
         """
         if mask is None:
-            mask = torch.ones(self.nworld, dtype=torch.bool, device=self.torch_device)
-        mask = mask.to(self.torch_device, torch.bool)
-        self._mask_t.copy_(mask)
+            self._mask_t.fill_(True)
+        else:
+            self._mask_t.copy_(mask.to(self.torch_device, torch.bool) if torch.is_tensor(mask)
+                               else torch.as_tensor(np.asarray(mask, bool), device=self.torch_device))
+        for name, value, default in (("qpos", qpos, self._qpos0), ("qvel", qvel, None), ("act", act, None)):
+            t = self._state_in_t[name]
+            if value is None:
+                t.copy_(default.expand_as(t)) if default is not None else t.zero_()
+            else:
+                t.copy_(torch.as_tensor(value, dtype=t.dtype, device=t.device).expand_as(t))
         self._launch(self._graph_reset, self._reset_kernels)
-        for name, value in (("qpos", qpos), ("qvel", qvel), ("act", act)):
-            if value is not None:
-                t = getattr(self, name)
-                v = torch.as_tensor(value, dtype=t.dtype, device=t.device).expand_as(t)
-                t.copy_(torch.where(mask[:, None], v, t))
-        self._launch(self._graph_outputs, self._outputs)
 
     def set_muscle_strength(self, scale) -> None:
         """Per-world scale of every muscle's peak isometric force: scalar, [N] or [N, 24]."""
