@@ -20,3 +20,17 @@ def batched4():
     from atp_warp.sim.backends import BackendConfig, BatchedBackend
 
     return BatchedBackend(BackendConfig(nworld=4, device="cpu"))
+
+
+@pytest.fixture(scope="session")
+def batched4_compact():
+    """The same with the compact reset batch on: up to 3 resetting worlds get their outputs in a side batch."""
+    from atp_warp.sim.backends import BackendConfig, BatchedBackend
+
+    return BatchedBackend(BackendConfig(nworld=4, device="cpu", reset_batch=3))
+
+
+@pytest.fixture(params=["full", "compact"])
+def batched4_any(request, batched4, batched4_compact):
+    """Both reset paths of the 4-world backend."""
+    return batched4 if request.param == "full" else batched4_compact

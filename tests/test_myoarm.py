@@ -63,8 +63,8 @@ def test_batched_matches_single_after_200_steps(batched4):
     np.testing.assert_allclose(b.ten_length.numpy(), np.concatenate([s.ten_length.numpy() for s in singles]), atol=1e-4)
 
 
-def test_masked_reset_only_touches_chosen_worlds(batched4):
-    b = batched4
+def test_masked_reset_only_touches_chosen_worlds(batched4_any):
+    b = batched4_any
     b.reset()
     for _ in range(5):
         b.step(torch.full((4, 24), 0.7))
@@ -83,8 +83,8 @@ def test_masked_reset_only_touches_chosen_worlds(batched4):
     np.testing.assert_allclose(b.actuator_force[1].numpy(), s.actuator_force[0].numpy(), rtol=2e-3, atol=1e-3)  # float32
 
 
-def test_muscle_strength_scales_force(batched4):
-    b = batched4
+def test_muscle_strength_scales_force(batched4_any):
+    b = batched4_any
     b.reset()
     b.step(torch.full((4, 24), 0.5))
     b.set_muscle_strength(torch.tensor([1.0, 2.0, 0.5, 1.0]))
@@ -126,10 +126,10 @@ def test_muscle_torque_by_virtual_work():
     np.testing.assert_allclose(myoarm.muscle_torque(torch.from_numpy(s.qfrc_actuator.numpy()[0])).numpy(), tau_h)
 
 
-def test_reset_outputs_match_a_full_forward(batched4):
+def test_reset_outputs_match_a_full_forward(batched4_any):
     """After a masked reset to a moving, activated state, everything the observation and τ_h read (tendon
     length and velocity, actuator force, qfrc_actuator) equals mujoco C's full mj_forward at that state."""
-    b = batched4
+    b = batched4_any
     info = myoarm.info()
     rng = np.random.default_rng(3)
     q_h = rng.uniform(info.range_h[:, 0] + 0.2, info.range_h[:, 1] - 0.2)
@@ -147,14 +147,14 @@ def test_reset_outputs_match_a_full_forward(batched4):
         np.testing.assert_allclose(getattr(b, name)[2].numpy(), ref, rtol=tol, atol=tol * np.abs(ref).max(), err_msg=name)
 
 
-def test_lean_reset_equals_mujoco_warp_reset_data(batched4):
+def test_lean_reset_equals_mujoco_warp_reset_data(batched4_any):
     """The backend's masked reset (state only + the observed outputs) against mujoco_warp.reset_data + the same
     state + a full forward, from the same history (one world diverged to NaN): same outputs right after the
     reset and the same trajectory over the next steps, the NaN world clean again, unmasked worlds untouched."""
     import mujoco_warp as mjw
     import warp as wp
 
-    b = batched4
+    b = batched4_any
     info = myoarm.info()
     rng = np.random.default_rng(5)
     rows = lambda f: torch.tensor(np.stack([f() for _ in range(4)]), dtype=torch.float32)  # noqa: E731
@@ -199,3 +199,42 @@ def test_lean_reset_equals_mujoco_warp_reset_data(batched4):
             assert torch.isfinite(x[f][mask]).all()
         np.testing.assert_array_equal(x["qpos"][~mask].numpy(), y["qpos"][~mask].numpy())
     assert (lean[-1]["qpos"][mask] - q[mask]).abs().max() > 1e-3  # the steps moved the reset worlds
+
+
+def test_compact_reset_equals_the_full_one(batched4, batched4_compact):
+    """The compact reset batch (reset worlds gathered, outputs computed aside, scattered back) gives the same
+    outputs as the reset over every world, with per-world muscle strength (gathered model parameters), leaves
+    the other worlds' outputs as they were, and falls back to the full path when more worlds reset than fit."""
+    info = myoarm.info()
+    rng = np.random.default_rng(9)
+    q = torch.tensor(np.stack([info.G @ rng.uniform(info.range_h[:, 0] + 0.2, info.range_h[:, 1] - 0.2)
+                               for _ in range(4)]), dtype=torch.float32)
+    qd = torch.tensor(np.stack([info.G @ rng.uniform(-1.5, 1.5, 4) for _ in range(4)]), dtype=torch.float32)
+    act = torch.tensor(rng.uniform(0.1, 0.9, (4, 24)), dtype=torch.float32)
+    ctrl = torch.tensor(rng.uniform(0, 1, (3, 4, 24)), dtype=torch.float32)
+    strength = torch.tensor([1.0, 1.7, 0.6, 1.2])
+    masks = ([False, False, True, False], [True, False, True, True], [True, True, True, True])
+    outs = {}
+    for b in (batched4, batched4_compact):
+        b.set_muscle_strength(strength)
+        res = []
+        for mask in masks:
+            b.reset()
+            for k in range(3):
+                b.step(ctrl[k])
+            before = {f: getattr(b, f).clone() for f in ("ten_length", "actuator_force")}
+            m = torch.tensor(mask)
+            b.reset(m, qpos=q, qvel=qd, act=act)
+            res.append({f: getattr(b, f).clone() for f in ("qpos", "ten_length", "ten_velocity", "actuator_force",
+                                                           "qfrc_actuator")})
+            if b.reset_batch and sum(mask) <= b.reset_batch:  # the worlds that did not reset keep their outputs
+                for f, v in before.items():  # (those of the last step, as on mujoco C; the full path refreshes them)
+                    assert torch.equal(getattr(b, f)[~m], v[~m])
+        b.set_muscle_strength(1.0)
+        outs[b.reset_batch] = res
+    assert batched4.reset_batch == 0 and batched4_compact.reset_batch == 3
+    for mask, full, compact in zip(masks, outs[0], outs[3]):
+        m = torch.tensor(mask)
+        for f in full:
+            np.testing.assert_allclose(compact[f][m].numpy(), full[f][m].numpy(), rtol=1e-6, atol=1e-6, err_msg=f)
+    assert not torch.allclose(outs[3][1]["actuator_force"][0], outs[3][1]["actuator_force"][3])

@@ -1,7 +1,8 @@
 """Two backends of MyoArm-24 behind one small interface.
 
 * :class:`BatchedBackend` — mujoco-warp, ``nworld`` worlds, the physics substeps captured in one CUDA graph on
-  GPU (launched eagerly on Warp's CPU device), masked reset of chosen worlds, zero-copy torch views of the
+  GPU (launched eagerly on Warp's CPU device), masked reset of chosen worlds (their observed outputs computed in
+  a compact side batch when few reset: the other worlds keep the outputs of their last step), zero-copy torch views of the
   state and of the outputs the imitation MDP observes, per-world muscle strength.
 * :class:`SingleBackend` — mujoco C, one ``MjData`` (used by ``play.py --backend cpu`` and ``hw/``).
 
@@ -22,6 +23,7 @@ import torch
 from atp_warp.sim import myoarm
 
 STATE_FIELDS = ("qpos", "qvel", "act", "ctrl", "ten_length", "ten_velocity", "actuator_force", "qfrc_actuator")
+OUTPUT_FIELDS = ("ten_length", "ten_velocity", "actuator_force", "qfrc_actuator")  # recomputed by a reset
 
 
 @dataclasses.dataclass
@@ -34,6 +36,9 @@ class BackendConfig:
     device: str | None = None  # Warp device for the batched backend ("cpu", "cuda:0"); None: Warp's default
     njmax: int = 64  # constraint rows per world: 11 equalities + up to 15 joint limits (+ margin)
     graph: bool | None = None  # capture the substeps in a CUDA graph; None: on CUDA devices only
+    reset_batch: int | None = None  # worlds whose outputs a masked reset recomputes in a compact batch
+    # (BatchedBackend: when at most this many worlds reset, see its reset()); None: nworld // 32, at least 16;
+    # 0: always over every world
 
 
 _STATE_KERNEL = None
@@ -101,8 +106,9 @@ class SingleBackend:
         for _ in range(self.cfg.nsubsteps):
             mujoco.mj_step(self.mjm, self.mjd)
 
-    def reset(self, mask=None, qpos=None, qvel=None, act=None) -> None:
-        """Reset (unless ``mask`` is given and False), set the given state ([n] or [1, n]), recompute outputs."""
+    def reset(self, mask=None, qpos=None, qvel=None, act=None, count=None) -> None:
+        """Reset (unless ``mask`` is given and False), set the given state ([n] or [1, n]), recompute outputs
+        (``count``: unused, see :meth:`BatchedBackend.reset`)."""
         if mask is not None and not bool(np.asarray(mask).any()):
             return
         mujoco.mj_resetData(self.mjm, self.mjd)
@@ -147,8 +153,9 @@ class LoopBackend:
             s.step(c[w][None])
         self._gather()
 
-    def reset(self, mask=None, qpos=None, qvel=None, act=None) -> None:
-        """Reset the worlds where ``mask`` [N] is True (all when None); state rows are [N, n], masked rows used."""
+    def reset(self, mask=None, qpos=None, qvel=None, act=None, count=None) -> None:
+        """Reset the worlds where ``mask`` [N] is True (all when None); state rows are [N, n], masked rows used
+        (``count``: unused, see :meth:`BatchedBackend.reset`)."""
         idx = range(self.nworld) if mask is None else np.nonzero(np.asarray(mask))[0]
         for w in idx:
             rows = [None if v is None else np.asarray(v)[w] for v in (qpos, qvel, act)]
@@ -197,14 +204,29 @@ class BatchedBackend:
         self._state_in_t = {f: wp.to_torch(a) for f, a in self._state_in.items()}
         self._qpos0 = torch.as_tensor(self.mjm.qpos0, dtype=self.qpos.dtype, device=self.qpos.device)
         self.torch_device = self.qpos.device
+        rb = self.cfg.reset_batch if self.cfg.reset_batch is not None else max(16, nw // 32)
+        self.reset_batch = rb if 0 < rb < nw else 0
+        if self.reset_batch:  # the compact batch: its own model (per-world muscle parameters) and data
+            with wp.ScopedDevice(self.device):
+                R = self.reset_batch
+                self._m_r = mjw.put_model(self.mjm, batch_sizes={"actuator_gainprm": R, "actuator_biasprm": R})
+                self._d_r = mjw.put_data(self.mjm, mjd, nworld=R, nconmax=1, njmax=self.cfg.njmax)
+            self._r_in = {f: wp.to_torch(getattr(self._d_r, f)) for f in ("qpos", "qvel", "act")}
+            self._r_out = {f: wp.to_torch(getattr(self._d_r, f)) for f in OUTPUT_FIELDS}
+            self._r_prm = (wp.to_torch(self._m_r.actuator_gainprm), wp.to_torch(self._m_r.actuator_biasprm))
         use_graph = self.cfg.graph if self.cfg.graph is not None else self.device.is_cuda
-        self._graph = self._graph_reset = None
+        self._graph = self._graph_reset = self._graph_state = self._graph_compact = None
         self._forward()  # compile (or load from ~/.cache/warp) before any capture
         self._substeps()
         self._reset_kernels()
+        if self.reset_batch:
+            self._compact_outputs()
         if use_graph:
             self._graph = self._capture(self._substeps)
             self._graph_reset = self._capture(self._reset_kernels)
+            if self.reset_batch:
+                self._graph_state = self._capture(self._state_kernel)
+                self._graph_compact = self._capture(self._compact_outputs)
         with wp.ScopedDevice(self.device):
             mjw.reset_data(self.m, self.d)  # every field at its default once; later resets set the state only
         self.reset()
@@ -237,21 +259,28 @@ class BatchedBackend:
         the next step recomputes before reading (M, contacts, constraint counts, xfrc_applied, mocap,
         eq_active, sensordata), at ~7 launches over every world; the reset path runs on almost every control
         step, so it sets the integrated state only (equivalence with reset_data: tests/test_myoarm.py)."""
+        self._state_kernel()
+        self._outputs()
+
+    def _state_kernel(self) -> None:
         d, si = self.d, self._state_in
         self._wp.launch(_state_kernel(), dim=d.nworld,
                         inputs=[self._reset_mask, si["qpos"], si["qvel"], si["act"]],
                         outputs=[d.time, d.qpos, d.qvel, d.act, d.ctrl, d.qacc_warmstart, d.qacc, d.act_dot,
                                  d.qfrc_applied])
-        self._outputs()
 
-    def _outputs(self) -> None:
+    def _compact_outputs(self) -> None:
+        self._outputs(self._m_r, self._d_r)
+
+    def _outputs(self, m=None, d=None) -> None:
         """Recompute what the observation reads after a reset — tendon lengths and velocities, actuator forces,
         qfrc_actuator — and nothing else: kinematics, tendons, transmission, the two velocity kernels of
         ``fwd_velocity`` and ``fwd_actuation``. Inertia, its factorisation, constraints, passive and bias forces
         (``fwd_position``/``fwd_velocity``'s other stages) are left to the next ``step``, which recomputes them
         anyway; this runs over every world on each control step with a reset (tested against a full
         ``forward`` in tests/test_myoarm.py)."""
-        wp, m, d, fwd, smooth = self._wp, self.m, self.d, self._fwd_src, self._smooth_src
+        wp, fwd, smooth = self._wp, self._fwd_src, self._smooth_src
+        m, d = (self.m, self.d) if m is None else (m, d)
         smooth.kinematics(m, d)
         smooth.com_pos(m, d)
         smooth.tendon(m, d)
@@ -270,25 +299,47 @@ class BatchedBackend:
             self.ctrl.copy_(ctrl)
         self._launch(self._graph, self._substeps)
 
-    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None, act=None) -> None:
+    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None, act=None, count=None) -> None:
         """Reset the worlds where ``mask`` [N] is True (all when None) and write the given state.
 
-        qpos / qvel / act are full [N, n] tensors or rows [n] (rows of unmasked worlds are ignored), so that no
-        host sync is needed; absent, the model's qpos0 and zeros. One captured graph on CUDA
-        (:meth:`_reset_kernels`): the state, then the outputs the observation reads (:meth:`_outputs`).
+        qpos / qvel / act are full [N, n] tensors or rows [n] (rows of unmasked worlds are ignored); absent, the
+        model's qpos0 and zeros. The state is set over every world by one masked kernel; then the outputs the
+        observation reads (:data:`OUTPUT_FIELDS`, :meth:`_outputs`) are recomputed, either over every world or,
+        when at most ``reset_batch`` worlds reset, in the compact batch: the reset worlds' state and muscle
+        parameters gathered into a small second model/data, its outputs computed and scattered back (the
+        kinematics of every world cost ~0.6 of a physics step on an H100 at 8192 worlds, although ~1 % of the
+        worlds reset per control step). Captured graphs on CUDA. ``count``: the number of True in ``mask`` if
+        the caller already knows it (it is the one host sync here; 0 returns at once).
         """
         if mask is None:
             self._mask_t.fill_(True)
         else:
             self._mask_t.copy_(mask.to(self.torch_device, torch.bool) if torch.is_tensor(mask)
                                else torch.as_tensor(np.asarray(mask, bool), device=self.torch_device))
+        n = self.nworld if mask is None else int(count if count is not None else self._mask_t.sum())
+        if n == 0:
+            return
         for name, value, default in (("qpos", qpos, self._qpos0), ("qvel", qvel, None), ("act", act, None)):
             t = self._state_in_t[name]
             if value is None:
                 t.copy_(default.expand_as(t)) if default is not None else t.zero_()
             else:
                 t.copy_(torch.as_tensor(value, dtype=t.dtype, device=t.device).expand_as(t))
-        self._launch(self._graph_reset, self._reset_kernels)
+        if not self.reset_batch or n > self.reset_batch:
+            self._launch(self._graph_reset, self._reset_kernels)
+            return
+        self._launch(self._graph_state, self._state_kernel)
+        # the reset worlds first (stable sort of the mask), a fixed-size prefix: no host sync
+        idx = torch.sort(self._mask_t.to(torch.int8), descending=True, stable=True).indices[: self.reset_batch]
+        live = self._mask_t[idx][:, None]
+        for f, t in self._r_in.items():
+            t.copy_(getattr(self, f)[idx])
+        self._r_prm[0].copy_(self._gainprm[idx])
+        self._r_prm[1].copy_(self._biasprm[idx])
+        self._launch(self._graph_compact, self._compact_outputs)
+        for f, small in self._r_out.items():
+            full = getattr(self, f)
+            full.index_copy_(0, idx, torch.where(live, small, full[idx]))
 
     def set_muscle_strength(self, scale) -> None:
         """Per-world scale of every muscle's peak isometric force: scalar, [N] or [N, 24]."""

@@ -198,8 +198,9 @@ class ImitationTask:
     def reset_worlds(self, mask: torch.Tensor, clip: torch.Tensor | None = None, frame: torch.Tensor | None = None):
         """Reference-state initialisation of the worlds in ``mask`` [N] (random clip and phase unless given [N]).
 
-        Works on full [N] tensors with ``torch.where`` (one host sync: whether any world is masked at all)."""
-        if not bool(mask.any()):
+        Works on full [N] tensors with ``torch.where`` (one host sync: how many worlds are masked)."""
+        count = int(mask.sum())
+        if count == 0:
             return
         m, N, dev = self.motions, self.N, self.device
         if clip is None:
@@ -219,7 +220,7 @@ class ImitationTask:
             u = 2.0 * torch.rand(N, 4, generator=self.gen, device=dev) - 1.0
             q_h = (m.q_h[g] + self.cfg.rsi_noise_rad * u).clamp(self.range_h[:, 0], self.range_h[:, 1])
             qpos = q_h @ self.G.T
-        self.backend.reset(mask, qpos=qpos, qvel=m.pd_r[g], act=torch.zeros(N, myoarm.NU, device=dev))
+        self.backend.reset(mask, qpos=qpos, qvel=m.pd_r[g], act=torch.zeros(N, myoarm.NU, device=dev), count=count)
 
     def sample_clips(self, n: int) -> torch.Tensor:
         """[n] clip indices for RSI: uniform over clips (the paper), or by duration (``rsi_clip_weight:
