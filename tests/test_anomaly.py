@@ -1,5 +1,6 @@
 """Anomaly score f_a (issue 6 item 2): data generator physics, determinism, autograd gradient, export, AUROC."""
 
+import collections
 import dataclasses
 import functools
 import subprocess
@@ -182,12 +183,22 @@ def test_tiny_model_trained_seconds_detects_collisions():
 def small_loop() -> dict:
     """What the pipeline feeds the score, made by the pipeline's own closed loop (policy assistance, passivity
     controller, exo, wearer): 4 s of two held-out clips (normal), three held-out collision episodes and one
-    singularity approach, simulated together (~30 s)."""
+    singularity approach, simulated together in one batch (~30 s).
+
+    The collision and singularity recordings (labels, valid window ends) are made by loop_data's own recorders,
+    :func:`~atp_warp.control.anomaly.loop_data.collision_loop_recording` and ``singularity_loop_recording``, fed
+    the runs of that batch (their ``run_episodes`` replays it; the singularity path is the held-out draw
+    ``seed_offset=7``): the labelling is the module's, checked against hand-made episodes in
+    :func:`test_loop_recordings_label_by_definition`. ``runs`` and ``spans`` are kept for the physical checks."""
+    from unittest import mock
+
     from atp_warp.config import load_config
     from atp_warp.control.anomaly import loop_data as L
 
-    cfg = dataclasses.replace(D.DataConfig.load(), loop={**D.DataConfig.load().loop, "segment_s": 4.0})
-    cfg = dataclasses.replace(cfg, singularity={**cfg.singularity, "dwell_s": [1.5, 1.5], "descent_s": [1.0, 1.0]})
+    base = D.DataConfig.load()
+    cfg = dataclasses.replace(base, loop={**base.loop, "segment_s": 4.0, "collision_episodes": 3,
+                                          "singularity_episodes": 1},
+                              singularity={**base.singularity, "dwell_s": [1.5, 1.5], "descent_s": [1.0, 1.0]})
     normal, nw, _ = L.normal_paths("synthetic/reach_01", cfg, 1, (1.0,), 5)
     n2, nw2, _ = L.normal_paths("synthetic/circles_02", cfg, 1, (0.5,), 5)
     coll, cw, obs, spans = L.collision_paths(cfg.motions_heldout, cfg, 3)
@@ -196,17 +207,138 @@ def small_loop() -> dict:
     runs = L.run_episodes(dict(load_config("pipeline")), paths, 8, [None, None] + obs + [None],
                           nw + nw2 + cw + [D.wearer_from_qh(sing[0], cfg.rate_hz)])
     assert not any(r["diverged"] for r in runs)
-    def rec(rs):
-        return L._recording(rs, cfg)
 
-    c = rec(runs[2:5])
-    k = np.arange(c.x.shape[1])[None, :]
-    a, b, before = (np.array([sp[m] for sp in spans])[:, None] for m in range(3))
-    c.label = (k >= a) & (k <= b)
-    c.valid &= c.label | (k < before)
-    sg = rec(runs[5:])
-    sg.label = runs[5]["conditioning"][None, :] < cfg.singularity["threshold"]
-    return {"normal": rec(runs[:2]), "collision": c, "singularity": sg}
+    def replay(pcfg, q_h, batch, obstacles=None, wearers=None, log=None, **kw):
+        """run_episodes for paths of the batch above: their runs (found by equal paths, in the order asked)."""
+        out = []
+        for q in q_h:
+            i = [i for i, p in enumerate(paths) if p.shape == np.shape(q) and np.array_equal(p, q)]
+            assert len(i) == 1, "the recorder asked for a path the batch did not run"
+            out.append(runs[i[0]])
+        return out
+
+    with mock.patch.object(L, "run_episodes", replay), \
+            mock.patch.object(D, "singularity_paths", lambda cfg, n_episodes=None, seed_offset=0: sing):
+        c = L.collision_loop_recording(cfg.motions_heldout, cfg)
+        sg = L.singularity_loop_recording(cfg)
+    return {"normal": L._recording(runs[:2], cfg), "collision": c, "singularity": sg, "runs": runs,
+            "spans": spans, "cfg": cfg}
+
+
+def _fake_run(n: int, cond=None, diverged=False, tag=0.0) -> dict:
+    """A LoopBatch result of n samples whose features carry (episode tag, sample index) in q1, q2."""
+    x = np.zeros((n, D.NFEAT), np.float32)
+    x[:, 0], x[:, 1] = tag, np.arange(n)
+    c = np.full(n, np.nan) if cond is None else np.asarray(cond, float)
+    return {"features": x, "t": np.arange(n) * 0.01, "conditioning": c, "tau_d": np.zeros((n, 5)),
+            "tau_wall": np.zeros(n), "diverged": diverged}
+
+
+def _mask(S: int, *ranges) -> np.ndarray:
+    """[S] bool, True on the given half-open index ranges."""
+    out = np.zeros(S, bool)
+    for a, b in ranges:
+        out[a:b] = True
+    return out
+
+
+def test_loop_recordings_label_by_definition(monkeypatch):
+    """loop_data's recorders label hand-made episodes as the definitions say (module docs, docs/anomaly.md):
+
+    * collision — anomalous windows end in the span [contact + label_start_s, reversal end + label_end_s] (both
+      ends included); window ends must lie after the burn-in (0.5 s = 50 samples), inside the episode, and either
+      in that span or before the contact (pre-contact samples are normal, the rest of the event is unused); a
+      diverged episode is dropped and the others keep their own spans and obstacle joints;
+    * singularity — anomalous while the pipeline's σ_min(E_h) < threshold (0.1), strictly.
+
+    The expected masks below are written out by hand from those sentences, not computed by the module's rule."""
+    from atp_warp.control.anomaly import loop_data as L
+
+    cfg = D.DataConfig.load()
+    assert cfg.burn_in_s * cfg.rate_hz == 50 and cfg.singularity["threshold"] == 0.1
+    Ob = collections.namedtuple("Ob", "joint")
+    #          (length, label span a..b, contact sample, obstacle joint)
+    episodes = [(120, (73, 90), 70, 1), (100, (60, 110), 57, 0), (130, (80, 95), 77, 3)]
+    fake = [_fake_run(n, tag=i) for i, (n, *_rest) in enumerate(episodes)]
+    fake[1]["diverged"] = True
+    paths = [np.full((n, 4), float(i)) for i, (n, *_rest) in enumerate(episodes)]
+    asked = {}
+
+    def collision_paths(spec, cfg_, n_ep, obstacle=True):
+        asked["collision"] = (spec, n_ep, obstacle)
+        return (paths, [None] * 3, [Ob(j) for *_r, j in episodes], [(a, b, c) for _n, (a, b), c, _j in episodes])
+
+    def run_episodes(pcfg, q_h, batch, obstacles=None, wearers=None, log=None, **kw):
+        assert [float(q[0, 0]) for q in q_h] == [float(p[0, 0]) for p in paths[:len(q_h)]]
+        return [fake[int(q[0, 0])] for q in q_h]
+
+    monkeypatch.setattr(L, "collision_paths", collision_paths)
+    monkeypatch.setattr(L, "run_episodes", run_episodes)
+    rec = L.collision_loop_recording("synthetic:heldout", cfg)
+    assert asked["collision"] == ("synthetic:heldout", L.loop_cfg(cfg)["collision_episodes"], True)
+    S = 130
+    assert rec.x.shape == (2, S, D.NFEAT) and rec.length.tolist() == [120, 130]
+    assert rec.x[:, 0, 0].tolist() == [0.0, 2.0]  # episode 1 (diverged) dropped, order kept
+    np.testing.assert_array_equal(rec.x[0, :120, 1], np.arange(120))  # samples not shifted
+    want_label = [_mask(S, (73, 91)), _mask(S, (80, 96))]
+    want_valid = [_mask(S, (50, 70), (73, 91)), _mask(S, (50, 77), (80, 96))]
+    for i in range(2):
+        np.testing.assert_array_equal(rec.label[i], want_label[i], err_msg=f"label, kept episode {i}")
+        np.testing.assert_array_equal(rec.valid[i], want_valid[i], err_msg=f"valid, kept episode {i}")
+    assert rec.info["joint"].tolist() == [1, 3]
+    # what the training / evaluation then takes: anomalous window ends only in the spans, normal ones only before
+    W = 16
+    ends = D.window_ends(rec, W, 1, True)
+    assert {tuple(e) for e in ends} == {(0, k) for k in range(73, 91)} | {(1, k) for k in range(80, 96)}
+    ends = D.window_ends(rec, W, 1, False)
+    assert {tuple(e) for e in ends} == {(0, k) for k in range(50, 70)} | {(1, k) for k in range(50, 77)}
+
+    # singularity: σ_min per recorded sample, by hand around the threshold 0.1 (the last sample is held in padding)
+    c0 = np.r_[np.full(52, 0.6), [0.2, 0.11, 0.1, 0.0999, 0.05, 0.0, 0.03, 0.1, 0.1001, 0.099], np.full(8, 0.4)]
+    c2 = np.r_[np.full(55, 0.5), [0.09, 0.08], np.full(3, 0.3), [0.07]]
+    fake = [_fake_run(len(c0), c0, tag=0), _fake_run(50, np.zeros(50), diverged=True, tag=1),
+            _fake_run(len(c2), c2, tag=2)]
+    paths = [np.full((len(r["features"]), 4), float(i)) for i, r in enumerate(fake)]
+    monkeypatch.setattr(D, "singularity_paths", lambda cfg_, n_episodes=None, seed_offset=0: paths)
+    rec = L.singularity_loop_recording(cfg)
+    S = 70
+    assert rec.x.shape == (2, S, D.NFEAT) and rec.length.tolist() == [70, 61]
+    assert rec.x[:, 0, 0].tolist() == [0.0, 2.0]
+    np.testing.assert_array_equal(rec.label[0], _mask(S, (55, 56), (56, 59), (61, 62)))  # 0.0999 … 0.03, 0.099
+    np.testing.assert_array_equal(rec.label[1, :61], _mask(61, (55, 57), (60, 61)))
+    np.testing.assert_array_equal(rec.valid[0], _mask(S, (50, 70)))
+    np.testing.assert_array_equal(rec.valid[1], _mask(S, (50, 61)))
+    np.testing.assert_allclose(rec.info["conditioning"][0], c0)
+
+
+def test_loop_labels_match_the_physical_events():
+    """The closed-loop recordings' sample k is the pipeline's refiner step k (t = k / rate_hz, the time base of the
+    label spans), and the labels sit on the physical events: the collision label starts label_start_s after the
+    obstacle appears and the wall first pushes back inside [contact, label end]; the singularity label covers the
+    sample of smallest σ_min and none of the normal start and end holds."""
+    recs = small_loop()
+    cfg, runs, spans = recs["cfg"], recs["runs"], recs["spans"]
+    rate = cfg.rate_hz
+    for r in runs:
+        n = len(r["features"])
+        assert len(r["conditioning"]) == len(r["tau_wall"]) == n
+        np.testing.assert_allclose(r["t"], np.arange(n) / rate, atol=1e-9)
+    c = recs["collision"]
+    start = int(round(cfg.collision["label_start_s"] * rate))
+    contact = int(round(cfg.collision["before_s"] * rate))
+    for i, (r, (a, b, before)) in enumerate(zip(runs[2:5], spans)):
+        assert before == contact and a == contact + start
+        lab = np.flatnonzero(c.label[i, :c.length[i]])
+        assert lab[0] == a and lab[-1] == min(b, c.length[i] - 1) and len(lab) == lab[-1] - a + 1
+        pushed = np.flatnonzero(np.abs(r["tau_wall"]) > 1e-6)
+        assert pushed.size and contact <= pushed[0] <= a, (pushed[:3], contact, a)  # wall acts, then the label
+    sg = recs["singularity"]
+    cond = runs[5]["conditioning"]
+    n = len(cond)
+    assert sg.label[0, int(np.argmin(cond))] and np.nanmin(cond) < 0.05
+    hold = int(round(cfg.burn_in_s * rate)) + 20  # the path's start hold (data.singularity_paths), and its end hold
+    assert not sg.label[0, :hold].any() and not sg.label[0, n - 30:n].any()
+    assert sg.label[0, :n].sum() >= 50  # ≥ 0.5 s of the 1.5 s dwell near the singular pose
 
 
 def test_shipped_model_pipeline_normal_scores_like_training_normal():
@@ -245,6 +377,10 @@ def test_shipped_scorer_api_and_sensitivity():
     r, C, mask = int(m.grad_rows), m.pose_response.numpy(), m.sens_mask.numpy()
     assert r == 7 and mask.tolist() == [1, 1, 1, 1, 0] and C[0] > 0
     np.testing.assert_allclose(g, mask * (g_tau[-r:].sum(0) - C * g_q[-r:].sum(0)), rtol=1e-5, atol=1e-9)
+    md = load_script(SHIPPED).double()  # a float64 copy of the shipped f_a: its g against its own score's differences
+    wd = torch.from_numpy(win.astype(np.float64))
+    np.testing.assert_allclose(md.sensitivity(wd)[1].numpy(), g, rtol=1e-3, atol=1e-5)
+    _check_sensitivity_by_finite_differences(md, wd)
     fw = FeatureWindow(W)
     for row in win:
         fw.push(row[:5], row[5:10], row[10:13], row[13:16], row[16:21])
@@ -253,6 +389,40 @@ def test_shipped_scorer_api_and_sensitivity():
     bad[3, 2] = np.nan
     with pytest.raises(BadInput):
         sc.score_and_grad(bad)
+
+
+def _check_sensitivity_by_finite_differences(m, w: torch.Tensor, h: float = 1e-5) -> None:
+    """The refiner's sensitivity g = m.sensitivity(w) [5] against central differences of the score s = m(w) itself
+    (float64 module and window), joint by joint over the newest ``grad_rows`` rows (docs/anomaly.md):
+
+    * the pose path alone: moving q_j by δ over those rows changes s by δ Σ_rows ∂s/∂q_j (what C_h multiplies);
+    * g_j: the refiner's direction, a robot-side torque change τ_e,j + δ held over those rows together with the
+      pose the arm takes under it, q_j − C_h,j δ (Δq = −C_h Δτ_e), changes s by δ g_j; masked joints give g_j = 0.
+
+    Asserts that the pose path carries a real share of g, so that a wrong ∂s/∂q cannot hide behind ∂s/∂τ_e."""
+    r = int(m.grad_rows)
+    C = m.pose_response.double()
+    mask = m.sens_mask
+    _, g = m.sensitivity(w)
+    _, _, g_q = m.score_and_grad(w)
+
+    def fd(d: torch.Tensor) -> float:
+        with torch.no_grad():
+            return float(m((w + h * d)[None])[0] - m((w - h * d)[None])[0]) / (2 * h)
+
+    pose_share = 0.0
+    for j in range(5):
+        dq = torch.zeros_like(w)
+        dq[-r:, D.Q.start + j] = 1.0
+        ds_dq = fd(dq)
+        assert float(g_q[-r:, j].sum()) == pytest.approx(ds_dq, rel=1e-5, abs=1e-6), ("∂s/∂q", j)
+        d = torch.zeros_like(w)
+        d[-r:, D.TAU_E.start + j] = 1.0
+        d[-r:, D.Q.start + j] = -float(C[j])
+        want = fd(d) if mask[j] else 0.0
+        assert float(g[j]) == pytest.approx(want, rel=1e-5, abs=1e-6), ("g", j)
+        pose_share = max(pose_share, float(mask[j] * C[j]) * abs(ds_dq))
+    assert pose_share > 0.1 * float(g.abs().max()) > 0
 
 
 def test_score_is_hinged_error_and_sensitivity_definition():
@@ -280,6 +450,7 @@ def test_score_is_hinged_error_and_sensitivity_definition():
     with torch.no_grad():
         fd = float((m(wp_[None]) - m(wm[None]))[0]) / (2 * h)
     assert fd == pytest.approx(float(gt[-3:, 0].sum()), rel=1e-5, abs=1e-9)
+    _check_sensitivity_by_finite_differences(m, w)  # the pose path C_h ∂s/∂q and the whole g, independently
 
 
 def test_loop_data_is_the_pipeline_closed_loop():

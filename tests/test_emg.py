@@ -124,17 +124,27 @@ def test_tasks_are_deterministic_repetitions_inside_the_ranges():
     cfg = load_config("emg")
     tasks = parse_tasks(cfg, cfg["emg"]["groups"])
     proto = parse_protocol(cfg)
+    settle_s, hold_s, lead_s = (float(cfg["protocol"][k]) for k in ("static_settle_s", "static_hold_s", "dynamic_lead_s"))
     assert [t.kind for t in tasks] == ["static"] * 3 + ["dynamic"] * 2
     for t in tasks:
         a, b, c = (make_trial(t, proto, s, r, 100.0) for s, r in ((0, 0), (0, 0), (0, 1)))
         np.testing.assert_array_equal(a.clip.qpos, b.clip.qpos)
         assert not np.array_equal(a.clip.qpos, c.clip.qpos)  # repetitions differ
         assert a.window_s[1] == pytest.approx(a.clip.duration)
+        t_clip = np.arange(a.clip.num_frames) / a.clip.fps
         if t.kind == "static":
             assert np.abs(a.clip.qpos - t.pose).max() <= proto.pose_jitter_rad + proto.sway_rad + 1e-9
+            # EMG after the settling time, over the hold (configs/emg.yaml protocol), nothing else
+            assert a.window_s == pytest.approx((settle_s, settle_s + hold_s))
         else:  # starts and ends at the low pose and reaches the high one
             np.testing.assert_allclose(a.clip.qpos[0], a.clip.qpos[-1], atol=1e-9)
             assert np.abs(a.clip.qpos - t.high).min(axis=0).max() <= proto.pose_jitter_rad + 1e-6
+            # EMG over everything after the lead-in: the clip holds the start pose until window_s[0] and moves
+            # right after it, so the window starts exactly with the first movement
+            assert a.window_s[0] == pytest.approx(lead_s)
+            lead = t_clip <= lead_s + 1e-9
+            assert np.abs(a.clip.qpos[lead] - a.clip.qpos[0]).max() < 1e-12
+            assert np.abs(a.clip.qpos[t_clip <= lead_s + 0.1] - a.clip.qpos[0]).max() > 1e-4
 
 
 def _static_sum_activation(task: str, alpha: float, seconds: float = 3.0, skip_s: float = 1.0) -> float:
@@ -175,13 +185,39 @@ def test_gravity_support_lowers_activation(task):
     assert supported < 0.98 * none, f"{task}: summed activation {none:.3f} -> {supported:.3f} with support"
 
 
-def test_gravity_condition_delivers_the_fraction_through_the_exo():
+class _StepSpy:
+    """What MuJoCo is handed at every physics step of one MjData (``mj_step`` wrapped for the test): the applied
+    joint forces qfrc_applied [nv] and the largest |xfrc_applied| (body wrenches, a second way to push the arm)."""
+
+    def __init__(self, monkeypatch, data: mujoco.MjData):
+        self.qfrc: list[np.ndarray] = []
+        self.xfrc: list[float] = []
+        real = mujoco.mj_step
+
+        def spy(m, d, *args, **kw):
+            if d is data:
+                self.qfrc.append(d.qfrc_applied.copy())
+                self.xfrc.append(float(np.abs(d.xfrc_applied).max()))
+            return real(m, d, *args, **kw)
+
+        monkeypatch.setattr(mujoco, "mj_step", spy)
+
+    def clear(self) -> None:
+        self.qfrc.clear()
+        self.xfrc.clear()
+
+
+def test_gravity_condition_delivers_the_fraction_through_the_exo(monkeypatch):
     """Gravity condition end to end (pipeline → refiner → passivity controller → simulated exo → cuffs → arm):
     after the start-up the arm receives ≈ α τ_h,grav on shoulder_elv, the coordinate that carries the arm.
 
     The elbow gets less than asked: measured 0.55–0.74 × α τ_h,grav with the H100 policy of 2026-12-13 (1.0 ×
     with the stop-gap policy, whose elbow held still): the arm's ~1.3 Hz elbow motion (std 0.015 rad) against the
-    J4 SEA's friction and the exoskeleton forearm's own weight (docs/emg.md). Bounded here, not hidden."""
+    J4 SEA's friction and the exoskeleton forearm's own weight (docs/emg.md). Bounded here, not hidden.
+
+    What reaches the arm is read at MuJoCo's own door (every mj_step's qfrc_applied): in the gravity condition the
+    log's τ_h is Gᵀ of what was applied (mean over the period); the no_exo trial run next on the same wearer (whose
+    qfrc_applied still holds the last cuff forces) applies exactly zero at every one of its physics steps."""
     from atp_warp.control.torque_ref import NumpyPolicy
     from atp_warp.sim.exo.gravity import MyoArmGravity
     from atp_warp.studies.emg_tasks import make_trial, parse_protocol, parse_tasks
@@ -194,13 +230,26 @@ def test_gravity_condition_delivers_the_fraction_through_the_exo():
     trial = make_trial(task, proto, 0, 0, 100.0)
     pol = NumpyPolicy(load_policy())
     w = Wearer(pol)
+    spy = _StepSpy(monkeypatch, w.d)
+    G = myoarm.info().G
+    nsub = w.cfg.nsubsteps
     log = run_trial("gravity", w, trial.clip, Assistance(load_config("pipeline"), pol), alpha=0.3)
+    n = len(log.t)
+    assert len(spy.qfrc) == n * nsub
+    applied = (np.array(spy.qfrc) @ G).reshape(n, nsub, 4).mean(axis=1)  # τ_h that MuJoCo actually got
+    np.testing.assert_allclose(log.tau_h, applied, atol=1e-9)
     sel = log.t >= 2.5
     want = 0.3 * np.mean([MyoArmGravity().torque_h(q) for q in log.q_h[sel]], axis=0)
-    got = log.tau_h[sel].mean(axis=0)
+    got = applied[sel].mean(axis=0)
     assert got[1] == pytest.approx(want[1], rel=0.15)  # shoulder_elv (others < 0.15 N m here)
     assert 0.4 * want[3] < got[3] < 1.2 * want[3]  # elbow: see the docstring
+
+    assert np.abs(w.d.qfrc_applied).max() > 0.1  # the cuff forces of the last gravity step are still in the data
+    spy.clear()
     none = run_trial("no_exo", w, trial.clip)
+    assert len(spy.qfrc) == len(none.t) * nsub  # every physics step of the trial was seen
+    assert max(np.abs(f).max() for f in spy.qfrc) == 0.0  # no force on the arm, from the first step to the last
+    assert max(spy.xfrc) == 0.0
     assert np.abs(none.tau_h).max() == 0.0
 
 
@@ -244,3 +293,50 @@ def test_cuff_pose_stays_on_the_exo_branch():
         cuff.q_m = base.copy()
         qm_ = cuff.update(path[-1] - e)
         np.testing.assert_allclose((qp - qm_) / (2 * eps), J[:, k], atol=1e-5)
+
+
+def test_study_levels_use_the_trial_window(monkeypatch):
+    """run_study takes every per-trial number (EMG level, all-muscle level, tracking RMSE, delivered τ_h) over the
+    trial's EMG window only: static trials over [static_settle_s, static_settle_s + static_hold_s], dynamic ones
+    after dynamic_lead_s (configs/emg.yaml protocol; emg_tasks docstring), both ends included.
+
+    The trials' logs are synthetic (run_trial replaced), built so that the windowed values are known by hand:
+    every activation a(t) = t / 10 (so a window [t0, t1] of the 100 Hz grid has mean %MVC 100 (t0 + t1) / 20),
+    a tracking error of 0.02 rad and τ_h = (1, 2, 3, 4) N m inside the window, 1 rad and 100 N m outside."""
+    from atp_warp.studies import emg as study
+    from atp_warp.studies import wearer as wearer_mod
+    from atp_warp.studies.emg_tasks import make_trial, parse_protocol, parse_tasks
+    from atp_warp.studies.wearer import TrialLog
+
+    cfg = load_config("emg")
+    p = cfg["protocol"]
+    windows = {"task1": (float(p["static_settle_s"]), float(p["static_settle_s"]) + float(p["static_hold_s"]))}
+    tasks = [t for t in parse_tasks(cfg, cfg["emg"]["groups"]) if t.key in ("task1", "task4")]
+    proto = parse_protocol(cfg)
+    trials = [make_trial(t, proto, 0, 0, 100.0) for t in tasks]
+    windows["task4"] = (float(p["dynamic_lead_s"]), trials[1].clip.duration)
+    tau_in = np.array([1.0, 2.0, 3.0, 4.0])
+
+    def fake_run_trial(condition, wearer, clip, assist=None, alpha=1.0):
+        n = clip.num_frames - 1
+        t = np.arange(1, n + 1) / clip.fps  # sample k: the end of control period k (frame k + 1)
+        t0, t1 = windows[clip.name.split("_")[1]]
+        inside = ((t >= t0 - 1e-9) & (t <= t1 + 1e-9))[:, None]
+        act = np.repeat((t / 10.0)[:, None], myoarm.NU, axis=1)
+        q_ref = clip.qpos[1:n + 1].copy()
+        return TrialLog(t, act, act.copy(), q_ref + np.where(inside, 0.02, 1.0), q_ref,
+                        np.where(inside, tau_in, 100.0))
+
+    monkeypatch.setattr(wearer_mod, "run_trial", fake_run_trial)
+    rows, meta = study.run_study(cfg, tasks, ["no_exo", "atp"], trials, progress=False)
+    assert len(rows) == 4
+    for r in rows:
+        t0, t1 = windows[r["task"]]
+        assert r["window_s"] == pytest.approx([t0, t1])
+        want = 100.0 * (t0 + t1) / 2 / 10.0
+        assert r["levels_mvc_pct"] == pytest.approx(dict.fromkeys(("BB", "TB", "DELT"), want), rel=1e-9)
+        assert r["all_muscles_mvc_pct"] == pytest.approx(want, rel=1e-9)
+        assert r["rmse_rad"] == pytest.approx(0.02, rel=1e-9)
+        assert r["assist_tau_h_nm"] == pytest.approx(tau_in.tolist(), rel=1e-12)
+    # the window matters: the static and the dynamic task see different spans of the same a(t) = t / 10
+    assert rows[0]["levels_mvc_pct"]["BB"] == pytest.approx(30.0) and rows[2]["levels_mvc_pct"]["BB"] > 35.0

@@ -240,16 +240,20 @@ def test_device_silent_at_start(cfg):
 
 
 class StubLane:
-    """An assistance lane that delivers a fixed robot-side τ_d at every other sample until ``t_stop`` (then it
-    hangs: nothing more), or reports an error from ``t_error`` on."""
+    """An assistance lane that delivers a fixed robot-side τ_d at every other sample (every 10 ms at 200 Hz, the
+    refiner rate): ``TAU`` until ``t_stop``, then nothing (it hangs) until ``t_resume``, from then on ``TAU2`` (a
+    different value, so that a result of the resumed lane is told from a held old one) until ``t_stop2``; or it
+    reports an error from ``t_error`` on. ``result_t``: the sample times of the results it delivered."""
 
     TAU = np.array([3.0, -2.0, 1.0, 1.5, 0.5])
+    TAU2 = np.array([-1.0, 2.5, -0.5, 0.8, -0.3])
 
-    def __init__(self, t_stop=np.inf, t_error=np.inf):
-        self.t_stop, self.t_error = t_stop, t_error
+    def __init__(self, t_stop=np.inf, t_error=np.inf, t_resume=np.inf, t_stop2=np.inf):
+        self.t_stop, self.t_error, self.t_resume, self.t_stop2 = t_stop, t_error, t_resume, t_stop2
         self.label, self.error = "stub", None
         self.samples = self.results = 0
         self.last_t = None
+        self.result_t: list[float] = []
         self._out = None
 
     def submit(self, x):
@@ -257,8 +261,11 @@ class StubLane:
         t = float(x[0])
         if t >= self.t_error:
             self.error = "stub lane failed"
-        elif t < self.t_stop and self.samples % 2 == 0:
-            self._out, self.last_t = (t, self.TAU.copy()), t
+            return
+        delivering = t < self.t_stop or self.t_resume <= t < self.t_stop2
+        if delivering and self.samples % 2 == 0:
+            self._out, self.last_t = (t, (self.TAU if t < self.t_stop else self.TAU2).copy()), t
+            self.result_t.append(t)
             self.results += 1
 
     def poll(self, now=None):
@@ -282,7 +289,7 @@ def _tau_d_trace(cfg, lane, seconds):
 
 def test_stalled_lane_zeroes_assistance(cfg):
     """A lane that stops delivering τ_d: zero assistance once its last τ_d is older than lane_timeout_s; the
-    controller and the bus keep running (RUN, no fault); assistance resumes only with fresh results."""
+    controller and the bus keep running (RUN, no fault). Resuming: test_stalled_lane_resumes_with_fresh_results."""
     lane = StubLane(t_stop=0.15)
     rig, trace = _tau_d_trace(cfg, lane, 0.3)
     t_zero = lane.last_t + cfg.lane_timeout_s
@@ -293,6 +300,53 @@ def test_stalled_lane_zeroes_assistance(cfg):
     assert all(not np.all(tau == 0.0) for t, tau, _ in trace if lane.last_t < t < t_zero - 1e-3)  # held until then
     d = rig.driver.summary()
     assert d["assist"]["lane_stale_events"] == 1 and rig.modes[-1][1] == "RUN" and d["safety"]["faults_total"] == 0
+    assert_limits_on_wire(rig)
+
+
+def test_stalled_lane_resumes_with_fresh_results(cfg):
+    """The lane hangs at 0.15 s and comes back at 0.25 s with a new τ_d (TAU2), then hangs again at 0.33 s.
+    Documented behaviour (hw/driver.py, hw/stack.py TauSchedule): the last τ_d is held until it is older than
+    lane_timeout_s, then τ_d = 0 at once (no ramp down) while the lane stays silent; the first fresh result is
+    ramped to linearly from zero over one refiner period, τ_d(t) = min((t − t_r) / T_ref, 1) TAU2, after which the
+    loop tracks the fresh value, never the old one; the second hang zeroes again (a second stale event)."""
+    T_ref = 1.0 / cfg.refiner_hz
+    lane = StubLane(t_stop=0.15, t_resume=0.25, t_stop2=0.33)
+    rig, trace = _tau_d_trace(cfg, lane, 0.43)
+    res = np.array(lane.result_t)
+    t_last1 = res[res < 0.15].max()  # the last result before the hang
+    t_r = res[res >= 0.25].min()  # the first fresh one
+    t_last2 = res.max()
+    assert 0.25 <= t_r <= 0.25 + 0.011 and t_last2 < 0.33
+    margin = 5e-4  # half a cycle: no assert on the cycle that sits on a boundary
+    seen = {"held": 0, "zero": 0, "ramp": 0, "fresh": 0, "held2": 0, "zero2": 0}
+    for t, tau, _ in trace:
+        if t_last1 - 0.02 < t <= t_last1 + cfg.lane_timeout_s - margin:
+            np.testing.assert_allclose(tau, StubLane.TAU, atol=1e-9, err_msg=f"t={t:.4f}: held old τ_d")
+            seen["held"] += 1
+        elif t_last1 + cfg.lane_timeout_s + margin < t < t_r - margin:
+            assert np.all(tau == 0.0), (t, tau)  # stale: zero, not a ramp down
+            seen["zero"] += 1
+        elif t_r - margin < t < t_r + T_ref - margin:
+            np.testing.assert_allclose(tau, (t - t_r) / T_ref * StubLane.TAU2, atol=1e-9,
+                                       err_msg=f"t={t:.4f}: ramp from zero to the fresh τ_d")
+            seen["ramp"] += 1
+        elif t_r + T_ref - margin <= t <= t_last2 + margin:
+            np.testing.assert_allclose(tau, StubLane.TAU2, atol=1e-9, err_msg=f"t={t:.4f}: fresh τ_d")
+            seen["fresh"] += 1
+        elif t_last2 + margin < t <= t_last2 + cfg.lane_timeout_s - margin:
+            np.testing.assert_allclose(tau, StubLane.TAU2, atol=1e-9)
+            seen["held2"] += 1
+        elif t > t_last2 + cfg.lane_timeout_s + margin:
+            assert np.all(tau == 0.0), (t, tau)
+            seen["zero2"] += 1
+    assert seen["zero"] >= 40 and seen["ramp"] == 10 and seen["fresh"] >= 60 and seen["zero2"] >= 20, seen
+    assert seen["held"] >= 60 and seen["held2"] >= 40, seen
+    d = rig.driver.summary()
+    assert d["assist"]["lane_stale_events"] == 2 and d["safety"]["faults_total"] == 0
+    assert rig.mode_at(0.2) == rig.mode_at(0.3) == rig.modes[-1][1] == "RUN"  # the controller never stopped
+    assert d["assist"]["refined"] == len(res)
+    np.testing.assert_allclose(d["assist"]["tau_d_max_abs_nm"], np.maximum(np.abs(StubLane.TAU),
+                                                                              np.abs(StubLane.TAU2)), atol=1e-4)
     assert_limits_on_wire(rig)
 
 

@@ -173,3 +173,61 @@ def test_near_keeps_the_exo_branch_and_the_power(kmap):
         assert np.abs(tau_r_b - kmap.torque_to_exo(q_h, tau_h)).max() > 1e-3  # the branch matters
         n_checked += 1
     assert n_checked >= 10
+
+
+def _wrapped(d: np.ndarray) -> np.ndarray:
+    """An angle difference wrapped to (−π, π] (f and f⁻¹ wrap their outputs; a central difference must not see it)."""
+    return (np.asarray(d) + np.pi) % (2 * np.pi) - np.pi
+
+
+def _fd_forward(kmap, q_h: np.ndarray, q_m: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """[5, 4] central differences of f at q_h on the branch of q_m (``near`` keeps the solution the exo is on)."""
+    return np.column_stack([_wrapped(kmap.forward(q_h + h * e, near=q_m) - kmap.forward(q_h - h * e, near=q_m))
+                            / (2 * h) for e in np.eye(4)])
+
+
+def _fd_inverse(kmap, q_m: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """[4, 5] central differences of f⁻¹ at q_m (J5 does not enter f⁻¹: its column must be zero)."""
+    return np.column_stack([_wrapped(kmap.inverse(q_m + h * e) - kmap.inverse(q_m - h * e)) / (2 * h)
+                            for e in np.eye(5)])
+
+
+def test_jacobian_and_tau_r_against_finite_differences_on_the_chosen_branch(kmap):
+    """The power identity τ_rᵀ q̇_m = τ_hᵀ q̇_h holds on either (J1, J2, J3) branch as long as J and τ_r use the same
+    one, so it cannot tell a wrong branch. Here J and τ_r are checked against finite differences of the map itself,
+    on the branch forward actually returns (and on the other one, through ``q_m``):
+
+    * J(q_h) = ∂f/∂q_h (central differences of f along that branch);
+    * ∂f⁻¹/∂q_m = J⁻¹ on J1..J4 (central differences of the inverse, which must return q_h from either branch) and
+      ∂f⁻¹/∂q_m5 = 0;
+    * τ_r = J⁻ᵀ τ_h (equ:tau_ref) by virtual work: τ_r = (∂f⁻¹/∂q_m)ᵀ τ_h and J_fdᵀ τ_r = τ_h, τ_r5 = 0."""
+    rng = np.random.default_rng(441)
+    rng_h = myoarm.info().range_h.copy()
+    rng_h[1] = [0.3, 2.8]
+    n_checked = 0
+    for q_h in rng.uniform(rng_h[:, 0], rng_h[:, 1], (40, 4)):
+        if kmap.conditioning(q_h) < 1.5 * kmap.damping_threshold:
+            continue  # the damped inverse is not J⁻ᵀ there (tested above)
+        a = kmap.forward(q_h)
+        if abs(np.cos(a[1])) < 0.3:
+            continue  # the exo's own singularity J2 = ±π/2: J is unbounded there
+        sols = km._sp2(kmap.b[0], kmap.b[1], kmap.b[2], kmap.humerus_rotation(q_h) @ kmap.b[2])
+        o1, o2 = max(sols, key=lambda s: abs(_wrapped(s[0] - a[0])))
+        b = kmap.forward(q_h, near=np.array([o1, o2, a[2] + np.pi, 0.0, 0.0]))
+        assert np.abs(_wrapped(b[:3] - a[:3])).max() > 0.1  # really the other branch
+        tau_h = rng.normal(0.0, 5.0, 4)
+        for q_m, J, tau_r in ((a, kmap.jacobian(q_h), kmap.torque_to_exo(q_h, tau_h)),
+                              (b, kmap.jacobian(q_h, q_m=b), kmap.torque_to_exo(q_h, tau_h, q_m=b))):
+            J_fd = _fd_forward(kmap, q_h, q_m)
+            scale = max(1.0, np.abs(J_fd).max())
+            np.testing.assert_allclose(J, J_fd, atol=1e-6 * scale, err_msg=f"J at q_h={q_h}, q_m={q_m}")
+            assert np.abs(kmap.inverse(q_m) - q_h).max() < 1e-9  # both branches are the same arm pose
+            Jinv_fd = _fd_inverse(kmap, q_m)
+            assert np.abs(Jinv_fd[:, 4]).max() < 1e-9
+            np.testing.assert_allclose(Jinv_fd[:, :4] @ J_fd[:4], np.eye(4), atol=1e-5 * scale)
+            t_scale = max(1.0, np.abs(tau_r).max())
+            np.testing.assert_allclose(tau_r, Jinv_fd.T @ tau_h, atol=1e-5 * t_scale, err_msg=f"τ_r at {q_m}")
+            np.testing.assert_allclose(J_fd.T @ tau_r, tau_h, atol=1e-5 * t_scale)
+            assert tau_r[4] == 0.0
+        n_checked += 1
+    assert n_checked >= 25, n_checked
