@@ -39,17 +39,9 @@ import numpy as np
 
 from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput, atomic_write, load_config
+from atp_warp.control.exo_loop import ExoLoop
 
 SCENARIOS = ("collision", "singularity", "refinement")
-
-
-@dataclass
-class PlantState:
-    q: np.ndarray
-    qd: np.ndarray
-    theta: np.ndarray
-    theta_dot: np.ndarray
-    tau_e: np.ndarray
 
 
 def _smoothstep(x):
@@ -91,68 +83,45 @@ class Obstacle:
 
 def run_closed_loop(cfg: dict, q_h_traj: np.ndarray, rate_hz: float, pipeline, seconds: float | None = None,
                     obstacle: Obstacle | None = None) -> dict:
-    """Simulate exo + wearer + controller + pipeline along the wearer's q_h(t) [T, 4] sampled at rate_hz.
+    """Simulate exo + wearer + controller + pipeline (:class:`~atp_warp.control.exo_loop.ExoLoop`) along the
+    wearer's q_h(t) [T, 4] sampled at rate_hz; the wearer is a motion source q_w = f(q_h), linearly interpolated
+    to the 1 kHz loop.
 
     Returns the refiner-rate log of the pipeline plus, at the same instants, the plant's q and τ_e, the wearer's
-    q_w, the obstacle torque ``tau_wall`` and ``features`` [n, 21]: the sample (q, q̇, θ, θ̇, τ_e) that the
-    pipeline pushed into its anomaly window at that refiner step (the training data of the anomaly score,
-    :mod:`atp_warp.control.anomaly.loop_data`)."""
+    q_w, the obstacle torque ``tau_wall`` (of the sample before) and ``features`` [n, 21]: the sample (q, q̇, θ,
+    θ̇, τ_e) that the pipeline pushed into its anomaly window at that refiner step (the training data of the
+    anomaly score, :mod:`atp_warp.control.anomaly.loop_data`)."""
     from atp_warp.control.anomaly.data import wearer_from_qh
-    from atp_warp.control.passivity.gains import load_gains, load_tanks
-    from atp_warp.hw.stack import FastController, TauSchedule
-    from atp_warp.sim.exo.dynamics_warp import ExoBatch
-    from atp_warp.sim.exo.model import default_params
 
-    params = default_params()
-    dt = params.dt
     qw, qdw = wearer_from_qh(q_h_traj, rate_hz)
+    loop = ExoLoop(cfg, pipeline, qw[0])
     T = len(q_h_traj) / rate_hz if seconds is None else min(float(seconds), len(q_h_traj) / rate_hz)
-    n = int(round(T / dt))
+    n = int(round(T / loop.dt))
     tt = np.arange(len(qw)) / rate_hz
-    tk = np.arange(n) * dt  # the wearer at the 1 kHz loop times (linear interpolation of the samples)
+    tk = np.arange(n) * loop.dt  # the wearer at the 1 kHz loop times (linear interpolation of the samples)
     qw_k = np.stack([np.interp(tk, tt, qw[:, j]) for j in range(5)], axis=1)
     qdw_k = np.stack([np.interp(tk, tt, qdw[:, j]) for j in range(5)], axis=1)
-    K_c = np.asarray(cfg["cuff_stiffness_nm_rad"], float)
-    D_c = np.asarray(cfg["cuff_damping_nms_rad"], float)
-    plant = ExoBatch(params, 1, "cpu")
-    plant.set_state(qw[0], np.zeros(5), qw[0][2:], np.zeros(3))
-    u_v, te_v = plant.u.numpy(), plant.tau_e.numpy()
-    q_v, qd_v, th_v, thd_v = (a.numpy() for a in (plant.q, plant.qd, plant.theta, plant.theta_d))
-    ctrl = FastController(params, load_gains(str(cfg.get("controller_set", "exo"))), load_tanks(), dt)
-    sched = TauSchedule(pipeline.dt)
-    imu_every = max(1, int(round(1.0 / (float(cfg.get("imu_hz", 200.0)) * dt))))
-    mf = bool(cfg.get("model_friction", True))
     log_q, log_te, log_qw, log_x, log_tw = [], [], [], [], []
-    n_rec = 0
     q_wall, tau_w = None, 0.0
     for k in range(n):
-        t = k * dt
-        q_w, qd_w = qw_k[k], qdw_k[k]
-        q, qd = q_v[0].astype(float), qd_v[0].astype(float)
-        tau_e = K_c * (q_w - q) + D_c * (qd_w - qd)
-        st = PlantState(q, qd, th_v[0].astype(float), thd_v[0].astype(float), tau_e)
-        if k % imu_every == 0:
-            pipeline.step(t, st.q, st.qd, st.theta, st.theta_dot, st.tau_e)
-            if pipeline.refined > n_rec:
-                n_rec = pipeline.refined
-                sched.set(t, -pipeline.tau_d)
-                log_q.append(q.copy())
-                log_te.append(tau_e.copy())
-                log_qw.append(q_w.copy())
-                log_x.append(np.concatenate([st.q, st.qd, st.theta, st.theta_dot, st.tau_e]))
-                log_tw.append(tau_w)
-        u = ctrl.step(st, sched.value(t))
-        u_v[0][:] = u
-        te_v[0][:] = tau_e
+        t = k * loop.dt
+        q_w = qw_k[k]
+        tau_e = loop.cuff_torque(q_w, qdw_k[k])
+        tau_ext, tau_w_prev = None, tau_w
         if obstacle is not None and t + 1e-9 >= obstacle.t_on_s:
-            j = obstacle.joint
+            j, q, qd = obstacle.joint, loop.q, loop.qd
             if q_wall is None:
                 q_wall = q[j]
             tau_w = obstacle.torque(q[j], qd[j], q_wall)
-            te_v[0][j] += tau_w
-        plant.step(model_friction=mf)
-        if not np.isfinite(q_v[0]).all():
-            raise RuntimeError(f"plant diverged at t = {t:.3f} s")
+            tau_ext = np.zeros(5)
+            tau_ext[j] = tau_w
+        st = loop.step(tau_e, tau_ext=tau_ext)
+        if st is not None:
+            log_q.append(st.q)
+            log_te.append(st.tau_e)
+            log_qw.append(q_w.copy())
+            log_x.append(st.features())
+            log_tw.append(tau_w_prev)
     out = pipeline.record()
     out.update(q=np.array(log_q), tau_e=np.array(log_te), q_w=np.array(log_qw),
                features=np.array(log_x).reshape(-1, 21), tau_wall=np.array(log_tw),

@@ -196,10 +196,6 @@ class Assistance:
         return pipe
 
 
-def _imu_every(cfg: dict, dt: float) -> int:
-    return max(1, round(1.0 / (float(cfg.get("imu_hz", 200.0)) * dt)))
-
-
 def run_trial(condition: str, wearer: Wearer, clip, assist: Assistance | None = None, alpha: float = 1.0) -> TrialLog:
     """Track ``clip`` (at the policy rate) from its first frame under one condition (module docstring), the
     exoskeleton delivering the fraction ``alpha`` of the pipeline's torque."""
@@ -257,34 +253,16 @@ def _open_loop(wearer: Wearer, assist: Assistance, q_h0, alpha: float):
 
 def _exo(kind: str):
     def make(wearer: Wearer, assist: Assistance, q_h0, alpha: float):
-        from atp_warp.control.passivity.gains import load_gains, load_tanks
-        from atp_warp.control.scenarios import PlantState
-        from atp_warp.hw.stack import FastController, TauSchedule
-        from atp_warp.sim.exo.dynamics_warp import ExoBatch
+        from atp_warp.control.exo_loop import ExoLoop
         from atp_warp.sim.exo.kinmap import default_kinmap
-        from atp_warp.sim.exo.model import default_params
 
-        km = default_kinmap()
-        pc = assist.pipeline_cfg
         pipe = assist.pipeline(kind, q_h0)
-        params = default_params()
-        dt_e = params.dt
+        cuff = CuffPose(default_kinmap(), q_h0)
+        loop = ExoLoop(assist.pipeline_cfg, pipe, cuff.q_m.copy(), alpha)
+        dt_e = loop.dt
         ratio = round(wearer.cfg.physics_dt / dt_e)
         if ratio < 1 or abs(ratio * dt_e - wearer.cfg.physics_dt) > 1e-12:
             raise ValueError(f"arm step {wearer.cfg.physics_dt} s is not a multiple of the exo step {dt_e} s")
-        K_c = np.asarray(pc["cuff_stiffness_nm_rad"], float)
-        D_c = np.asarray(pc["cuff_damping_nms_rad"], float)
-        cuff = CuffPose(km, q_h0)
-        q_w0 = cuff.q_m.copy()
-        plant = ExoBatch(params, 1, "cpu")
-        plant.set_state(q_w0, np.zeros(5), q_w0[2:], np.zeros(3))
-        u_v, te_v = plant.u.numpy(), plant.tau_e.numpy()
-        q_v, qd_v, th_v, thd_v = (a.numpy() for a in (plant.q, plant.qd, plant.theta, plant.theta_d))
-        ctrl = FastController(params, load_gains(str(pc.get("controller_set", "exo"))), load_tanks(), dt_e)
-        sched = TauSchedule(pipe.dt)
-        imu_every = _imu_every(pc, dt_e)
-        mf = bool(pc.get("model_friction", True))
-        state = {"k": 0, "n_rec": 0}
 
         def step(t0: float) -> np.ndarray:
             qh_k = wearer.q_h
@@ -297,29 +275,18 @@ def _exo(kind: str):
                 q_w = qw_k + J @ (q_h - qh_k)
                 te_sum = np.zeros(5)
                 for e in range(ratio):
-                    k = state["k"]
-                    t = k * dt_e
-                    q, qd = q_v[0].astype(float), qd_v[0].astype(float)
-                    tau_e = K_c * (q_w + e * dt_e * qd_w - q) + D_c * (qd_w - qd)
-                    st = PlantState(q, qd, th_v[0].astype(float), thd_v[0].astype(float), tau_e)
-                    if k % imu_every == 0:
-                        pipe.step(t, st.q, st.qd, st.theta, st.theta_dot, st.tau_e, q_h=q_h)  # IMU pose
-                        if pipe.refined > state["n_rec"]:  # a refiner step: ramp to the new look-ahead τ_d
-                            state["n_rec"] = pipe.refined
-                            sched.set(t, -alpha * pipe.tau_d)
-                    u_v[0][:] = ctrl.step(st, sched.value(t))
-                    te_v[0][:] = tau_e
-                    plant.step(model_friction=mf)
-                    if not np.isfinite(q_v[0]).all():
-                        raise RuntimeError(f"exoskeleton diverged at t = {t:.3f} s ({kind})")
+                    tau_e = loop.cuff_torque(q_w + e * dt_e * qd_w, qd_w)
+                    try:
+                        loop.step(tau_e, q_h=q_h)  # the IMUs measure the wearer's pose
+                    except RuntimeError as err:
+                        raise RuntimeError(f"{err} ({kind})") from None
                     te_sum += tau_e
-                    state["k"] = k + 1
                 tau_h = J.T @ (-te_sum / ratio)  # stage 1 with the period's J (exo_to_qh)
                 wearer.physics_step(tau_h)
                 acc += tau_h
             return acc / wearer.cfg.nsubsteps
 
-        step.stats = state
+        step.loop = loop
         return step
 
     return make
