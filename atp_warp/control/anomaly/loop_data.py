@@ -78,6 +78,7 @@ class LoopBatch:
 
         from atp_warp.control.passivity.controller_warp import PassivityController
         from atp_warp.control.passivity.gains import load_gains, load_tanks
+        from atp_warp.hw.stack import TauSchedule
         from atp_warp.sim.exo.dynamics import friction_torque
         from atp_warp.sim.exo.dynamics_warp import ExoBatch, exo_eval_kernel, vec5
         from atp_warp.sim.exo.model import default_params
@@ -117,7 +118,7 @@ class LoopBatch:
 
         period = RefinerConfig.load().dt  # the refiner period: the pipeline's score rate
         rec_every = int(round(period / dt))
-        start, target, t0 = np.zeros((N, 5)), np.zeros((N, 5)), 0.0  # TauSchedule, all worlds in step
+        sched = TauSchedule(period)  # one ramp for all worlds: they refine in step ([N, 5] targets)
         mf = bool(cfg.get("model_friction", True))
         logs = [{"features": [], "tau_wall": []} for _ in range(N)]
         q_wall = [None] * N
@@ -134,7 +135,7 @@ class LoopBatch:
                         logs[i]["tau_wall"].append(tau_w[i])
                 elif not self.transparent and k % imu_every == 0:
                     th, thd = th_v.astype(float), thd_v.astype(float)
-                    new_target, fresh = target.copy(), False
+                    new_target, fresh = np.broadcast_to(sched.target, (N, 5)).copy(), False
                     for i, pipe in enumerate(self.pipes):
                         if k >= steps[i]:
                             continue
@@ -145,11 +146,9 @@ class LoopBatch:
                             logs[i]["features"].append(np.concatenate([q[i], qd[i], th[i], thd[i], tau_e[i]]))
                             logs[i]["tau_wall"].append(tau_w[i])
                             new_target[i] = -pipe.tau_d
-                    if fresh:  # TauSchedule.set for every world (they record in step)
-                        a = min(max((t - t0) / period, 0.0), 1.0)
-                        start, target, t0 = start + a * (target - start), new_target, t
-                a = min(max((t - t0) / period, 0.0), 1.0)
-                td_x[:] = start + a * (target - start)
+                    if fresh:
+                        sched.set(t, new_target)
+                td_x[:] = sched.value(t)
                 te_x[:] = tau_e
                 tf_x[:] = friction_torque(params, qd[:, 2:])
                 eval_cmd.launch()
