@@ -208,18 +208,16 @@ def collision_obstacle(c: dict, qh: np.ndarray, rate: float = 100.0) -> Obstacle
     at = c.get("obstacle_at_s")
     if at is None:
         return None
-    from atp_warp.control.anomaly.data import wearer_from_qh
+    from atp_warp.control.anomaly.data import fastest_joint, wearer_from_qh
 
     at = float(at)
     k = int(round(at * rate))
     if not 0 <= k < len(qh):
         raise BadInput(f"collision: obstacle_at_s {at} lies outside the simulated {len(qh) / rate} s")
     _, qdw = wearer_from_qh(qh[max(k - 3, 0):k + 4], rate)
-    v = qdw[min(k, 3)]
-    j = int(np.argmax(np.abs(v[:4])))
+    j, direction = fastest_joint(qdw[min(k, 3)])
     wall = load_config("anomaly")["data"]["collision"]
-    return Obstacle(j, float(np.sign(v[j]) or 1.0), at, float(wall["wall_stiffness_nm_rad"]),
-                    float(wall["wall_damping_nms_rad"]))
+    return Obstacle(j, direction, at, float(wall["wall_stiffness_nm_rad"]), float(wall["wall_damping_nms_rad"]))
 
 
 def scenario_collision(cfg: dict, seconds: float, scorer=None, source=None) -> tuple[dict, dict]:

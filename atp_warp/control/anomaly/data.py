@@ -271,6 +271,37 @@ def reversal_warp(t: np.ndarray, t_rev: float, dur: float, rho: float, retreat: 
     return np.maximum(np.interp(t, fine + t[0], s), 0.0)
 
 
+def fastest_joint(qd_w: np.ndarray) -> tuple[int, float]:
+    """(j, direction): the exo joint among J1..J4 that moves fastest at this sample and the sign of its motion
+    (+1 when it stands still): where a collision's obstacle goes."""
+    j = int(np.argmax(np.abs(qd_w[:4])))
+    return j, float(np.sign(qd_w[j]) or 1.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class CollisionEvent:
+    """One drawn collision (module doc): the obstacle's joint and direction at contact, the wearer's time warp
+    s(t) (:func:`reversal_warp`: pushing on for a reaction time, then the abrupt reversal) and the labelled span
+    [first, last] in samples."""
+
+    joint: int
+    direction: float
+    s: np.ndarray
+    span: tuple[int, int]
+
+
+def collision_event(c: dict, rng: np.random.Generator, qd_contact: np.ndarray, before: int, rate: float,
+                    t: np.ndarray) -> CollisionEvent:
+    """Draw the reaction time, the reversal's duration, gain and retreat (``data.collision``, in this order) for a
+    contact at sample ``before`` of an episode sampled at ``t`` [S] where the wearer moves at ``qd_contact``."""
+    j, direction = fastest_joint(qd_contact)
+    t_rev = before * (1.0 / rate) + rng.uniform(*c["reaction_s"])  # the contact time, then the reaction
+    dur = rng.uniform(*c["reversal_s"])
+    s = reversal_warp(t, t_rev, dur, rng.uniform(*c["reversal_gain"]), rng.uniform(*c["retreat_s"]))
+    span = (before + int(round(c["label_start_s"] * rate)), int(round((t_rev + dur + c["label_end_s"]) * rate)))
+    return CollisionEvent(j, direction, s, span)
+
+
 def collision_recording(spec: str, cfg: DataConfig, n_episodes: int | None = None, obstacle: bool = True,
                         device: str = "cpu") -> Recording:
     """Collision episodes on the clips of ``spec`` (see the module doc); ``obstacle=False`` keeps only the
@@ -296,18 +327,13 @@ def collision_recording(spec: str, cfg: DataConfig, n_episodes: int | None = Non
     for ci, k in (cands[i] for i in pick):
         _, _, qw, qdw, _ = clips[ci]
         P, V = qw[k - before:k + after], qdw[k - before:k + after]
-        j = int(np.argmax(np.abs(V[before, :4])))
-        t_c = before * h
-        t_rev = t_c + rng.uniform(*c["reaction_s"])
-        dur = rng.uniform(*c["reversal_s"])
-        s = reversal_warp(t, t_rev, dur, rng.uniform(*c["reversal_gain"]), rng.uniform(*c["retreat_s"]))
-        p, _ = _hermite_np(P, V, h, s)
+        ev = collision_event(c, rng, V[before], before, rate, t)
+        p, _ = _hermite_np(P, V, h, ev.s)
         wq.append(p)
         wqd.append(rates(p, h))
-        joints.append(j)
-        dirs.append(float(np.sign(V[before, j])))
-        label_span.append((before + int(round(c["label_start_s"] * rate)),
-                           int(round((t_rev + dur + c["label_end_s"]) * rate))))
+        joints.append(ev.joint)
+        dirs.append(ev.direction)
+        label_span.append(ev.span)
     walls = (np.array(joints), np.array(dirs), np.full(n_ep, before)) if obstacle else None
     x, n, out = _run(cfg, wq, wqd, rng, walls, c["wall_stiffness_nm_rad"], c["wall_damping_nms_rad"], device)
     S = x.shape[1]

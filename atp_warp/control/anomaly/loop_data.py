@@ -274,21 +274,16 @@ def collision_paths(spec: str, cfg: D.DataConfig, n_episodes: int, obstacle: boo
         _, qdw = D.wearer_from_qh(P, rate)
         if not _ok(qdw, cfg) or np.abs(qdw[before, :4]).max() < c["min_speed_rad_s"]:
             continue
-        j = int(np.argmax(np.abs(qdw[before, :4])))
-        t_c = before * h
-        t_rev = t_c + rng.uniform(*c["reaction_s"])
-        dur = rng.uniform(*c["reversal_s"])
-        s = D.reversal_warp(t, t_rev, dur, rng.uniform(*c["reversal_gain"]), rng.uniform(*c["retreat_s"]))
-        p = _spline(P, s * rate)
+        ev = D.collision_event(c, rng, qdw[before], before, rate, t)
+        p = _spline(P, ev.s * rate)
         w = D.wearer_from_qh(p, rate)
         if not _ok(w[1], cfg):
             continue
         paths.append(p)
         wearers.append(w)
-        obstacles.append(Obstacle(j, float(np.sign(qdw[before, j])), t_c, float(c["wall_stiffness_nm_rad"]),
+        obstacles.append(Obstacle(ev.joint, ev.direction, before * h, float(c["wall_stiffness_nm_rad"]),
                                   float(c["wall_damping_nms_rad"])) if obstacle else None)
-        spans.append((before + int(round(c["label_start_s"] * rate)),
-                      int(round((t_rev + dur + c["label_end_s"]) * rate)), before))
+        spans.append((*ev.span, before))
     return paths, wearers, obstacles, spans
 
 
