@@ -50,15 +50,14 @@ def _smoothstep(x):
 
 
 def build_pipeline(cfg: dict, guidance: bool = True, scorer=None, predictor=None, source=None):
-    """An :class:`ATPPipeline` with the configured τ_h source (policy | gravity | zero)."""
-    from atp_warp.control.pipeline import ATPPipeline
-    from atp_warp.hw.stack import AssistSpec, build_source
+    """The ATP pipeline of ``configs/pipeline.yaml`` (τ_h ``source``: policy | gravity | zero, ``predict_points``)
+    through the hardware stack's builder (:func:`atp_warp.hw.stack.build_pipeline`)."""
+    from atp_warp.hw.stack import AssistSpec, StackSpec
+    from atp_warp.hw.stack import build_pipeline as build
 
-    if source is None:
-        kind = str(cfg.get("source", "policy"))
-        source = build_source(AssistSpec(kind=kind))
-    return ATPPipeline(source, scorer=scorer, predictor=predictor, guidance=guidance,
-                       predict_points=int(cfg.get("predict_points", 3)))
+    spec = StackSpec(assist=AssistSpec(kind=str(cfg.get("source", "policy"))), guidance=guidance,
+                     predict_points=int(cfg.get("predict_points", 3)))
+    return build(spec, source=source, scorer=scorer, predictor=predictor)
 
 
 @dataclass(frozen=True)

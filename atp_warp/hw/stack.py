@@ -214,19 +214,23 @@ def require_models(spec: StackSpec) -> dict:
     return paths
 
 
-def build_pipeline(spec: StackSpec, source=None, keep_records: bool = True):
-    """The :class:`~atp_warp.control.pipeline.ATPPipeline` of ``spec`` (``source`` overrides its τ_h source)."""
+def build_pipeline(spec: StackSpec, source=None, keep_records: bool = True, scorer=None, predictor=None):
+    """The :class:`~atp_warp.control.pipeline.ATPPipeline` of ``spec`` — the one builder of the pipeline, for the
+    hardware stack and the simulations (:func:`atp_warp.control.scenarios.build_pipeline`). ``source``,
+    ``scorer``, ``predictor`` override what ``spec`` names; the trained models must exist (one-line BadInput)."""
     from atp_warp.control import pipeline as P
     from atp_warp.control.refiner import RefinerConfig, SafeRefiner
 
-    paths = require_models(spec)
     refiner = SafeRefiner(RefinerConfig.load(grad_sign=-1.0))
     horizon_s = refiner.cfg.dt * np.arange(1, refiner.cfg.horizon + 1)
-    if spec.models == "trained":
-        scorer = P.default_scorer(paths["anomaly score"])
-        predictor = P.default_predictor(horizon_s, paths["intention predictor"])
-    else:
-        scorer, predictor = P.ZeroScorer(), P.ConstantVelocityPredictor(horizon_s)
+    if scorer is None or predictor is None:
+        paths = require_models(spec)
+        trained = spec.models == "trained"
+        if scorer is None:
+            scorer = P.default_scorer(paths["anomaly score"]) if trained else P.ZeroScorer()
+        if predictor is None:
+            predictor = (P.default_predictor(horizon_s, paths["intention predictor"]) if trained
+                         else P.ConstantVelocityPredictor(horizon_s))
     src = source if source is not None else build_source(spec.assist)
     return P.ATPPipeline(src, refiner=refiner, scorer=scorer, predictor=predictor, guidance=spec.guidance,
                          predict_points=spec.predict_points, keep_records=keep_records)
