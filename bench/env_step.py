@@ -23,7 +23,9 @@ def _sync(device):
         torch.cuda.synchronize()
 
 
-def bench_env(nworld: int, steps: int, device: str, clips) -> dict:
+def bench_env(nworld: int, steps: int, device: str, clips, actions: str = "random") -> dict:
+    """``actions``: ``random`` excitations (every world leaves its reference within a few steps and resets), or
+    the shipped ``policy`` (the reset rate of a trained policy; its inference is outside the timed env step)."""
     import torch
 
     from atp_warp.sim.backends import BackendConfig, BatchedBackend
@@ -41,18 +43,36 @@ def bench_env(nworld: int, steps: int, device: str, clips) -> dict:
         be.step()
     _sync(tdev)
     raw = nworld * cfg.nsubsteps * steps / (time.perf_counter() - t)
-    acts = torch.rand(steps, nworld, 24, device=tdev)
-    task.step(acts[0])
-    _sync(tdev)
-    t = time.perf_counter()
-    for k in range(steps):
-        task.step(acts[k])
-    _sync(tdev)
-    env = nworld * cfg.nsubsteps * steps / (time.perf_counter() - t)
-    return {"nworld": nworld, "raw_physics_steps_per_s": raw, "env_physics_steps_per_s": env,
+    if actions == "policy":
+        from atp_warp.tasks.policy_io import load_policy
+
+        policy = load_policy(device=str(tdev))
+        act = lambda obs: policy(obs)  # noqa: E731  (raw actions; the task squashes them)
+    else:
+        acts = torch.rand(steps, nworld, 24, device=tdev)
+        act = lambda obs: acts[next(counter) % steps]  # noqa: E731
+    counter = iter(range(10**9))
+    resets = 0
+    with torch.inference_mode():
+        obs = task.observations()
+        for _ in range(3):  # warm-up
+            obs = task.step(act(obs))[0]
+        _sync(tdev)
+        elapsed = 0.0
+        for _ in range(steps):
+            a = act(obs)
+            _sync(tdev)
+            t = time.perf_counter()
+            obs, _, term, tout, _ = task.step(a)
+            _sync(tdev)
+            elapsed += time.perf_counter() - t
+            resets += int((term | tout).sum())
+        bd = breakdown(task, act, obs, tdev)
+    env = nworld * cfg.nsubsteps * steps / elapsed
+    return {"nworld": nworld, "actions": actions, "raw_physics_steps_per_s": raw, "env_physics_steps_per_s": env,
             "env_control_steps_per_s": env / cfg.nsubsteps, "env_over_raw": env / raw,
-            "graph": be._graph is not None, "nan_resets": int(task.nan_resets),
-            "breakdown_ms": breakdown(task, acts, tdev)}
+            "resets_per_step": resets / steps, "reset_batch": be.reset_batch,
+            "graph": be._graph is not None, "nan_resets": int(task.nan_resets), "breakdown_ms": bd}
 
 
 def _ms_per_call(fn, reps: int, device) -> float:
@@ -65,22 +85,22 @@ def _ms_per_call(fn, reps: int, device) -> float:
     return 1e3 * (time.perf_counter() - t) / reps
 
 
-def breakdown(task, acts, device) -> dict:
+def breakdown(task, act, obs, device) -> dict:
     """Where an env step's time goes, each piece timed alone in a loop (ms per control step): the captured
     substeps, the reset graph (the masked state reset and the stages the observation reads, over every world),
     a whole masked reset (the graph, the staging copies and the RSI sampling), the observation, and one
     full ``task.step``; ``reset_step_fraction``: the share of control steps that had any reset."""
     import torch
 
-    be, reps = task.backend, max(5, acts.shape[0] // 2)
+    be, reps = task.backend, 15
     done = torch.zeros(task.N, dtype=torch.bool, device=device)
     done[: max(1, task.N // 64)] = True  # ~1.5 % of the worlds, the order of the training's reset rate
-    k = iter(range(10**9))
     resets = []
+    state = {"obs": obs}
 
     def step():
         before = task.episode_length.clone()
-        task.step(acts[next(k) % acts.shape[0]])
+        state["obs"] = task.step(act(state["obs"]))[0]
         resets.append((task.episode_length < before + 1).any())
 
     out = {"substeps": _ms_per_call(be.step, reps, device),
@@ -109,6 +129,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=20, help="control steps per measurement")
     ap.add_argument("--device", default=None, help="Warp/torch device, e.g. cuda:0 (default: cpu)")
     ap.add_argument("--motions", default="synthetic")
+    ap.add_argument("--actions", choices=("random", "policy"), default="policy",
+                    help="excitations of the env step: the shipped policy's (a trained policy's reset rate; its "
+                         "inference is not timed) or random ones (every world resets within a few steps)")
     ap.add_argument("--train-iters", type=int, default=0, help="also time this many PPO iterations per N")
     ap.add_argument("--train-set", action="append", default=[], metavar="KEY=VALUE", help="PPO overrides")
     ap.add_argument("--out", default=None)
@@ -123,7 +146,7 @@ def main(argv=None) -> int:
     clips = resolve_motions(args.motions)
     res = {"bench": "env_step", "device": device,
            "device_name": torch.cuda.get_device_name(0) if device.startswith("cuda") else "cpu",
-           "warp": wp.config.version, "env": [bench_env(n, args.steps, device, clips) for n in args.nworld]}
+           "warp": wp.config.version, "env": [bench_env(n, args.steps, device, clips, args.actions) for n in args.nworld]}
     if args.train_iters:
         over = parse_key_values(args.train_set, "--train-set")
         res["train"] = [bench_train(n, args.train_iters, device, clips, over) for n in args.nworld]
