@@ -41,6 +41,39 @@ class BackendConfig:
     # 0: always over every world
 
 
+_KERNELS: dict = {}
+_vec10 = None
+
+
+def _compact_kernels():
+    """Gather of the reset worlds' rows into the side batch and scatter of its outputs back (built on first use)."""
+    global _vec10  # the kernels' annotations are resolved in this module's globals (postponed annotations)
+    if not _KERNELS:
+        import warp as wp
+        from mujoco_warp._src.types import vec10 as _vec10
+
+        @wp.kernel(enable_backward=False)
+        def gather_rows(idx: wp.array(dtype=int), src: wp.array2d(dtype=float), dst: wp.array2d(dtype=float)):
+            r, i = wp.tid()
+            dst[r, i] = src[idx[r], i]
+
+        @wp.kernel(enable_backward=False)
+        def gather_prm(idx: wp.array(dtype=int), src: wp.array2d(dtype=_vec10), dst: wp.array2d(dtype=_vec10)):
+            r, i = wp.tid()
+            dst[r, i] = src[idx[r], i]
+
+        @wp.kernel(enable_backward=False)
+        def scatter_rows(idx: wp.array(dtype=int), mask: wp.array(dtype=bool), src: wp.array2d(dtype=float),
+                         dst: wp.array2d(dtype=float)):
+            r, i = wp.tid()
+            w = idx[r]
+            if mask[w]:
+                dst[w, i] = src[r, i]
+
+        _KERNELS.update(gather_rows=gather_rows, gather_prm=gather_prm, scatter_rows=scatter_rows)
+    return _KERNELS
+
+
 _STATE_KERNEL = None
 
 
@@ -211,9 +244,8 @@ class BatchedBackend:
                 R = self.reset_batch
                 self._m_r = mjw.put_model(self.mjm, batch_sizes={"actuator_gainprm": R, "actuator_biasprm": R})
                 self._d_r = mjw.put_data(self.mjm, mjd, nworld=R, nconmax=1, njmax=self.cfg.njmax)
-            self._r_in = {f: wp.to_torch(getattr(self._d_r, f)) for f in ("qpos", "qvel", "act")}
-            self._r_out = {f: wp.to_torch(getattr(self._d_r, f)) for f in OUTPUT_FIELDS}
-            self._r_prm = (wp.to_torch(self._m_r.actuator_gainprm), wp.to_torch(self._m_r.actuator_biasprm))
+                self._r_idx = wp.zeros(R, dtype=int)  # world of each side-batch row: the reset worlds first
+            self._r_idx_t = wp.to_torch(self._r_idx)
         use_graph = self.cfg.graph if self.cfg.graph is not None else self.device.is_cuda
         self._graph = self._graph_reset = self._graph_state = self._graph_compact = None
         self._forward()  # compile (or load from ~/.cache/warp) before any capture
@@ -270,7 +302,21 @@ class BatchedBackend:
                                  d.qfrc_applied])
 
     def _compact_outputs(self) -> None:
-        self._outputs(self._m_r, self._d_r)
+        """Side batch: gather the rows of the worlds in ``_r_idx`` (state, muscle parameters), compute their
+        outputs, scatter them back to the worlds that reset (rows of other worlds are padding)."""
+        wp, k, m, d, mr, dr, idx = self._wp, _compact_kernels(), self.m, self.d, self._m_r, self._d_r, self._r_idx
+        R = self.reset_batch
+        for f in ("qpos", "qvel", "act"):
+            wp.launch(k["gather_rows"], dim=(R, getattr(d, f).shape[1]), inputs=[idx, getattr(d, f)],
+                      outputs=[getattr(dr, f)])
+        for f in ("actuator_gainprm", "actuator_biasprm"):
+            wp.launch(k["gather_prm"], dim=(R, getattr(m, f).shape[1]), inputs=[idx, getattr(m, f)],
+                      outputs=[getattr(mr, f)])
+        self._outputs(mr, dr)
+        for f in OUTPUT_FIELDS:
+            wp.launch(k["scatter_rows"], dim=(R, getattr(d, f).shape[1]), inputs=[idx, self._reset_mask,
+                                                                                  getattr(dr, f)],
+                      outputs=[getattr(d, f)])
 
     def _outputs(self, m=None, d=None) -> None:
         """Recompute what the observation reads after a reset — tendon lengths and velocities, actuator forces,
@@ -331,15 +377,8 @@ class BatchedBackend:
         self._launch(self._graph_state, self._state_kernel)
         # the reset worlds first (stable sort of the mask), a fixed-size prefix: no host sync
         idx = torch.sort(self._mask_t.to(torch.int8), descending=True, stable=True).indices[: self.reset_batch]
-        live = self._mask_t[idx][:, None]
-        for f, t in self._r_in.items():
-            t.copy_(getattr(self, f)[idx])
-        self._r_prm[0].copy_(self._gainprm[idx])
-        self._r_prm[1].copy_(self._biasprm[idx])
+        self._r_idx_t.copy_(idx)
         self._launch(self._graph_compact, self._compact_outputs)
-        for f, small in self._r_out.items():
-            full = getattr(self, f)
-            full.index_copy_(0, idx, torch.where(live, small, full[idx]))
 
     def set_muscle_strength(self, scale) -> None:
         """Per-world scale of every muscle's peak isometric force: scalar, [N] or [N, 24]."""
