@@ -14,8 +14,7 @@ conditions: [no_exo, gravity, open_loop, atp]
 # atp       : the pipeline's refined tau_d (policy source) -> passivity controller -> simulated exo -> cuffs -> arm.
 
 assistance:                   # paper: "a participant weighing 70 kg was assigned 30 % of tau_d, others proportionally"
-  fraction_at_reference: 0.3
-  reference_mass_kg: 70.0
+  fraction_at_reference: 0.3  # at configs/wearer.yaml's assist.reference_mass_kg (the one reference arm)
   wearer_mass_kg: 70.0        # MyoArm-24's arm: humerus 2.0 kg, forearm + hand 1.7 kg (de Leva: ~70 kg adult)
   applies_to: [gravity, open_loop, atp]   # the same fraction scales every assisted condition
 

@@ -340,3 +340,17 @@ def test_study_levels_use_the_trial_window(monkeypatch):
         assert r["assist_tau_h_nm"] == pytest.approx(tau_in.tolist(), rel=1e-12)
     # the window matters: the static and the dynamic task see different spans of the same a(t) = t / 10
     assert rows[0]["levels_mvc_pct"]["BB"] == pytest.approx(30.0) and rows[2]["levels_mvc_pct"]["BB"] > 35.0
+
+
+def test_assistance_fraction_scales_with_body_weight_against_the_one_reference_arm():
+    """α = 0.3 · M / 70 kg with the reference mass of configs/wearer.yaml (as the sweeps' assist_gain); the
+    study's own copy of the reference mass is refused with one line."""
+    from atp_warp.config import BadInput
+    from atp_warp.studies.emg import assistance_fraction
+    from atp_warp.sweep.wearer import model_constants
+
+    assert model_constants()["ref_mass_kg"] == 70.0
+    assert assistance_fraction({"assistance": {"fraction_at_reference": 0.3, "wearer_mass_kg": 84.0}}) == \
+        pytest.approx(0.36)
+    with pytest.raises(BadInput, match="wearer.yaml"):
+        assistance_fraction({"assistance": {"reference_mass_kg": 80.0}})

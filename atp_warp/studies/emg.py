@@ -39,17 +39,21 @@ LABELS = {"no_exo": "no exo", "gravity": "gravity comp.", "open_loop": "open loo
 
 # ------------------------------------------------------------------------------------------ config
 def assistance_fraction(cfg: dict) -> float:
-    """α = fraction_at_reference · wearer_mass / reference_mass (paper: 30 % of τ_d at 70 kg, proportional)."""
+    """α = fraction_at_reference · wearer_mass / reference_mass (paper: 30 % of τ_d at 70 kg, proportional;
+    :func:`~atp_warp.sweep.wearer.body_weight_gain`, reference mass from configs/wearer.yaml)."""
+    from atp_warp.sweep.wearer import body_weight_gain, model_constants
+
     a = cfg.get("assistance", {}) or {}
+    if "reference_mass_kg" in a:
+        raise BadInput("emg config: assistance.reference_mass_kg is configs/wearer.yaml's assist.reference_mass_kg "
+                       "(one reference arm for the study and the sweeps); remove it here")
     try:
-        frac, ref, mass = (float(a.get(k, d)) for k, d in (("fraction_at_reference", 0.3),
-                                                            ("reference_mass_kg", 70.0), ("wearer_mass_kg", 70.0)))
+        frac, mass = (float(a.get(k, d)) for k, d in (("fraction_at_reference", 0.3), ("wearer_mass_kg", 70.0)))
     except (TypeError, ValueError) as e:
         raise BadInput(f"emg config: assistance: {e}") from None
-    if not (0 <= frac <= 1 and ref > 0 and 20 <= mass <= 200):
-        raise BadInput("emg config: assistance needs 0 <= fraction_at_reference <= 1, reference_mass_kg > 0, "
-                       "wearer_mass_kg in [20, 200]")
-    return frac * mass / ref
+    if not (0 <= frac <= 1 and 20 <= mass <= 200):
+        raise BadInput("emg config: assistance needs 0 <= fraction_at_reference <= 1, wearer_mass_kg in [20, 200]")
+    return body_weight_gain(frac, mass, model_constants()["ref_mass_kg"])
 
 
 def _csv(s: str | None, kind=str) -> list | None:

@@ -76,12 +76,11 @@ class JointForceMap:
 
     def humerus_moment(self, data: mujoco.MjData, tau_h: np.ndarray) -> np.ndarray:
         """m [3] (world frame): the moment on the humerus that does the work of τ_h[:3] (damped near arm-down)."""
+        from atp_warp.sim.exo.kinmap import damped_inverse_transpose
+
         mujoco.mj_jacBody(self.model, data, None, self._jr, self.hum)
-        U, s, Vt = np.linalg.svd(self._jr @ self.G[:, :3])
-        lam2 = 0.0
-        if s[-1] < self.damping_threshold:
-            lam2 = self.damping_max**2 * (1.0 - (s[-1] / self.damping_threshold) ** 2)
-        return U @ ((s / (s * s + lam2)) * (Vt @ np.asarray(tau_h, float)[:3]))
+        return damped_inverse_transpose(self._jr @ self.G[:, :3], np.asarray(tau_h, float)[:3], self.damping_max,
+                                        self.damping_threshold)
 
     def __call__(self, data: mujoco.MjData, tau_h: np.ndarray) -> np.ndarray:
         """f = J_ω,humᵀ m + τ_h[3] e_elbow at the kinematics currently in ``data`` (after mj_forward / mj_step)."""

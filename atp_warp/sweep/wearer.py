@@ -160,11 +160,17 @@ class Wearer:
 
     @property
     def assist_gain(self) -> float:
-        """level · M / M_ref: the paper's body-weight scaling of the assistance."""
-        return self.assist_level * self.body_mass_kg / self.ref_mass_kg
+        """level · M / M_ref: the paper's body-weight scaling of the assistance (:func:`body_weight_gain`)."""
+        return body_weight_gain(self.assist_level, self.body_mass_kg, self.ref_mass_kg)
 
     def delay_steps(self, dt: float) -> int:
         return int(round(self.delay_s / dt))
+
+
+def body_weight_gain(level: float, body_mass_kg: float, ref_mass_kg: float):
+    """level · M / M_ref (paper: "a participant weighing 70 kg was assigned 30 % of τ_d, others proportionally");
+    M_ref is ``assist.reference_mass_kg`` of configs/wearer.yaml, the one reference arm."""
+    return level * body_mass_kg / ref_mass_kg
 
 
 @functools.lru_cache(maxsize=1)

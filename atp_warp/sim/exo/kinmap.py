@@ -284,15 +284,22 @@ class KinMap:
         """
         q_h = np.asarray(q_h, dtype=float)
         tau_h = np.asarray(tau_h, dtype=float)
-        U, s, Vt = np.linalg.svd(self._E_h(q_h))
-        lam2 = 0.0
-        if damped and s[-1] < self.damping_threshold:
-            lam2 = self.damping_max**2 * (1.0 - (s[-1] / self.damping_threshold) ** 2)
-        moment = U @ ((s / (s * s + lam2)) * (Vt @ tau_h[:3]))
+        moment = damped_inverse_transpose(self._E_h(q_h), tau_h[:3], self.damping_max,
+                                          self.damping_threshold if damped else 0.0)
         tau_r = np.zeros(5)
         tau_r[:3] = self._E_m(self._exo_pose(q_h, q_m)).T @ moment
         tau_r[3] = tau_h[3]
         return tau_r
+
+
+def damped_inverse_transpose(E: np.ndarray, v: np.ndarray, damping_max: float, threshold: float) -> np.ndarray:
+    """E⁻ᵀ v for a 3×3 E (``E`` = U diag(σ) Vᵀ: U diag(1/σ) Vᵀ v), damped where σ_min(E) < ``threshold``:
+    U diag(σ/(σ² + λ²)) Vᵀ v with λ² = λ_max²(1 − (σ_min/threshold)²) (variable damping; exact above it)."""
+    U, s, Vt = np.linalg.svd(E)
+    lam2 = 0.0
+    if s[-1] < threshold:
+        lam2 = damping_max**2 * (1.0 - (s[-1] / threshold) ** 2)
+    return U @ ((s / (s * s + lam2)) * (Vt @ np.asarray(v, float)))
 
 
 @functools.lru_cache(maxsize=1)
