@@ -13,6 +13,10 @@
 #                                       # compiled during the training)
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_ITERS, T4_FAMILIES, NUM_ENVS)
 # Everything lands in $OUT (at most 8 files come back): session.log and the JSON / checkpoint files named below.
+# RESUME: every device call that carried the checkpoint as its own path (carry ["gpu_in"]) was taken back before
+# it finished (5 of 5, 2026-12-13), every call without it completed; carry it inside a bundle part instead
+# (cp gpu_in/resume.pt .devstage/p1/ before the first call: recv.sh copies it to /tmp/stage/, so
+# RESUME=/tmp/stage/resume.pt in the later calls).
 set -uo pipefail
 source /tmp/atp-env.sh
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
