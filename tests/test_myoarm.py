@@ -238,3 +238,22 @@ def test_compact_reset_equals_the_full_one(batched4, batched4_compact):
         for f in full:
             np.testing.assert_allclose(compact[f][m].numpy(), full[f][m].numpy(), rtol=1e-6, atol=1e-6, err_msg=f)
     assert not torch.allclose(outs[3][1]["actuator_force"][0], outs[3][1]["actuator_force"][3])
+
+
+def test_observation_kernel_equals_the_torch_observation(batched4):
+    """ImitationTask's Warp observation kernel (mujoco-warp backend) against its torch twin fill_observation on
+    the same states: clips and phases differ per world, one world carries a non-finite velocity (→ 0)."""
+    from atp_warp.tasks.imitation import ImitationTask, TaskConfig
+    from atp_warp.tasks.motions import resolve_motions
+
+    cfg = TaskConfig.from_yaml()
+    task = ImitationTask(batched4, resolve_motions("synthetic/reach"), cfg, seed=3)
+    gen = torch.Generator().manual_seed(0)
+    for k in range(4):
+        task.step(torch.rand(4, 24, generator=gen) * 2 - 1)
+        if k == 2:
+            batched4.qvel[1, 3] = float("inf")
+        got, ref = task.observations(), task._observations_torch(torch.empty(4, 162))
+        np.testing.assert_array_equal(got.numpy(), ref.numpy())
+        assert torch.isfinite(got).all() and (k != 2 or (got[1, 15 + 3] == 0 and got[1, 75 + 3] == 0))
+    assert len(set(task.clip.tolist())) > 1

@@ -229,6 +229,7 @@ class BatchedBackend:
             self._state_in = {f: wp.zeros_like(getattr(self.d, f)) for f in ("qpos", "qvel", "act")}
         for name in STATE_FIELDS:
             setattr(self, name, wp.to_torch(getattr(self.d, name)))
+        self.warp_views = {name: getattr(self.d, name) for name in STATE_FIELDS}  # the same arrays, for kernels
         self._gainprm = wp.to_torch(self.m.actuator_gainprm)
         self._biasprm = wp.to_torch(self.m.actuator_biasprm)
         self._gain0 = self._gainprm[:, :, 2].clone()

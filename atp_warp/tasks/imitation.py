@@ -150,6 +150,55 @@ def fill_observation(out, c: TaskConfig, p, pd, p_r, pd_r, ten_l, ten_v, force_r
     out[:, k + 2 * myoarm.NU : k + 3 * myoarm.NU] = force_rel * c.scale_force
 
 
+_OBS_KERNEL = None
+
+
+def observation_kernel():
+    """The batched twin of :func:`fill_observation` for the mujoco-warp backend: one Warp kernel per world (the
+    target frame's index, the reference gathers, the scalings, the muscle-tendon gathers, non-finite → 0), the
+    same float32 operations in the same order as the torch path (tests/test_imitation.py compares them)."""
+    global _OBS_KERNEL
+    if _OBS_KERNEL is None:
+        import warp as wp
+
+        @wp.func
+        def fin(x: wp.float32):
+            if wp.isnan(x) or wp.isinf(x):
+                return wp.float32(0.0)
+            return x
+
+        @wp.kernel(enable_backward=False)
+        def obs_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
+                       ten_l: wp.array2d(dtype=wp.float32), ten_v: wp.array2d(dtype=wp.float32),
+                       force: wp.array2d(dtype=wp.float32), p_r: wp.array2d(dtype=wp.float32),
+                       pd_r: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
+                       length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
+                       frame: wp.array(dtype=wp.int64), mus_ten: wp.array(dtype=wp.int64),
+                       f_max: wp.array(dtype=wp.float32), s_qvel: wp.float32, s_l: wp.float32, s_v: wp.float32,
+                       s_f: wp.float32, out: wp.array2d(dtype=wp.float32)):
+            w = wp.tid()
+            c = clip[w]
+            g = start[c] + wp.min(frame[w] + wp.int64(1), length[c] - wp.int64(1))
+            n = qpos.shape[1]
+            for i in range(n):
+                p, pd, r, rd = qpos[w, i], qvel[w, i], p_r[g, i], pd_r[g, i]
+                out[w, i] = fin(p)
+                out[w, n + i] = fin(pd * s_qvel)
+                out[w, 2 * n + i] = fin(r)
+                out[w, 3 * n + i] = fin(rd * s_qvel)
+                out[w, 4 * n + i] = fin(p - r)
+                out[w, 5 * n + i] = fin((pd - rd) * s_qvel)
+            k, u = 6 * n, mus_ten.shape[0]
+            for j in range(u):
+                t = int(mus_ten[j])
+                out[w, k + j] = fin(ten_l[w, t] * s_l)
+                out[w, k + u + j] = fin(ten_v[w, t] * s_v)
+                out[w, k + 2 * u + j] = fin(force[w, j] / f_max[j] * s_f)
+
+        _OBS_KERNEL = obs_kernel
+    return _OBS_KERNEL
+
+
 def imitation_reward(mse_p, mse_v, a, sigma_p, sigma_v, lambda_a: float, energy_norm: str = "rms"):
     """r = exp(−mean(e_p²)/σ_p) + exp(−mean(e_ṗ²)/σ_ṗ) − λ_a ‖a‖  (paper, after eqn:RLstate); returns (r, ‖a‖)."""
     if energy_norm not in ("rms", "l2"):
@@ -192,6 +241,13 @@ class ImitationTask:
         self.sigma_p, self.sigma_v = scalar(cfg.sigma_p0), scalar(cfg.sigma_v0)
         self.ebar_p, self.ebar_v = scalar(cfg.sigma_p0), scalar(cfg.sigma_v0)
         self.nan_resets = 0
+        if getattr(backend, "warp_views", None) is not None:  # inputs of observation_kernel (fixed arrays)
+            import warp as wp
+
+            m = self.motions
+            self._wp_keep = {"p_r": m.p_r, "pd_r": m.pd_r, "start": m.start.long(), "length": m.length.long(),
+                             "mus_ten": self.mus_ten.long(), "f_max": self.f_max}  # the tensors behind the views
+            self._wp_motion = {k: wp.from_torch(t) for k, t in self._wp_keep.items()}
         self.reset_worlds(torch.ones(self.N, dtype=torch.bool, device=dev))
 
     # ----------------------------------------------------------------------------------------------- reset
@@ -238,9 +294,28 @@ class ImitationTask:
         return m.start[self.clip] + nxt
 
     def observations(self) -> torch.Tensor:
+        """The state of eqn:RLstate [N, 162] (a new tensor); on the mujoco-warp backend one Warp kernel
+        (:func:`observation_kernel`), else :func:`fill_observation` on torch."""
+        b, m = self.backend, self.motions
+        obs = torch.empty(self.N, OBS_DIM, device=self.device)
+        if getattr(b, "warp_views", None) is not None:
+            import warp as wp
+
+            c, v = self.cfg, b.warp_views
+            wt = wp.from_torch
+            wp.launch(observation_kernel(), dim=self.N, device=b.device,
+                      inputs=[v["qpos"], v["qvel"], v["ten_length"], v["ten_velocity"], v["actuator_force"],
+                              self._wp_motion["p_r"], self._wp_motion["pd_r"], self._wp_motion["start"],
+                              self._wp_motion["length"], wt(self.clip), wt(self.frame), self._wp_motion["mus_ten"],
+                              self._wp_motion["f_max"], c.scale_qvel, c.scale_ten_length, c.scale_ten_velocity,
+                              c.scale_force],
+                      outputs=[wt(obs)])
+            return obs
+        return self._observations_torch(obs)
+
+    def _observations_torch(self, obs: torch.Tensor) -> torch.Tensor:
         b, m = self.backend, self.motions
         g = self._target_index()
-        obs = torch.empty(self.N, OBS_DIM, device=self.device)
         fill_observation(obs, self.cfg, b.qpos, b.qvel, m.p_r[g], m.pd_r[g], b.ten_length[:, self.mus_ten],
                          b.ten_velocity[:, self.mus_ten], b.actuator_force / self.f_max)
         return torch.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
