@@ -257,3 +257,31 @@ def test_observation_kernel_equals_the_torch_observation(batched4):
         np.testing.assert_array_equal(got.numpy(), ref.numpy())
         assert torch.isfinite(got).all() and (k != 2 or (got[1, 15 + 3] == 0 and got[1, 75 + 3] == 0))
     assert len(set(task.clip.tolist())) > 1
+
+
+def test_evaluation_kernel_equals_the_torch_evaluation(batched4):
+    """ImitationTask's Warp evaluation kernel (errors, finite check, reward, |e_h|², termination, time-out)
+    against its torch twin on the same post-physics states: one world non-finite, one past the termination
+    bound, one at its episode limit."""
+    from atp_warp.tasks.imitation import ImitationTask, TaskConfig
+    from atp_warp.tasks.motions import resolve_motions
+
+    cfg = TaskConfig.from_yaml(terminate_err_rad=0.01, max_episode_s=0.03)
+    task = ImitationTask(batched4, resolve_motions("synthetic/reach"), cfg, seed=4)
+    gen = torch.Generator().manual_seed(1)
+    seen = torch.zeros(3, dtype=torch.bool)
+    for k in range(12):
+        a = (0.5 + 0.5 * (torch.rand(4, 24, generator=gen) * 2 - 1)).clamp(0, 1)
+        batched4.step(a)
+        task.frame += 1
+        task.episode_length += 1
+        if k == 3:
+            batched4.qpos[2, 5] = float("nan")
+        got, ref = task._evaluate(a), task._evaluate_torch(a)
+        for name, x, y in zip(("mse_p", "mse_v", "nan", "reward", "a_norm", "sq_err_h", "terminated", "time_out"),
+                              got, ref):
+            np.testing.assert_allclose(x.numpy(), y.numpy(), rtol=2e-6, atol=1e-7, err_msg=name)
+        nan, term, tout = ref[2], ref[6], ref[7]
+        seen |= torch.stack([nan.any(), (term & ~nan).any(), tout.any()])
+        task.reset_worlds(term | tout)
+    assert seen.all(), seen

@@ -181,14 +181,18 @@ def observation_kernel():
             g = start[c] + wp.min(frame[w] + wp.int64(1), length[c] - wp.int64(1))
             n = qpos.shape[1]
             for i in range(n):
-                p, pd, r, rd = qpos[w, i], qvel[w, i], p_r[g, i], pd_r[g, i]
+                p = qpos[w, i]
+                pd = qvel[w, i]
+                r = p_r[g, i]
+                rd = pd_r[g, i]
                 out[w, i] = fin(p)
                 out[w, n + i] = fin(pd * s_qvel)
                 out[w, 2 * n + i] = fin(r)
                 out[w, 3 * n + i] = fin(rd * s_qvel)
                 out[w, 4 * n + i] = fin(p - r)
                 out[w, 5 * n + i] = fin((pd - rd) * s_qvel)
-            k, u = 6 * n, mus_ten.shape[0]
+            k = 6 * n
+            u = mus_ten.shape[0]
             for j in range(u):
                 t = int(mus_ten[j])
                 out[w, k + j] = fin(ten_l[w, t] * s_l)
@@ -197,6 +201,75 @@ def observation_kernel():
 
         _OBS_KERNEL = obs_kernel
     return _OBS_KERNEL
+
+
+_EVAL_KERNEL = None
+
+
+def evaluation_kernel():
+    """The batched twin of :meth:`ImitationTask._evaluate_torch` for the mujoco-warp backend: per world the
+    tracking errors against the current frame, the finite check, the reward (:func:`imitation_reward`), |e_h| and
+    the termination / time-out flags, in one Warp kernel (float32; sums in index order, so equal to the torch path
+    within rounding: tests/test_myoarm.py)."""
+    global _EVAL_KERNEL
+    if _EVAL_KERNEL is None:
+        import warp as wp
+
+        @wp.kernel(enable_backward=False)
+        def eval_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
+                        act: wp.array2d(dtype=wp.float32), a: wp.array2d(dtype=wp.float32),
+                        p_r: wp.array2d(dtype=wp.float32), pd_r: wp.array2d(dtype=wp.float32),
+                        q_h: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
+                        length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
+                        frame: wp.array(dtype=wp.int64), episode_length: wp.array(dtype=wp.int64),
+                        ind: wp.array(dtype=wp.int64), sigma_p: wp.array(dtype=wp.float32),
+                        sigma_v: wp.array(dtype=wp.float32), lambda_a: wp.float32, a_div: wp.float32,
+                        terminate_err: wp.float32, max_len: wp.int64,
+                        mse_p: wp.array(dtype=wp.float32), mse_v: wp.array(dtype=wp.float32),
+                        nan: wp.array(dtype=wp.bool), reward: wp.array(dtype=wp.float32),
+                        a_norm: wp.array(dtype=wp.float32), sq_err_h: wp.array2d(dtype=wp.float32),
+                        terminated: wp.array(dtype=wp.bool), time_out: wp.array(dtype=wp.bool)):
+            w = wp.tid()
+            c = clip[w]
+            g = start[c] + frame[w]
+            n = qpos.shape[1]
+            sp = wp.float32(0.0)
+            sv = wp.float32(0.0)
+            bad = bool(False)
+            for i in range(n):
+                p = qpos[w, i]
+                pd = qvel[w, i]
+                if not (wp.isfinite(p) and wp.isfinite(pd)):
+                    bad = True
+                ep = p - p_r[g, i]
+                ev = pd - pd_r[g, i]
+                sp += ep * ep
+                sv += ev * ev
+            sa = wp.float32(0.0)
+            for j in range(a.shape[1]):
+                if not wp.isfinite(act[w, j]):
+                    bad = True
+                sa += a[w, j] * a[w, j]
+            mp = sp / wp.float32(n)
+            mv = sv / wp.float32(n)
+            an = wp.sqrt(sa) / a_div
+            mse_p[w] = mp
+            mse_v[w] = mv
+            nan[w] = bad
+            a_norm[w] = an
+            r = wp.exp(-mp / sigma_p[0]) + wp.exp(-mv / sigma_v[0]) - lambda_a * an
+            reward[w] = wp.where(bad, wp.float32(0.0), r)
+            worst = wp.float32(0.0)
+            for k in range(ind.shape[0]):
+                e = wp.where(bad, wp.float32(0.0), wp.abs(qpos[w, int(ind[k])] - q_h[g, k]))
+                sq_err_h[w, k] = e * e
+                worst = wp.max(worst, e)
+            term = bad or worst > terminate_err
+            terminated[w] = term
+            time_out[w] = (not term) and (frame[w] >= length[c] - wp.int64(1) or episode_length[w] >= max_len)
+
+        _EVAL_KERNEL = eval_kernel
+    return _EVAL_KERNEL
 
 
 def imitation_reward(mse_p, mse_v, a, sigma_p, sigma_v, lambda_a: float, energy_norm: str = "rms"):
@@ -245,8 +318,9 @@ class ImitationTask:
             import warp as wp
 
             m = self.motions
-            self._wp_keep = {"p_r": m.p_r, "pd_r": m.pd_r, "start": m.start.long(), "length": m.length.long(),
-                             "mus_ten": self.mus_ten.long(), "f_max": self.f_max}  # the tensors behind the views
+            self._wp_keep = {"p_r": m.p_r, "pd_r": m.pd_r, "q_h": m.q_h, "start": m.start.long(),
+                             "length": m.length.long(), "mus_ten": self.mus_ten.long(), "f_max": self.f_max,
+                             "ind": self.ind.long()}  # the tensors behind the views
             self._wp_motion = {k: wp.from_torch(t) for k, t in self._wp_keep.items()}
         self.reset_worlds(torch.ones(self.N, dtype=torch.bool, device=dev))
 
@@ -326,6 +400,38 @@ class ImitationTask:
         b.step(a)
         self.frame += 1
         self.episode_length += 1
+        ev = self._evaluate(a)
+        mse_p, mse_v, nan, reward, a_norm, sq_err_h, terminated, time_out = ev
+        self._adapt_sigma(mse_p, mse_v, ~nan)
+        self.nan_resets = self.nan_resets + nan.sum()
+        info = {"sq_err_h": sq_err_h, "valid": ~nan, "nan": nan, "a_norm": a_norm}
+        self.reset_worlds(terminated | time_out)
+        return self.observations(), reward, terminated, time_out, info
+
+    def _evaluate(self, a: torch.Tensor) -> tuple:
+        """After the physics of a control step: (mse_p, mse_v, nan, reward, ‖a‖, |e_h|², terminated, time_out) per
+        world; on the mujoco-warp backend one Warp kernel (:func:`evaluation_kernel`), else torch."""
+        b = self.backend
+        if getattr(b, "warp_views", None) is None:
+            return self._evaluate_torch(a)
+        import warp as wp
+
+        c, v, mw, N, dev = self.cfg, b.warp_views, self._wp_motion, self.N, self.device
+        f32 = lambda: torch.empty(N, device=dev)  # noqa: E731
+        flag = lambda: torch.empty(N, dtype=torch.bool, device=dev)  # noqa: E731
+        out = (f32(), f32(), flag(), f32(), f32(), torch.empty(N, 4, device=dev), flag(), flag())
+        wt = wp.from_torch
+        a_div = math.sqrt(a.shape[1]) if c.energy_norm == "rms" else 1.0
+        wp.launch(evaluation_kernel(), dim=N, device=b.device,
+                  inputs=[v["qpos"], v["qvel"], v["act"], wt(a.contiguous()), mw["p_r"], mw["pd_r"], mw["q_h"],
+                          mw["start"], mw["length"], wt(self.clip), wt(self.frame), wt(self.episode_length),
+                          mw["ind"], wt(self.sigma_p.view(1)), wt(self.sigma_v.view(1)), c.lambda_a, a_div,
+                          min(c.terminate_err_rad, 3.0e38), min(self.max_episode_length, 2**63 - 1)],
+                  outputs=[wt(x) for x in out])
+        return out
+
+    def _evaluate_torch(self, a: torch.Tensor) -> tuple:
+        c, m, b = self.cfg, self.motions, self.backend
         g = m.start[self.clip] + self.frame
         p, pd = b.qpos.float(), b.qvel.float()
         e_p, e_v = p - m.p_r[g], pd - m.pd_r[g]
@@ -333,16 +439,11 @@ class ImitationTask:
         nan = ~(torch.isfinite(p).all(1) & torch.isfinite(pd).all(1) & torch.isfinite(b.act).all(1))
         reward, a_norm = imitation_reward(mse_p, mse_v, a, self.sigma_p, self.sigma_v, c.lambda_a, c.energy_norm)
         reward = torch.where(nan, torch.zeros_like(reward), reward)
-        self._adapt_sigma(mse_p, mse_v, ~nan)
         err_h = (p[:, self.ind] - m.q_h[g]).abs()
         err_h = torch.where(nan[:, None], torch.zeros_like(err_h), err_h)
         terminated = nan | (err_h.max(1).values > c.terminate_err_rad)
         time_out = ~terminated & ((self.frame >= m.length[self.clip] - 1) | (self.episode_length >= self.max_episode_length))
-        self.nan_resets = self.nan_resets + nan.sum()
-        info = {"sq_err_h": err_h**2, "valid": ~nan, "nan": nan, "a_norm": a_norm}
-        done = terminated | time_out
-        self.reset_worlds(done)
-        return self.observations(), reward, terminated, time_out, info
+        return mse_p, mse_v, nan, reward, a_norm, err_h**2, terminated, time_out
 
     def _adapt_sigma(self, mse_p: torch.Tensor, mse_v: torch.Tensor, valid: torch.Tensor) -> None:
         """ē ← (1−α)ē + α·mean(e²) with the batch mean over finite worlds; σ ← max(σ_min, min(σ, ē)) (no host
