@@ -2,8 +2,9 @@
 
 * :class:`BatchedBackend` — mujoco-warp, ``nworld`` worlds, the physics substeps captured in one CUDA graph on
   GPU (launched eagerly on Warp's CPU device), masked reset of chosen worlds (their observed outputs computed in
-  a compact side batch when few reset: the other worlds keep the outputs of their last step), zero-copy torch views of the
-  state and of the outputs the imitation MDP observes, per-world muscle strength.
+  a compact side batch when few reset: the other worlds keep the outputs of their last step), zero-copy torch
+  views of the state and of the outputs the imitation MDP observes (``warp_views``: the same arrays for Warp
+  kernels), per-world muscle strength.
 * :class:`SingleBackend` — mujoco C, one ``MjData`` (used by ``play.py --backend cpu`` and ``hw/``).
 
 Both expose the same attributes as torch tensors of shape ``[nworld, n]`` (``nworld = 1`` for the single
