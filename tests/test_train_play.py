@@ -38,6 +38,17 @@ def test_train_writes_checkpoint_history_and_exports(run):
     assert a.shape == (1, 24) and torch.isfinite(a).all()
 
 
+def test_train_on_the_batched_physics_path(tmp_path):
+    """The GPU training path (mujoco-warp backend: Warp observation and evaluation kernels, the compact reset
+    batch) inside the real PPO loop, on Warp's CPU device: 20 envs with a reset batch of 16 worlds."""
+    assert train.main(["--num-envs", "20", "--physics", "batched", "--motions", CLIP, "--set", "num_steps_per_env=6",
+                       "--set", "algorithm.num_mini_batches=1", "--max-iterations", "2", "--log-dir",
+                       str(tmp_path)]) == 0
+    h = history(tmp_path)
+    assert [r["iter"] for r in h] == [0, 1] and all(r["nan_resets"] == 0 for r in h)
+    assert all(0.0 < r["rmse_mean_rad"] < 1.0 for r in h)
+
+
 def test_resume_continues_with_the_configured_fixed_lr_and_sigma_floors(run, tmp_path):
     out = tmp_path / "resumed"
     rc = train.main([*FAST, "--max-iterations", "1", "--log-dir", str(out), "--resume", str(run / "model_latest.pt"),
