@@ -16,6 +16,7 @@ views of the Warp arrays (``wp.to_torch`` shares memory), so writing into ``ctrl
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import mujoco
 import numpy as np
@@ -42,73 +43,67 @@ class BackendConfig:
     # 0: always over every world
 
 
-_KERNELS: dict = {}
-_vec10 = None
+_vec10 = None  # mujoco-warp's vec10 once Warp is imported: the kernels' annotations are resolved in this module
 
 
-def _compact_kernels():
-    """Gather of the reset worlds' rows into the side batch and scatter of its outputs back (built on first use)."""
-    global _vec10  # the kernels' annotations are resolved in this module's globals (postponed annotations)
-    if not _KERNELS:
-        import warp as wp
-        from mujoco_warp._src.types import vec10 as _vec10
+@functools.cache
+def _compact_kernels() -> dict:
+    """Gather of the reset worlds' rows into the side batch and scatter of its outputs back (built on first use:
+    Warp is imported lazily)."""
+    global _vec10
+    import warp as wp
+    from mujoco_warp._src.types import vec10 as _vec10
 
-        @wp.kernel(enable_backward=False)
-        def gather_rows(idx: wp.array(dtype=int), src: wp.array2d(dtype=float), dst: wp.array2d(dtype=float)):
-            r, i = wp.tid()
-            dst[r, i] = src[idx[r], i]
+    @wp.kernel(enable_backward=False)
+    def gather_rows(idx: wp.array(dtype=int), src: wp.array2d(dtype=float), dst: wp.array2d(dtype=float)):
+        r, i = wp.tid()
+        dst[r, i] = src[idx[r], i]
 
-        @wp.kernel(enable_backward=False)
-        def gather_prm(idx: wp.array(dtype=int), src: wp.array2d(dtype=_vec10), dst: wp.array2d(dtype=_vec10)):
-            r, i = wp.tid()
-            dst[r, i] = src[idx[r], i]
+    @wp.kernel(enable_backward=False)
+    def gather_prm(idx: wp.array(dtype=int), src: wp.array2d(dtype=_vec10), dst: wp.array2d(dtype=_vec10)):
+        r, i = wp.tid()
+        dst[r, i] = src[idx[r], i]
 
-        @wp.kernel(enable_backward=False)
-        def scatter_rows(idx: wp.array(dtype=int), mask: wp.array(dtype=bool), src: wp.array2d(dtype=float),
-                         dst: wp.array2d(dtype=float)):
-            r, i = wp.tid()
-            w = idx[r]
-            if mask[w]:
-                dst[w, i] = src[r, i]
+    @wp.kernel(enable_backward=False)
+    def scatter_rows(idx: wp.array(dtype=int), mask: wp.array(dtype=bool), src: wp.array2d(dtype=float),
+                     dst: wp.array2d(dtype=float)):
+        r, i = wp.tid()
+        w = idx[r]
+        if mask[w]:
+            dst[w, i] = src[r, i]
 
-        _KERNELS.update(gather_rows=gather_rows, gather_prm=gather_prm, scatter_rows=scatter_rows)
-    return _KERNELS
-
-
-_STATE_KERNEL = None
+    return {"gather_rows": gather_rows, "gather_prm": gather_prm, "scatter_rows": scatter_rows}
 
 
+@functools.cache
 def _state_kernel():
     """The masked state reset of :meth:`BatchedBackend.reset` (built on first use: Warp is imported lazily)."""
-    global _STATE_KERNEL
-    if _STATE_KERNEL is None:
-        import warp as wp
+    import warp as wp
 
-        @wp.kernel(enable_backward=False)
-        def set_state(mask: wp.array(dtype=bool), qpos_in: wp.array2d(dtype=float), qvel_in: wp.array2d(dtype=float),
-                      act_in: wp.array2d(dtype=float), time: wp.array(dtype=float), qpos: wp.array2d(dtype=float),
-                      qvel: wp.array2d(dtype=float), act: wp.array2d(dtype=float), ctrl: wp.array2d(dtype=float),
-                      qacc_warmstart: wp.array2d(dtype=float), qacc: wp.array2d(dtype=float),
-                      act_dot: wp.array2d(dtype=float), qfrc_applied: wp.array2d(dtype=float)):
-            w = wp.tid()
-            if not mask[w]:
-                return
-            time[w] = 0.0
-            for i in range(qpos.shape[1]):
-                qpos[w, i] = qpos_in[w, i]
-            for i in range(qvel.shape[1]):
-                qvel[w, i] = qvel_in[w, i]
-                qacc_warmstart[w, i] = 0.0
-                qacc[w, i] = 0.0
-                qfrc_applied[w, i] = 0.0
-            for i in range(act.shape[1]):
-                act[w, i] = act_in[w, i]
-                act_dot[w, i] = 0.0
-            for i in range(ctrl.shape[1]):
-                ctrl[w, i] = 0.0
+    @wp.kernel(enable_backward=False)
+    def set_state(mask: wp.array(dtype=bool), qpos_in: wp.array2d(dtype=float), qvel_in: wp.array2d(dtype=float),
+                  act_in: wp.array2d(dtype=float), time: wp.array(dtype=float), qpos: wp.array2d(dtype=float),
+                  qvel: wp.array2d(dtype=float), act: wp.array2d(dtype=float), ctrl: wp.array2d(dtype=float),
+                  qacc_warmstart: wp.array2d(dtype=float), qacc: wp.array2d(dtype=float),
+                  act_dot: wp.array2d(dtype=float), qfrc_applied: wp.array2d(dtype=float)):
+        w = wp.tid()
+        if not mask[w]:
+            return
+        time[w] = 0.0
+        for i in range(qpos.shape[1]):
+            qpos[w, i] = qpos_in[w, i]
+        for i in range(qvel.shape[1]):
+            qvel[w, i] = qvel_in[w, i]
+            qacc_warmstart[w, i] = 0.0
+            qacc[w, i] = 0.0
+            qfrc_applied[w, i] = 0.0
+        for i in range(act.shape[1]):
+            act[w, i] = act_in[w, i]
+            act_dot[w, i] = 0.0
+        for i in range(ctrl.shape[1]):
+            ctrl[w, i] = 0.0
 
-        _STATE_KERNEL = set_state
-    return _STATE_KERNEL
+    return set_state
 
 
 def _model(cfg: BackendConfig) -> mujoco.MjModel:

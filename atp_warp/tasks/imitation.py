@@ -33,6 +33,7 @@ produces NaN/Inf (reset, counted in ``nan_resets``, reward 0, treated as termina
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -150,126 +151,116 @@ def fill_observation(out, c: TaskConfig, p, pd, p_r, pd_r, ten_l, ten_v, force_r
     out[:, k + 2 * myoarm.NU : k + 3 * myoarm.NU] = force_rel * c.scale_force
 
 
-_OBS_KERNEL = None
-
-
+@functools.cache
 def observation_kernel():
     """The batched twin of :func:`fill_observation` for the mujoco-warp backend: one Warp kernel per world (the
     target frame's index, the reference gathers, the scalings, the muscle-tendon gathers, non-finite → 0), the
-    same float32 operations in the same order as the torch path (tests/test_imitation.py compares them)."""
-    global _OBS_KERNEL
-    if _OBS_KERNEL is None:
-        import warp as wp
+    same float32 operations in the same order as the torch path (tests/test_myoarm.py compares them)."""
+    import warp as wp
 
-        @wp.func
-        def fin(x: wp.float32):
-            if wp.isnan(x) or wp.isinf(x):
-                return wp.float32(0.0)
-            return x
+    @wp.func
+    def fin(x: wp.float32):
+        if wp.isnan(x) or wp.isinf(x):
+            return wp.float32(0.0)
+        return x
 
-        @wp.kernel(enable_backward=False)
-        def obs_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
-                       ten_l: wp.array2d(dtype=wp.float32), ten_v: wp.array2d(dtype=wp.float32),
-                       force: wp.array2d(dtype=wp.float32), p_r: wp.array2d(dtype=wp.float32),
-                       pd_r: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
-                       length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
-                       frame: wp.array(dtype=wp.int64), mus_ten: wp.array(dtype=wp.int64),
-                       f_max: wp.array(dtype=wp.float32), s_qvel: wp.float32, s_l: wp.float32, s_v: wp.float32,
-                       s_f: wp.float32, out: wp.array2d(dtype=wp.float32)):
-            w = wp.tid()
-            c = clip[w]
-            g = start[c] + wp.min(frame[w] + wp.int64(1), length[c] - wp.int64(1))
-            n = qpos.shape[1]
-            for i in range(n):
-                p = qpos[w, i]
-                pd = qvel[w, i]
-                r = p_r[g, i]
-                rd = pd_r[g, i]
-                out[w, i] = fin(p)
-                out[w, n + i] = fin(pd * s_qvel)
-                out[w, 2 * n + i] = fin(r)
-                out[w, 3 * n + i] = fin(rd * s_qvel)
-                out[w, 4 * n + i] = fin(p - r)
-                out[w, 5 * n + i] = fin((pd - rd) * s_qvel)
-            k = 6 * n
-            u = mus_ten.shape[0]
-            for j in range(u):
-                t = int(mus_ten[j])
-                out[w, k + j] = fin(ten_l[w, t] * s_l)
-                out[w, k + u + j] = fin(ten_v[w, t] * s_v)
-                out[w, k + 2 * u + j] = fin(force[w, j] / f_max[j] * s_f)
+    @wp.kernel(enable_backward=False)
+    def obs_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
+                   ten_l: wp.array2d(dtype=wp.float32), ten_v: wp.array2d(dtype=wp.float32),
+                   force: wp.array2d(dtype=wp.float32), p_r: wp.array2d(dtype=wp.float32),
+                   pd_r: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
+                   length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
+                   frame: wp.array(dtype=wp.int64), mus_ten: wp.array(dtype=wp.int64),
+                   f_max: wp.array(dtype=wp.float32), s_qvel: wp.float32, s_l: wp.float32, s_v: wp.float32,
+                   s_f: wp.float32, out: wp.array2d(dtype=wp.float32)):
+        w = wp.tid()
+        c = clip[w]
+        g = start[c] + wp.min(frame[w] + wp.int64(1), length[c] - wp.int64(1))
+        n = qpos.shape[1]
+        for i in range(n):
+            p = qpos[w, i]
+            pd = qvel[w, i]
+            r = p_r[g, i]
+            rd = pd_r[g, i]
+            out[w, i] = fin(p)
+            out[w, n + i] = fin(pd * s_qvel)
+            out[w, 2 * n + i] = fin(r)
+            out[w, 3 * n + i] = fin(rd * s_qvel)
+            out[w, 4 * n + i] = fin(p - r)
+            out[w, 5 * n + i] = fin((pd - rd) * s_qvel)
+        k = 6 * n
+        u = mus_ten.shape[0]
+        for j in range(u):
+            t = int(mus_ten[j])
+            out[w, k + j] = fin(ten_l[w, t] * s_l)
+            out[w, k + u + j] = fin(ten_v[w, t] * s_v)
+            out[w, k + 2 * u + j] = fin(force[w, j] / f_max[j] * s_f)
 
-        _OBS_KERNEL = obs_kernel
-    return _OBS_KERNEL
+    return obs_kernel
 
 
-_EVAL_KERNEL = None
-
-
+@functools.cache
 def evaluation_kernel():
     """The batched twin of :meth:`ImitationTask._evaluate_torch` for the mujoco-warp backend: per world the
     tracking errors against the current frame, the finite check, the reward (:func:`imitation_reward`), |e_h| and
     the termination / time-out flags, in one Warp kernel (float32; sums in index order, so equal to the torch path
     within rounding: tests/test_myoarm.py)."""
-    global _EVAL_KERNEL
-    if _EVAL_KERNEL is None:
-        import warp as wp
+    import warp as wp
 
-        @wp.kernel(enable_backward=False)
-        def eval_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
-                        act: wp.array2d(dtype=wp.float32), a: wp.array2d(dtype=wp.float32),
-                        p_r: wp.array2d(dtype=wp.float32), pd_r: wp.array2d(dtype=wp.float32),
-                        q_h: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
-                        length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
-                        frame: wp.array(dtype=wp.int64), episode_length: wp.array(dtype=wp.int64),
-                        ind: wp.array(dtype=wp.int64), sigma_p: wp.array(dtype=wp.float32),
-                        sigma_v: wp.array(dtype=wp.float32), lambda_a: wp.float32, a_div: wp.float32,
-                        terminate_err: wp.float32, max_len: wp.int64,
-                        mse_p: wp.array(dtype=wp.float32), mse_v: wp.array(dtype=wp.float32),
-                        nan: wp.array(dtype=wp.bool), reward: wp.array(dtype=wp.float32),
-                        a_norm: wp.array(dtype=wp.float32), sq_err_h: wp.array2d(dtype=wp.float32),
-                        terminated: wp.array(dtype=wp.bool), time_out: wp.array(dtype=wp.bool)):
-            w = wp.tid()
-            c = clip[w]
-            g = start[c] + frame[w]
-            n = qpos.shape[1]
-            sp = wp.float32(0.0)
-            sv = wp.float32(0.0)
-            bad = bool(False)
-            for i in range(n):
-                p = qpos[w, i]
-                pd = qvel[w, i]
-                if not (wp.isfinite(p) and wp.isfinite(pd)):
-                    bad = True
-                ep = p - p_r[g, i]
-                ev = pd - pd_r[g, i]
-                sp += ep * ep
-                sv += ev * ev
-            sa = wp.float32(0.0)
-            for j in range(a.shape[1]):
-                if not wp.isfinite(act[w, j]):
-                    bad = True
-                sa += a[w, j] * a[w, j]
-            mp = sp / wp.float32(n)
-            mv = sv / wp.float32(n)
-            an = wp.sqrt(sa) / a_div
-            mse_p[w] = mp
-            mse_v[w] = mv
-            nan[w] = bad
-            a_norm[w] = an
-            r = wp.exp(-mp / sigma_p[0]) + wp.exp(-mv / sigma_v[0]) - lambda_a * an
-            reward[w] = wp.where(bad, wp.float32(0.0), r)
-            worst = wp.float32(0.0)
-            for k in range(ind.shape[0]):
-                e = wp.where(bad, wp.float32(0.0), wp.abs(qpos[w, int(ind[k])] - q_h[g, k]))
-                sq_err_h[w, k] = e * e
-                worst = wp.max(worst, e)
-            term = bad or worst > terminate_err
-            terminated[w] = term
-            time_out[w] = (not term) and (frame[w] >= length[c] - wp.int64(1) or episode_length[w] >= max_len)
+    @wp.kernel(enable_backward=False)
+    def eval_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
+                    act: wp.array2d(dtype=wp.float32), a: wp.array2d(dtype=wp.float32),
+                    p_r: wp.array2d(dtype=wp.float32), pd_r: wp.array2d(dtype=wp.float32),
+                    q_h: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
+                    length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
+                    frame: wp.array(dtype=wp.int64), episode_length: wp.array(dtype=wp.int64),
+                    ind: wp.array(dtype=wp.int64), sigma_p: wp.array(dtype=wp.float32),
+                    sigma_v: wp.array(dtype=wp.float32), lambda_a: wp.float32, a_div: wp.float32,
+                    terminate_err: wp.float32, max_len: wp.int64,
+                    mse_p: wp.array(dtype=wp.float32), mse_v: wp.array(dtype=wp.float32),
+                    nan: wp.array(dtype=wp.bool), reward: wp.array(dtype=wp.float32),
+                    a_norm: wp.array(dtype=wp.float32), sq_err_h: wp.array2d(dtype=wp.float32),
+                    terminated: wp.array(dtype=wp.bool), time_out: wp.array(dtype=wp.bool)):
+        w = wp.tid()
+        c = clip[w]
+        g = start[c] + frame[w]
+        n = qpos.shape[1]
+        sp = wp.float32(0.0)
+        sv = wp.float32(0.0)
+        bad = bool(False)
+        for i in range(n):
+            p = qpos[w, i]
+            pd = qvel[w, i]
+            if not (wp.isfinite(p) and wp.isfinite(pd)):
+                bad = True
+            ep = p - p_r[g, i]
+            ev = pd - pd_r[g, i]
+            sp += ep * ep
+            sv += ev * ev
+        sa = wp.float32(0.0)
+        for j in range(a.shape[1]):
+            if not wp.isfinite(act[w, j]):
+                bad = True
+            sa += a[w, j] * a[w, j]
+        mp = sp / wp.float32(n)
+        mv = sv / wp.float32(n)
+        an = wp.sqrt(sa) / a_div
+        mse_p[w] = mp
+        mse_v[w] = mv
+        nan[w] = bad
+        a_norm[w] = an
+        r = wp.exp(-mp / sigma_p[0]) + wp.exp(-mv / sigma_v[0]) - lambda_a * an
+        reward[w] = wp.where(bad, wp.float32(0.0), r)
+        worst = wp.float32(0.0)
+        for k in range(ind.shape[0]):
+            e = wp.where(bad, wp.float32(0.0), wp.abs(qpos[w, int(ind[k])] - q_h[g, k]))
+            sq_err_h[w, k] = e * e
+            worst = wp.max(worst, e)
+        term = bad or worst > terminate_err
+        terminated[w] = term
+        time_out[w] = (not term) and (frame[w] >= length[c] - wp.int64(1) or episode_length[w] >= max_len)
 
-        _EVAL_KERNEL = eval_kernel
-    return _EVAL_KERNEL
+    return eval_kernel
 
 
 def imitation_reward(mse_p, mse_v, a, sigma_p, sigma_v, lambda_a: float, energy_norm: str = "rms"):
@@ -370,7 +361,7 @@ class ImitationTask:
     def observations(self) -> torch.Tensor:
         """The state of eqn:RLstate [N, 162] (a new tensor); on the mujoco-warp backend one Warp kernel
         (:func:`observation_kernel`), else :func:`fill_observation` on torch."""
-        b, m = self.backend, self.motions
+        b = self.backend
         obs = torch.empty(self.N, OBS_DIM, device=self.device)
         if getattr(b, "warp_views", None) is not None:
             import warp as wp
@@ -395,7 +386,7 @@ class ImitationTask:
         return torch.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
 
     def step(self, actions: torch.Tensor):
-        c, m, b = self.cfg, self.motions, self.backend
+        c, b = self.cfg, self.backend
         a = (c.action_offset + c.action_scale * actions.to(self.device)).clamp(0.0, 1.0)
         b.step(a)
         self.frame += 1
