@@ -227,9 +227,8 @@ def test_compact_reset_equals_the_full_one(batched4, batched4_compact):
             b.reset(m, qpos=q, qvel=qd, act=act)
             res.append({f: getattr(b, f).clone() for f in ("qpos", "ten_length", "ten_velocity", "actuator_force",
                                                            "qfrc_actuator")})
-            if b.reset_batch and sum(mask) <= b.reset_batch:  # the worlds that did not reset keep their outputs
-                for f, v in before.items():  # (those of the last step, as on mujoco C; the full path refreshes them)
-                    assert torch.equal(getattr(b, f)[~m], v[~m])
+            for f, v in before.items():  # the worlds that did not reset keep their outputs (of the last step, as
+                assert torch.equal(getattr(b, f)[~m], v[~m])  # on mujoco C), on either path
         b.set_muscle_strength(1.0)
         outs[b.reset_batch] = res
     assert batched4.reset_batch == 0 and batched4_compact.reset_batch == 3

@@ -247,9 +247,10 @@ class BatchedBackend:
         self._graph = self._graph_reset = self._graph_state = self._graph_compact = None
         self._forward()  # compile (or load from ~/.cache/warp) before any capture
         self._substeps()
-        self._reset_kernels()
-        if self.reset_batch:
-            self._compact_outputs()
+        with wp.ScopedDevice(self.device):  # eager launches go to Warp's default device otherwise
+            self._reset_kernels()
+            if self.reset_batch:
+                self._compact_outputs()
         if use_graph:
             self._graph = self._capture(self._substeps)
             self._graph_reset = self._capture(self._reset_kernels)
@@ -351,8 +352,10 @@ class BatchedBackend:
         when at most ``reset_batch`` worlds reset, in the compact batch: the reset worlds' state and muscle
         parameters gathered into a small second model/data, its outputs computed and scattered back (the
         kinematics of every world cost ~0.6 of a physics step on an H100 at 8192 worlds, although ~1 % of the
-        worlds reset per control step). Captured graphs on CUDA. ``count``: the number of True in ``mask`` if
-        the caller already knows it (it is the one host sync here; 0 returns at once).
+        worlds reset per control step). Either way the worlds that do not reset keep their outputs. Captured
+        graphs on CUDA. ``count``: the number of True in ``mask`` if the caller already knows it (it is the one
+        host sync here; 0 returns at once); it must be exact (a smaller one would leave worlds beyond the side
+        batch with stale outputs).
         """
         if mask is None:
             self._mask_t.fill_(True)
@@ -369,7 +372,14 @@ class BatchedBackend:
             else:
                 t.copy_(torch.as_tensor(value, dtype=t.dtype, device=t.device).expand_as(t))
         if not self.reset_batch or n > self.reset_batch:
+            # over every world; the other worlds keep their outputs (those of their last step), as on the compact
+            # path, so that a world's observation does not depend on how many others reset
+            keep = None if n == self.nworld else {f: getattr(self, f).clone() for f in OUTPUT_FIELDS}
             self._launch(self._graph_reset, self._reset_kernels)
+            if keep is not None:
+                for f, old in keep.items():
+                    t = getattr(self, f)
+                    t.copy_(torch.where(self._mask_t[:, None], t, old))
             return
         self._launch(self._graph_state, self._state_kernel)
         # the reset worlds first (stable sort of the mask), a fixed-size prefix: no host sync

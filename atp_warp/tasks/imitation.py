@@ -414,8 +414,8 @@ class ImitationTask:
         wt = wp.from_torch
         a_div = math.sqrt(a.shape[1]) if c.energy_norm == "rms" else 1.0
         wp.launch(evaluation_kernel(), dim=N, device=b.device,
-                  inputs=[v["qpos"], v["qvel"], v["act"], wt(a.detach().contiguous()), mw["p_r"], mw["pd_r"],
-                          mw["q_h"],
+                  inputs=[v["qpos"], v["qvel"], v["act"], wt(a.detach().float().contiguous()), mw["p_r"],
+                          mw["pd_r"], mw["q_h"],
                           mw["start"], mw["length"], wt(self.clip), wt(self.frame), wt(self.episode_length),
                           mw["ind"], wt(self.sigma_p.view(1)), wt(self.sigma_v.view(1)), c.lambda_a, a_div,
                           min(c.terminate_err_rad, 3.0e38), min(self.max_episode_length, 2**63 - 1)],
