@@ -168,6 +168,7 @@ def test_rsi_clip_choice_uniform_or_by_duration(weight, expect_long):
 def test_bad_task_overrides_are_bad_input():
     from atp_warp.config import BadInput
 
-    for over in ({"rsi_clip_weight": "often"}, {"no_such": 1}, {"lambda_a": "x"}):
+    for over in ({"rsi_clip_weight": "often"}, {"energy_norm": "l1"}, {"no_such": 1}, {"lambda_a": "x"}):
         with pytest.raises(BadInput):
             TaskConfig.from_yaml(**over)
+    assert TaskConfig.from_yaml(energy_norm="l2").energy_norm == "l2"

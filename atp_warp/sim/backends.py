@@ -16,7 +16,6 @@ views of the Warp arrays (``wp.to_torch`` shares memory), so writing into ``ctrl
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import mujoco
 import numpy as np
@@ -41,69 +40,6 @@ class BackendConfig:
     reset_batch: int | None = None  # worlds whose outputs a masked reset recomputes in a compact batch
     # (BatchedBackend: when at most this many worlds reset, see its reset()); None: nworld // 32, at least 16;
     # 0: always over every world
-
-
-_vec10 = None  # mujoco-warp's vec10 once Warp is imported: the kernels' annotations are resolved in this module
-
-
-@functools.cache
-def _compact_kernels() -> dict:
-    """Gather of the reset worlds' rows into the side batch and scatter of its outputs back (built on first use:
-    Warp is imported lazily)."""
-    global _vec10
-    import warp as wp
-    from mujoco_warp._src.types import vec10 as _vec10
-
-    @wp.kernel(enable_backward=False)
-    def gather_rows(idx: wp.array(dtype=int), src: wp.array2d(dtype=float), dst: wp.array2d(dtype=float)):
-        r, i = wp.tid()
-        dst[r, i] = src[idx[r], i]
-
-    @wp.kernel(enable_backward=False)
-    def gather_prm(idx: wp.array(dtype=int), src: wp.array2d(dtype=_vec10), dst: wp.array2d(dtype=_vec10)):
-        r, i = wp.tid()
-        dst[r, i] = src[idx[r], i]
-
-    @wp.kernel(enable_backward=False)
-    def scatter_rows(idx: wp.array(dtype=int), mask: wp.array(dtype=bool), src: wp.array2d(dtype=float),
-                     dst: wp.array2d(dtype=float)):
-        r, i = wp.tid()
-        w = idx[r]
-        if mask[w]:
-            dst[w, i] = src[r, i]
-
-    return {"gather_rows": gather_rows, "gather_prm": gather_prm, "scatter_rows": scatter_rows}
-
-
-@functools.cache
-def _state_kernel():
-    """The masked state reset of :meth:`BatchedBackend.reset` (built on first use: Warp is imported lazily)."""
-    import warp as wp
-
-    @wp.kernel(enable_backward=False)
-    def set_state(mask: wp.array(dtype=bool), qpos_in: wp.array2d(dtype=float), qvel_in: wp.array2d(dtype=float),
-                  act_in: wp.array2d(dtype=float), time: wp.array(dtype=float), qpos: wp.array2d(dtype=float),
-                  qvel: wp.array2d(dtype=float), act: wp.array2d(dtype=float), ctrl: wp.array2d(dtype=float),
-                  qacc_warmstart: wp.array2d(dtype=float), qacc: wp.array2d(dtype=float),
-                  act_dot: wp.array2d(dtype=float), qfrc_applied: wp.array2d(dtype=float)):
-        w = wp.tid()
-        if not mask[w]:
-            return
-        time[w] = 0.0
-        for i in range(qpos.shape[1]):
-            qpos[w, i] = qpos_in[w, i]
-        for i in range(qvel.shape[1]):
-            qvel[w, i] = qvel_in[w, i]
-            qacc_warmstart[w, i] = 0.0
-            qacc[w, i] = 0.0
-            qfrc_applied[w, i] = 0.0
-        for i in range(act.shape[1]):
-            act[w, i] = act_in[w, i]
-            act_dot[w, i] = 0.0
-        for i in range(ctrl.shape[1]):
-            ctrl[w, i] = 0.0
-
-    return set_state
 
 
 def _model(cfg: BackendConfig) -> mujoco.MjModel:
@@ -210,7 +146,9 @@ class BatchedBackend:
         import mujoco_warp._src.forward as fwd_src  # the two velocity kernels of fwd_velocity (see _outputs)
         from mujoco_warp._src import smooth as smooth_src
 
-        self._fwd_src, self._smooth_src = fwd_src, smooth_src
+        from atp_warp.sim import backends_warp
+
+        self._fwd_src, self._smooth_src, self._kernels = fwd_src, smooth_src, backends_warp
         self.mjm = _model(self.cfg)
         self.nworld = self.cfg.nworld
         self.dt = self.mjm.opt.timestep * self.cfg.nsubsteps
@@ -294,7 +232,7 @@ class BatchedBackend:
 
     def _state_kernel(self) -> None:
         d, si = self.d, self._state_in
-        self._wp.launch(_state_kernel(), dim=d.nworld,
+        self._wp.launch(self._kernels.set_state, dim=d.nworld,
                         inputs=[self._reset_mask, si["qpos"], si["qvel"], si["act"]],
                         outputs=[d.time, d.qpos, d.qvel, d.act, d.ctrl, d.qacc_warmstart, d.qacc, d.act_dot,
                                  d.qfrc_applied])
@@ -302,17 +240,17 @@ class BatchedBackend:
     def _compact_outputs(self) -> None:
         """Side batch: gather the rows of the worlds in ``_r_idx`` (state, muscle parameters), compute their
         outputs, scatter them back to the worlds that reset (rows of other worlds are padding)."""
-        wp, k, m, d, mr, dr, idx = self._wp, _compact_kernels(), self.m, self.d, self._m_r, self._d_r, self._r_idx
+        wp, k, m, d, mr, dr, idx = self._wp, self._kernels, self.m, self.d, self._m_r, self._d_r, self._r_idx
         R = self.reset_batch
         for f in ("qpos", "qvel", "act"):
-            wp.launch(k["gather_rows"], dim=(R, getattr(d, f).shape[1]), inputs=[idx, getattr(d, f)],
+            wp.launch(k.gather_rows, dim=(R, getattr(d, f).shape[1]), inputs=[idx, getattr(d, f)],
                       outputs=[getattr(dr, f)])
         for f in ("actuator_gainprm", "actuator_biasprm"):
-            wp.launch(k["gather_prm"], dim=(R, getattr(m, f).shape[1]), inputs=[idx, getattr(m, f)],
+            wp.launch(k.gather_prm, dim=(R, getattr(m, f).shape[1]), inputs=[idx, getattr(m, f)],
                       outputs=[getattr(mr, f)])
         self._outputs(mr, dr)
         for f in OUTPUT_FIELDS:
-            wp.launch(k["scatter_rows"], dim=(R, getattr(d, f).shape[1]), inputs=[idx, self._reset_mask,
+            wp.launch(k.scatter_rows, dim=(R, getattr(d, f).shape[1]), inputs=[idx, self._reset_mask,
                                                                                   getattr(dr, f)],
                       outputs=[getattr(d, f)])
 

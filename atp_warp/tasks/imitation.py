@@ -33,7 +33,6 @@ produces NaN/Inf (reset, counted in ``nan_resets``, reward 0, treated as termina
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 
 import numpy as np
@@ -44,6 +43,15 @@ from atp_warp.sim import myoarm
 
 
 RSI_CLIP_WEIGHTS = ("uniform", "duration")
+ENERGY_NORMS = ("rms", "l2")
+CHOICES = {"rsi_clip_weight": RSI_CLIP_WEIGHTS, "energy_norm": ENERGY_NORMS}  # TaskConfig's string fields
+
+
+def energy_divisor(energy_norm: str, n: int) -> float:
+    """‖a‖ = ‖a‖₂ / this: √n for ``rms``, 1 for ``l2`` (``reward.energy_norm``)."""
+    if energy_norm not in ENERGY_NORMS:
+        raise ValueError(f"energy_norm {energy_norm!r}: expected rms or l2")
+    return math.sqrt(n) if energy_norm == "rms" else 1.0
 
 
 @dataclasses.dataclass
@@ -91,7 +99,8 @@ class TaskConfig:
             rsi_clip_weight=yaml_choice(c, "rsi_clip_weight", RSI_CLIP_WEIGHTS, "configs/task.yaml", "uniform"),
             sigma_p0=r["sigma_p0"], sigma_v0=r["sigma_v0"],
             sigma_p_min=r.get("sigma_p_min", 0.0), sigma_v_min=r.get("sigma_v_min", 0.0),
-            lambda_a=r["lambda_a"], alpha_p=r["alpha_p"], alpha_v=r["alpha_v"], energy_norm=r["energy_norm"],
+            lambda_a=r["lambda_a"], alpha_p=r["alpha_p"], alpha_v=r["alpha_v"],
+            energy_norm=yaml_choice(r, "energy_norm", ENERGY_NORMS, "configs/task.yaml", prefix="reward."),
             scale_qvel=s["qvel"], scale_ten_length=s["ten_length"], scale_ten_velocity=s["ten_velocity"],
             scale_force=s["force"], action_offset=c.get("action", {}).get("offset", 0.0),
             action_scale=c.get("action", {}).get("scale", 1.0),
@@ -102,8 +111,8 @@ class TaskConfig:
                 raise BadInput(f"--task-set {key}: no such task field (one of {', '.join(fields)})")
             if fields[key] == "float" and (isinstance(value, bool) or not isinstance(value, (int, float))):
                 raise BadInput(f"--task-set {key}={value!r}: expected a number")
-            if key == "rsi_clip_weight":
-                yaml_choice(overrides, key, RSI_CLIP_WEIGHTS, "--task-set")
+            if key in CHOICES:
+                yaml_choice(overrides, key, CHOICES[key], "--task-set")
         return dataclasses.replace(cfg, **overrides)
 
 
@@ -151,123 +160,9 @@ def fill_observation(out, c: TaskConfig, p, pd, p_r, pd_r, ten_l, ten_v, force_r
     out[:, k + 2 * myoarm.NU : k + 3 * myoarm.NU] = force_rel * c.scale_force
 
 
-@functools.cache
-def observation_kernel():
-    """The batched twin of :func:`fill_observation` for the mujoco-warp backend: one Warp kernel per world (the
-    target frame's index, the reference gathers, the scalings, the muscle-tendon gathers, non-finite → 0), the
-    same float32 operations in the same order as the torch path (tests/test_myoarm.py compares them)."""
-    import warp as wp
-
-    @wp.func
-    def fin(x: wp.float32):
-        if wp.isnan(x) or wp.isinf(x):
-            return wp.float32(0.0)
-        return x
-
-    @wp.kernel(enable_backward=False)
-    def obs_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
-                   ten_l: wp.array2d(dtype=wp.float32), ten_v: wp.array2d(dtype=wp.float32),
-                   force: wp.array2d(dtype=wp.float32), p_r: wp.array2d(dtype=wp.float32),
-                   pd_r: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
-                   length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
-                   frame: wp.array(dtype=wp.int64), mus_ten: wp.array(dtype=wp.int64),
-                   f_max: wp.array(dtype=wp.float32), s_qvel: wp.float32, s_l: wp.float32, s_v: wp.float32,
-                   s_f: wp.float32, out: wp.array2d(dtype=wp.float32)):
-        w = wp.tid()
-        c = clip[w]
-        g = start[c] + wp.min(frame[w] + wp.int64(1), length[c] - wp.int64(1))
-        n = qpos.shape[1]
-        for i in range(n):
-            p = qpos[w, i]
-            pd = qvel[w, i]
-            r = p_r[g, i]
-            rd = pd_r[g, i]
-            out[w, i] = fin(p)
-            out[w, n + i] = fin(pd * s_qvel)
-            out[w, 2 * n + i] = fin(r)
-            out[w, 3 * n + i] = fin(rd * s_qvel)
-            out[w, 4 * n + i] = fin(p - r)
-            out[w, 5 * n + i] = fin((pd - rd) * s_qvel)
-        k = 6 * n
-        u = mus_ten.shape[0]
-        for j in range(u):
-            t = int(mus_ten[j])
-            out[w, k + j] = fin(ten_l[w, t] * s_l)
-            out[w, k + u + j] = fin(ten_v[w, t] * s_v)
-            out[w, k + 2 * u + j] = fin(force[w, j] / f_max[j] * s_f)
-
-    return obs_kernel
-
-
-@functools.cache
-def evaluation_kernel():
-    """The batched twin of :meth:`ImitationTask._evaluate_torch` for the mujoco-warp backend: per world the
-    tracking errors against the current frame, the finite check, the reward (:func:`imitation_reward`), |e_h| and
-    the termination / time-out flags, in one Warp kernel (float32; sums in index order, so equal to the torch path
-    within rounding: tests/test_myoarm.py)."""
-    import warp as wp
-
-    @wp.kernel(enable_backward=False)
-    def eval_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
-                    act: wp.array2d(dtype=wp.float32), a: wp.array2d(dtype=wp.float32),
-                    p_r: wp.array2d(dtype=wp.float32), pd_r: wp.array2d(dtype=wp.float32),
-                    q_h: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
-                    length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
-                    frame: wp.array(dtype=wp.int64), episode_length: wp.array(dtype=wp.int64),
-                    ind: wp.array(dtype=wp.int64), sigma_p: wp.array(dtype=wp.float32),
-                    sigma_v: wp.array(dtype=wp.float32), lambda_a: wp.float32, a_div: wp.float32,
-                    terminate_err: wp.float32, max_len: wp.int64,
-                    mse_p: wp.array(dtype=wp.float32), mse_v: wp.array(dtype=wp.float32),
-                    nan: wp.array(dtype=wp.bool), reward: wp.array(dtype=wp.float32),
-                    a_norm: wp.array(dtype=wp.float32), sq_err_h: wp.array2d(dtype=wp.float32),
-                    terminated: wp.array(dtype=wp.bool), time_out: wp.array(dtype=wp.bool)):
-        w = wp.tid()
-        c = clip[w]
-        g = start[c] + frame[w]
-        n = qpos.shape[1]
-        sp = wp.float32(0.0)
-        sv = wp.float32(0.0)
-        bad = bool(False)
-        for i in range(n):
-            p = qpos[w, i]
-            pd = qvel[w, i]
-            if not (wp.isfinite(p) and wp.isfinite(pd)):
-                bad = True
-            ep = p - p_r[g, i]
-            ev = pd - pd_r[g, i]
-            sp += ep * ep
-            sv += ev * ev
-        sa = wp.float32(0.0)
-        for j in range(a.shape[1]):
-            if not wp.isfinite(act[w, j]):
-                bad = True
-            sa += a[w, j] * a[w, j]
-        mp = sp / wp.float32(n)
-        mv = sv / wp.float32(n)
-        an = wp.sqrt(sa) / a_div
-        mse_p[w] = mp
-        mse_v[w] = mv
-        nan[w] = bad
-        a_norm[w] = an
-        r = wp.exp(-mp / sigma_p[0]) + wp.exp(-mv / sigma_v[0]) - lambda_a * an
-        reward[w] = wp.where(bad, wp.float32(0.0), r)
-        worst = wp.float32(0.0)
-        for k in range(ind.shape[0]):
-            e = wp.where(bad, wp.float32(0.0), wp.abs(qpos[w, int(ind[k])] - q_h[g, k]))
-            sq_err_h[w, k] = e * e
-            worst = wp.max(worst, e)
-        term = bad or worst > terminate_err
-        terminated[w] = term
-        time_out[w] = (not term) and (frame[w] >= length[c] - wp.int64(1) or episode_length[w] >= max_len)
-
-    return eval_kernel
-
-
 def imitation_reward(mse_p, mse_v, a, sigma_p, sigma_v, lambda_a: float, energy_norm: str = "rms"):
     """r = exp(−mean(e_p²)/σ_p) + exp(−mean(e_ṗ²)/σ_ṗ) − λ_a ‖a‖  (paper, after eqn:RLstate); returns (r, ‖a‖)."""
-    if energy_norm not in ("rms", "l2"):
-        raise ValueError(f"energy_norm {energy_norm!r}: expected rms or l2")
-    a_norm = a.norm(dim=1) / (math.sqrt(a.shape[1]) if energy_norm == "rms" else 1.0)
+    a_norm = a.norm(dim=1) / energy_divisor(energy_norm, a.shape[1])
     return torch.exp(-mse_p / sigma_p) + torch.exp(-mse_v / sigma_v) - lambda_a * a_norm, a_norm
 
 
@@ -305,14 +200,15 @@ class ImitationTask:
         self.sigma_p, self.sigma_v = scalar(cfg.sigma_p0), scalar(cfg.sigma_v0)
         self.ebar_p, self.ebar_v = scalar(cfg.sigma_p0), scalar(cfg.sigma_v0)
         self.nan_resets = 0
-        if getattr(backend, "warp_views", None) is not None:  # inputs of observation_kernel (fixed arrays)
+        self._wp_fixed = None  # on the mujoco-warp backend: the fixed inputs of the Warp kernels (imitation_warp)
+        if getattr(backend, "warp_views", None) is not None:
             import warp as wp
 
             m = self.motions
             self._wp_keep = {"p_r": m.p_r, "pd_r": m.pd_r, "q_h": m.q_h, "start": m.start.long(),
                              "length": m.length.long(), "mus_ten": self.mus_ten.long(), "f_max": self.f_max,
                              "ind": self.ind.long()}  # the tensors behind the views
-            self._wp_motion = {k: wp.from_torch(t) for k, t in self._wp_keep.items()}
+            self._wp_fixed = {k: wp.from_torch(t) for k, t in self._wp_keep.items()}
         self.reset_worlds(torch.ones(self.N, dtype=torch.bool, device=dev))
 
     # ----------------------------------------------------------------------------------------------- reset
@@ -341,7 +237,7 @@ class ImitationTask:
             u = 2.0 * torch.rand(N, 4, generator=self.gen, device=dev) - 1.0
             q_h = (m.q_h[g] + self.cfg.rsi_noise_rad * u).clamp(self.range_h[:, 0], self.range_h[:, 1])
             qpos = q_h @ self.G.T
-        self.backend.reset(mask, qpos=qpos, qvel=m.pd_r[g], act=torch.zeros(N, myoarm.NU, device=dev), count=count)
+        self.backend.reset(mask, qpos=qpos, qvel=m.pd_r[g], count=count)  # act: relaxed (zeros)
 
     def sample_clips(self, n: int) -> torch.Tensor:
         """[n] clip indices for RSI: uniform over clips (the paper), or by duration (``rsi_clip_weight:
@@ -361,22 +257,20 @@ class ImitationTask:
     def observations(self) -> torch.Tensor:
         """The state of eqn:RLstate [N, 162] (a new tensor); on the mujoco-warp backend one Warp kernel
         (:func:`observation_kernel`), else :func:`fill_observation` on torch."""
-        b = self.backend
         obs = torch.empty(self.N, OBS_DIM, device=self.device)
-        if getattr(b, "warp_views", None) is not None:
-            import warp as wp
+        if self._wp_fixed is None:
+            return self._observations_torch(obs)
+        import warp as wp
 
-            c, v = self.cfg, b.warp_views
-            wt = wp.from_torch
-            wp.launch(observation_kernel(), dim=self.N, device=b.device,
-                      inputs=[v["qpos"], v["qvel"], v["ten_length"], v["ten_velocity"], v["actuator_force"],
-                              self._wp_motion["p_r"], self._wp_motion["pd_r"], self._wp_motion["start"],
-                              self._wp_motion["length"], wt(self.clip), wt(self.frame), self._wp_motion["mus_ten"],
-                              self._wp_motion["f_max"], c.scale_qvel, c.scale_ten_length, c.scale_ten_velocity,
-                              c.scale_force],
-                      outputs=[wt(obs)])
-            return obs
-        return self._observations_torch(obs)
+        from atp_warp.tasks.imitation_warp import observation_kernel
+
+        b, c, v, f, wt = self.backend, self.cfg, self.backend.warp_views, self._wp_fixed, wp.from_torch
+        wp.launch(observation_kernel, dim=self.N, device=b.device,
+                  inputs=[v["qpos"], v["qvel"], v["ten_length"], v["ten_velocity"], v["actuator_force"], f["p_r"],
+                          f["pd_r"], f["start"], f["length"], wt(self.clip), wt(self.frame), f["mus_ten"],
+                          f["f_max"], c.scale_qvel, c.scale_ten_length, c.scale_ten_velocity, c.scale_force],
+                  outputs=[wt(obs)])
+        return obs
 
     def _observations_torch(self, obs: torch.Tensor) -> torch.Tensor:
         b, m = self.backend, self.motions
@@ -402,23 +296,22 @@ class ImitationTask:
     def _evaluate(self, a: torch.Tensor) -> tuple:
         """After the physics of a control step: (mse_p, mse_v, nan, reward, ‖a‖, |e_h|², terminated, time_out) per
         world; on the mujoco-warp backend one Warp kernel (:func:`evaluation_kernel`), else torch."""
-        b = self.backend
-        if getattr(b, "warp_views", None) is None:
+        if self._wp_fixed is None:
             return self._evaluate_torch(a)
         import warp as wp
 
-        c, v, mw, N, dev = self.cfg, b.warp_views, self._wp_motion, self.N, self.device
+        from atp_warp.tasks.imitation_warp import evaluation_kernel
+
+        b, c, v, f, wt = self.backend, self.cfg, self.backend.warp_views, self._wp_fixed, wp.from_torch
+        N, dev = self.N, self.device
         f32 = lambda: torch.empty(N, device=dev)  # noqa: E731
         flag = lambda: torch.empty(N, dtype=torch.bool, device=dev)  # noqa: E731
         out = (f32(), f32(), flag(), f32(), f32(), torch.empty(N, 4, device=dev), flag(), flag())
-        wt = wp.from_torch
-        a_div = math.sqrt(a.shape[1]) if c.energy_norm == "rms" else 1.0
-        wp.launch(evaluation_kernel(), dim=N, device=b.device,
-                  inputs=[v["qpos"], v["qvel"], v["act"], wt(a.detach().float().contiguous()), mw["p_r"],
-                          mw["pd_r"], mw["q_h"],
-                          mw["start"], mw["length"], wt(self.clip), wt(self.frame), wt(self.episode_length),
-                          mw["ind"], wt(self.sigma_p.view(1)), wt(self.sigma_v.view(1)), c.lambda_a, a_div,
-                          min(c.terminate_err_rad, 3.0e38), min(self.max_episode_length, 2**63 - 1)],
+        wp.launch(evaluation_kernel, dim=N, device=b.device,
+                  inputs=[v["qpos"], v["qvel"], v["act"], wt(a.detach().float().contiguous()), f["p_r"], f["pd_r"],
+                          f["q_h"], f["start"], f["length"], wt(self.clip), wt(self.frame), wt(self.episode_length),
+                          f["ind"], wt(self.sigma_p.view(1)), wt(self.sigma_v.view(1)), c.lambda_a,
+                          energy_divisor(c.energy_norm, a.shape[1]), c.terminate_err_rad, self.max_episode_length],
                   outputs=[wt(x) for x in out])
         return out
 

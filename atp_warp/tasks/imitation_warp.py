@@ -1,0 +1,108 @@
+"""Warp kernels of the imitation task on the mujoco-warp backend (:class:`~atp_warp.tasks.imitation.ImitationTask`
+picks them when its backend has ``warp_views``); their torch twins in :mod:`atp_warp.tasks.imitation` serve the
+mujoco C backends, and tests/test_myoarm.py compares the two."""
+
+from __future__ import annotations
+
+import warp as wp
+
+
+@wp.func
+def _finite_or_zero(x: wp.float32):
+    if wp.isnan(x) or wp.isinf(x):
+        return wp.float32(0.0)
+    return x
+
+
+@wp.kernel(enable_backward=False)
+def observation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
+                       ten_l: wp.array2d(dtype=wp.float32), ten_v: wp.array2d(dtype=wp.float32),
+                       force: wp.array2d(dtype=wp.float32), p_r: wp.array2d(dtype=wp.float32),
+                       pd_r: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
+                       length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
+                       frame: wp.array(dtype=wp.int64), mus_ten: wp.array(dtype=wp.int64),
+                       f_max: wp.array(dtype=wp.float32), s_qvel: wp.float32, s_l: wp.float32, s_v: wp.float32,
+                       s_f: wp.float32, out: wp.array2d(dtype=wp.float32)):
+    """The state of eqn:RLstate, one thread per world: the batched twin of
+    :func:`~atp_warp.tasks.imitation.fill_observation` (target frame, reference gathers, scalings, muscle-tendon
+    gathers, non-finite → 0) with the same float32 operations in the same order (equal: tests/test_myoarm.py)."""
+    w = wp.tid()
+    c = clip[w]
+    g = start[c] + wp.min(frame[w] + wp.int64(1), length[c] - wp.int64(1))
+    n = qpos.shape[1]
+    for i in range(n):
+        p = qpos[w, i]
+        pd = qvel[w, i]
+        r = p_r[g, i]
+        rd = pd_r[g, i]
+        out[w, i] = _finite_or_zero(p)
+        out[w, n + i] = _finite_or_zero(pd * s_qvel)
+        out[w, 2 * n + i] = _finite_or_zero(r)
+        out[w, 3 * n + i] = _finite_or_zero(rd * s_qvel)
+        out[w, 4 * n + i] = _finite_or_zero(p - r)
+        out[w, 5 * n + i] = _finite_or_zero((pd - rd) * s_qvel)
+    k = 6 * n
+    u = mus_ten.shape[0]
+    for j in range(u):
+        t = int(mus_ten[j])
+        out[w, k + j] = _finite_or_zero(ten_l[w, t] * s_l)
+        out[w, k + u + j] = _finite_or_zero(ten_v[w, t] * s_v)
+        out[w, k + 2 * u + j] = _finite_or_zero(force[w, j] / f_max[j] * s_f)
+
+
+@wp.kernel(enable_backward=False)
+def evaluation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
+                      act: wp.array2d(dtype=wp.float32), a: wp.array2d(dtype=wp.float32),
+                      p_r: wp.array2d(dtype=wp.float32), pd_r: wp.array2d(dtype=wp.float32),
+                      q_h: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
+                      length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
+                      frame: wp.array(dtype=wp.int64), episode_length: wp.array(dtype=wp.int64),
+                      ind: wp.array(dtype=wp.int64), sigma_p: wp.array(dtype=wp.float32),
+                      sigma_v: wp.array(dtype=wp.float32), lambda_a: wp.float32, a_div: wp.float32,
+                      terminate_err: wp.float32, max_len: wp.int64,
+                      mse_p: wp.array(dtype=wp.float32), mse_v: wp.array(dtype=wp.float32),
+                      nan: wp.array(dtype=wp.bool), reward: wp.array(dtype=wp.float32),
+                      a_norm: wp.array(dtype=wp.float32), sq_err_h: wp.array2d(dtype=wp.float32),
+                      terminated: wp.array(dtype=wp.bool), time_out: wp.array(dtype=wp.bool)):
+    """One control step's outcome, one thread per world: the batched twin of
+    :meth:`~atp_warp.tasks.imitation.ImitationTask._evaluate_torch` (tracking errors against the current frame,
+    finite check, the reward, |e_h|², termination and time-out; float32 sums in index order, so equal to the torch
+    path within rounding: tests/test_myoarm.py)."""
+    w = wp.tid()
+    c = clip[w]
+    g = start[c] + frame[w]
+    n = qpos.shape[1]
+    sp = wp.float32(0.0)
+    sv = wp.float32(0.0)
+    bad = bool(False)
+    for i in range(n):
+        p = qpos[w, i]
+        pd = qvel[w, i]
+        if not (wp.isfinite(p) and wp.isfinite(pd)):
+            bad = True
+        ep = p - p_r[g, i]
+        ev = pd - pd_r[g, i]
+        sp += ep * ep
+        sv += ev * ev
+    sa = wp.float32(0.0)
+    for j in range(a.shape[1]):
+        if not wp.isfinite(act[w, j]):
+            bad = True
+        sa += a[w, j] * a[w, j]
+    mp = sp / wp.float32(n)
+    mv = sv / wp.float32(n)
+    an = wp.sqrt(sa) / a_div
+    mse_p[w] = mp
+    mse_v[w] = mv
+    nan[w] = bad
+    a_norm[w] = an
+    r = wp.exp(-mp / sigma_p[0]) + wp.exp(-mv / sigma_v[0]) - lambda_a * an
+    reward[w] = wp.where(bad, wp.float32(0.0), r)
+    worst = wp.float32(0.0)
+    for k in range(ind.shape[0]):
+        e = wp.where(bad, wp.float32(0.0), wp.abs(qpos[w, int(ind[k])] - q_h[g, k]))
+        sq_err_h[w, k] = e * e
+        worst = wp.max(worst, e)
+    term = bad or worst > terminate_err
+    terminated[w] = term
+    time_out[w] = (not term) and (frame[w] >= length[c] - wp.int64(1) or episode_length[w] >= max_len)
