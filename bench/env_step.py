@@ -23,7 +23,7 @@ def _sync(device):
         torch.cuda.synchronize()
 
 
-def bench_env(nworld: int, steps: int, device: str, clips, actions: str = "random") -> dict:
+def bench_env(nworld: int, steps: int, device: str, clips, actions: str) -> dict:
     """``actions``: ``random`` excitations (every world leaves its reference within a few steps and resets), or
     the shipped ``policy`` (the reset rate of a trained policy; its inference is outside the timed env step)."""
     import torch
@@ -46,12 +46,10 @@ def bench_env(nworld: int, steps: int, device: str, clips, actions: str = "rando
     if actions == "policy":
         from atp_warp.tasks.policy_io import load_policy
 
-        policy = load_policy(device=str(tdev))
-        act = lambda obs: policy(obs)  # noqa: E731  (raw actions; the task squashes them)
+        act = load_policy(device=str(tdev))  # obs -> raw actions (the task squashes them)
     else:
-        acts = torch.rand(steps, nworld, 24, device=tdev)
+        acts, counter = torch.rand(steps, nworld, 24, device=tdev), iter(range(10**9))
         act = lambda obs: acts[next(counter) % steps]  # noqa: E731
-    counter = iter(range(10**9))
     resets = 0
     with torch.inference_mode():
         obs = task.observations()
