@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # One GPU session of issue 10, run on the device machine after the bundle (../shared/device/make-bundle.sh) is in:
 #   bash bench/gpu_session.sh bench     # physics + env + training-throughput benches  (~4 min)
-#   bash bench/gpu_session.sh train     # train on synthetic:train for $TRAIN_MIN minutes, evaluate on synthetic:heldout,
-#                                       # then the env bench again (warm kernel cache; SKIP_ENV=1 skips it);
-#                                       # RESUME=ckpt continues a run; TRAIN_ARGS="--set ... --task-set ..." overrides
+#   bash bench/gpu_session.sh train     # train on synthetic:train for $TRAIN_S seconds (or $TRAIN_MIN minutes),
+#                                       # evaluate on synthetic:heldout, then the env bench again (warm kernel cache;
+#                                       # SKIP_ENV=1 skips it; SWEEP=1 runs the sweep bench instead); RESUME=ckpt
+#                                       # continues a run; TRAIN_ARGS="--set ... --task-set ..." overrides
 #   bash bench/gpu_session.sh ab        # two trainings side by side on the one GPU for TRAIN_S seconds each
 #                                       # (TRAIN_ARGS_A / TRAIN_ARGS_B, NUM_ENVS each, RESUME= for both), each evaluated
 #                                       # on synthetic:heldout: an A/B of a training change in one call
@@ -96,7 +97,6 @@ PY
     # shellcheck disable=SC2046
     RESUME="/tmp/ab_keep/$best/model_latest.pt" train_run "$OUT/run" "${TRAIN_S:-360}" "${NUM_ENVS:-8192}" \
       $(cat "/tmp/ab_keep/$best/args") >> "$log" 2>&1
-    wait
     heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
     sweep_bench
     ;;
