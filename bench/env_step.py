@@ -1,7 +1,7 @@
 """Imitation-env throughput against raw mujoco-warp on the same model, in the same run (issue 10.1).
 
 For each world count N: raw ``mujoco_warp.step`` (the backend's captured substeps, no observation or reward),
-and the full env step (substeps + observation + reward + resets, random actions), both as physics steps/s;
+and the full env step (substeps + observation + reward + resets; the shipped policy's actions by default), both as physics steps/s;
 plus the training throughput (policy inference + PPO update) when --train-iters > 0. JSON to stdout / --out.
 
     python bench/env_step.py --device cuda:0 --nworld 1024 8192 32768
