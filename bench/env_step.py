@@ -49,7 +49,7 @@ def bench_env(nworld: int, steps: int, device: str, clips, actions: str) -> dict
         act = load_policy(device=str(tdev))  # obs -> raw actions (the task squashes them)
     else:
         acts, counter = torch.rand(steps, nworld, 24, device=tdev), iter(range(10**9))
-        act = lambda obs: acts[next(counter) % steps]  # noqa: E731
+        act = lambda obs: acts[next(counter) % steps]
     resets = 0
     with torch.inference_mode():
         obs = task.observations()
