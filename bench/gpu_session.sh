@@ -12,8 +12,14 @@
 #                                       # worse of held-out mean / 0.05 and free_motion_00 / 0.04) for TRAIN_S at
 #                                       # NUM_ENVS with its own arguments, evaluate, then the sweep bench (its kernels
 #                                       # compiled during the training)
+#   bash bench/gpu_session.sh chunk     # one short piece of a long training (TRAIN_S, default 200 s, NUM_ENVS,
+#                                       # TRAIN_ARGS): continues /tmp/keep/model_latest.pt if an earlier chunk on
+#                                       # this machine left one, else $RESUME; keeps its checkpoint there and returns
+#                                       # it with history.json (EVAL=1: also plays synthetic:heldout). Training calls
+#                                       # of 5-8 min were taken back 7 times in sessions 3-5, so chunks lose at most
+#                                       # one piece: carry the last returned checkpoint into a fresh machine's bundle
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_ITERS, T4_FAMILIES, NUM_ENVS)
-# Everything lands in $OUT (at most 8 files come back): session.log and the JSON / checkpoint files named below.
+# DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8 files come back): session.log and the JSON / checkpoint files named below.
 # RESUME: every device call that carried the checkpoint as its own path (carry ["gpu_in"]) was taken back before
 # it finished (5 of 5, 2026-12-13), every call without it completed; carry it inside a bundle part instead
 # (cp gpu_in/resume.pt .devstage/p1/ before the first call: recv.sh copies it to /tmp/stage/, so
@@ -27,7 +33,7 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >> "$log" 2
 # train_run DIR SECONDS ENVS ARGS...: one train.py run on synthetic:train (RESUME= continues a checkpoint)
 train_run() {
   local dir=$1 secs=$2 envs=$3; shift 3
-  timeout $(( secs + 150 )) python train.py --device cuda --num-envs "$envs" --max-iterations 100000 \
+  timeout $(( secs + 150 )) python train.py --device "${DEVICE:-cuda}" --num-envs "$envs" --max-iterations 100000 \
     --max-minutes "$(python -c "print($secs / 60)")" --motions synthetic:train --log-dir "$dir" \
     ${RESUME:+--resume "$RESUME"} "$@"
 }
@@ -99,6 +105,17 @@ PY
       $(cat "/tmp/ab_keep/$best/args") >> "$log" 2>&1
     heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
     sweep_bench
+    ;;
+  chunk)
+    mkdir -p /tmp/keep
+    [ ! -f /tmp/keep/model_latest.pt ] || RESUME=/tmp/keep/model_latest.pt
+    echo "== chunk: resume ${RESUME:-none}, ${TRAIN_S:-200} s" >> "$log"
+    # shellcheck disable=SC2086
+    train_run "$OUT/run" "${TRAIN_S:-200}" "${NUM_ENVS:-8192}" ${TRAIN_ARGS:---set algorithm.num_learning_epochs=1} \
+      >> "$log" 2>&1
+    rm -rf "$OUT/run/exported"
+    [ ! -f "$OUT/run/model_latest.pt" ] || cp "$OUT/run/model_latest.pt" /tmp/keep/
+    [ -z "${EVAL:-}" ] || heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
     ;;
   table4)   # Table IV at scale: joint vs per-family policies (T4_ITERS per policy; policies stay on the device)
     timeout 560 python -m atp_warp.tasks.table4 --device cuda --num-envs ${NUM_ENVS:-4096} --iterations ${T4_ITERS:-150} \
