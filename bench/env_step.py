@@ -85,8 +85,8 @@ def _ms_per_call(fn, reps: int, device) -> float:
 
 def breakdown(task, act, obs, device) -> dict:
     """Where an env step's time goes, each piece timed alone in a loop (ms per control step): the captured
-    substeps, the reset graph (the masked state reset and the stages the observation reads, over every world),
-    a whole masked reset (the graph, the staging copies and the RSI sampling), the observation, and one
+    substeps, a whole masked reset of N/64 worlds (the staging copies, the RSI sampling and the backend's reset
+    graph), that graph alone (same mask: its compact branch), the observation, and one
     full ``task.step``; ``reset_step_fraction``: the share of control steps that had any reset."""
     import torch
 
@@ -102,8 +102,8 @@ def breakdown(task, act, obs, device) -> dict:
         resets.append((task.episode_length < before + 1).any())
 
     out = {"substeps": _ms_per_call(be.step, reps, device),
-           "reset_graph": _ms_per_call(lambda: be._launch(be._graph_reset, be._reset_kernels), reps, device),
            "reset_worlds": _ms_per_call(lambda: task.reset_worlds(done), reps, device),
+           "reset_graph": _ms_per_call(lambda: be._launch(be._graph_reset, be._masked_reset), reps, device),
            "observation": _ms_per_call(task.observations, reps, device),
            "env_step": _ms_per_call(step, reps, device)}
     out["reset_step_fraction"] = float(torch.stack(resets).float().mean())

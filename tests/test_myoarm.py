@@ -8,6 +8,14 @@ from atp_warp.sim import myoarm
 from atp_warp.sim.backends import BackendConfig, SingleBackend
 
 
+def _reset_states(rng, n: int = 4) -> tuple[torch.Tensor, torch.Tensor]:
+    """n random reset states (qpos inside the coordinates' ranges, qvel) through the coupling G, float32."""
+    info = myoarm.info()
+    q = np.stack([info.G @ rng.uniform(info.range_h[:, 0] + 0.2, info.range_h[:, 1] - 0.2) for _ in range(n)])
+    qd = np.stack([info.G @ rng.uniform(-1.5, 1.5, 4) for _ in range(n)])
+    return torch.tensor(q, dtype=torch.float32), torch.tensor(qd, dtype=torch.float32)
+
+
 def test_build_counts_and_names(myoarm_model):
     m = myoarm_model
     assert (m.nq, m.nv, m.nu, m.neq) == (15, 15, 24, 11)
@@ -155,11 +163,9 @@ def test_lean_reset_equals_mujoco_warp_reset_data(batched4_any):
     import warp as wp
 
     b = batched4_any
-    info = myoarm.info()
     rng = np.random.default_rng(5)
     rows = lambda f: torch.tensor(np.stack([f() for _ in range(4)]), dtype=torch.float32)  # noqa: E731
-    q = rows(lambda: info.G @ rng.uniform(info.range_h[:, 0] + 0.2, info.range_h[:, 1] - 0.2))
-    qd = rows(lambda: info.G @ rng.uniform(-1.5, 1.5, 4))
+    q, qd = _reset_states(rng)
     act = rows(lambda: rng.uniform(0.1, 0.9, 24))
     mask = torch.tensor([True, True, False, True])
     ctrl = torch.tensor(rng.uniform(0, 1, (8, 4, 24)), dtype=torch.float32)
@@ -205,11 +211,8 @@ def test_compact_reset_equals_the_full_one(batched4, batched4_compact):
     """The compact reset batch (reset worlds gathered, outputs computed aside, scattered back) gives the same
     outputs as the reset over every world, with per-world muscle strength (gathered model parameters), leaves
     the other worlds' outputs as they were, and falls back to the full path when more worlds reset than fit."""
-    info = myoarm.info()
     rng = np.random.default_rng(9)
-    q = torch.tensor(np.stack([info.G @ rng.uniform(info.range_h[:, 0] + 0.2, info.range_h[:, 1] - 0.2)
-                               for _ in range(4)]), dtype=torch.float32)
-    qd = torch.tensor(np.stack([info.G @ rng.uniform(-1.5, 1.5, 4) for _ in range(4)]), dtype=torch.float32)
+    q, qd = _reset_states(rng)
     act = torch.tensor(rng.uniform(0.1, 0.9, (4, 24)), dtype=torch.float32)
     ctrl = torch.tensor(rng.uniform(0, 1, (3, 4, 24)), dtype=torch.float32)
     strength = torch.tensor([1.0, 1.7, 0.6, 1.2])
@@ -237,6 +240,39 @@ def test_compact_reset_equals_the_full_one(batched4, batched4_compact):
         for f in full:
             np.testing.assert_allclose(compact[f][m].numpy(), full[f][m].numpy(), rtol=1e-6, atol=1e-6, err_msg=f)
     assert not torch.allclose(outs[3][1]["actuator_force"][0], outs[3][1]["actuator_force"][3])
+
+
+def test_captured_reset_with_device_branches_equals_the_eager_one(batched4_compact):
+    """The masked reset as one recorded graph (Warp's CPU capture, with the two ``capture_if`` branches the CUDA
+    graph has) gives bitwise the eager result, whichever branch the mask takes at replay: none (no world), the
+    side batch (1 and 3 worlds), every world (4 > reset_batch); the branch is read at replay, not at capture."""
+    from atp_warp.sim.backends import BackendConfig, BatchedBackend
+
+    graph = BatchedBackend(BackendConfig(nworld=4, device="cpu", reset_batch=3, graph=True))
+    assert graph._graph_reset is not None and batched4_compact._graph_reset is None
+    rng = np.random.default_rng(4)
+    q, qd = _reset_states(rng)
+    ctrl = torch.tensor(rng.uniform(0, 1, (4, 3, 4, 24)), dtype=torch.float32)
+    fields = ("qpos", "qvel", "ten_length", "ten_velocity", "actuator_force", "qfrc_actuator")
+    masks = ([False] * 4, [False, True, False, False], [True, False, True, True], [True] * 4)
+    got = {}
+    for b in (batched4_compact, graph):
+        b.reset()
+        got[b] = []
+        for k, mask in enumerate(masks):
+            for c in ctrl[k]:
+                b.step(c)
+            before = {f: getattr(b, f).clone() for f in fields}
+            b.reset(torch.tensor(mask), qpos=q, qvel=qd)
+            got[b].append(({f: getattr(b, f).clone() for f in fields}, before))
+    m = torch.tensor(masks[2])
+    after, before = got[graph][2]
+    assert not torch.equal(after["ten_length"][m], before["ten_length"][m])  # recomputed for the reset worlds
+    assert torch.equal(after["ten_length"][~m], before["ten_length"][~m])  # kept for the other one
+    assert all(torch.equal(got[graph][0][0][f], got[graph][0][1][f]) for f in fields)  # empty mask: untouched
+    for (e, _), (g, _) in zip(got[batched4_compact], got[graph]):
+        for f in fields:
+            assert torch.equal(e[f], g[f]), f
 
 
 def test_observation_kernel_equals_the_torch_observation(batched4):

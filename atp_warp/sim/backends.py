@@ -16,6 +16,7 @@ views of the Warp arrays (``wp.to_torch`` shares memory), so writing into ``ctrl
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import mujoco
 import numpy as np
@@ -71,9 +72,8 @@ class SingleBackend:
         for _ in range(self.cfg.nsubsteps):
             mujoco.mj_step(self.mjm, self.mjd)
 
-    def reset(self, mask=None, qpos=None, qvel=None, act=None, count=None) -> None:
-        """Reset (unless ``mask`` is given and False), set the given state ([n] or [1, n]), recompute outputs
-        (``count``: unused, see :meth:`BatchedBackend.reset`)."""
+    def reset(self, mask=None, qpos=None, qvel=None, act=None) -> None:
+        """Reset (unless ``mask`` is given and False), set the given state ([n] or [1, n]), recompute outputs."""
         if mask is not None and not bool(np.asarray(mask).any()):
             return
         mujoco.mj_resetData(self.mjm, self.mjd)
@@ -118,9 +118,8 @@ class LoopBackend:
             s.step(c[w][None])
         self._gather()
 
-    def reset(self, mask=None, qpos=None, qvel=None, act=None, count=None) -> None:
-        """Reset the worlds where ``mask`` [N] is True (all when None); state rows are [N, n], masked rows used
-        (``count``: unused, see :meth:`BatchedBackend.reset`)."""
+    def reset(self, mask=None, qpos=None, qvel=None, act=None) -> None:
+        """Reset the worlds where ``mask`` [N] is True (all when None); state rows are [N, n], masked rows used."""
         idx = range(self.nworld) if mask is None else np.nonzero(np.asarray(mask))[0]
         for w in idx:
             rows = [None if v is None else np.asarray(v)[w] for v in (qpos, qvel, act)]
@@ -160,6 +159,9 @@ class BatchedBackend:
             self.m = mjw.put_model(self.mjm, batch_sizes={"actuator_gainprm": nw, "actuator_biasprm": nw})
             self.d = mjw.put_data(self.mjm, mjd, nworld=nw, nconmax=1, njmax=self.cfg.njmax)
             self._reset_mask = wp.zeros(nw, dtype=bool)
+            self._reset_count = wp.zeros(1, dtype=int)  # worlds in the mask, counted on the device
+            self._branch = {b: wp.zeros(1, dtype=int) for b in ("compact", "full")}  # capture_if conditions
+            self._keep = {f: wp.zeros_like(getattr(self.d, f)) for f in OUTPUT_FIELDS}  # full path: old outputs
             self._state_in = {f: wp.zeros_like(getattr(self.d, f)) for f in ("qpos", "qvel", "act")}
         for name in STATE_FIELDS:
             setattr(self, name, wp.to_torch(getattr(self.d, name)))
@@ -182,19 +184,22 @@ class BatchedBackend:
                 self._r_idx = wp.zeros(R, dtype=int)  # world of each side-batch row: the reset worlds first
             self._r_idx_t = wp.to_torch(self._r_idx)
         use_graph = self.cfg.graph if self.cfg.graph is not None else self.device.is_cuda
-        self._graph = self._graph_reset = self._graph_state = self._graph_compact = None
+        self._graph = self._graph_reset = None
         self._forward()  # compile (or load from ~/.cache/warp) before any capture
         self._substeps()
-        with wp.ScopedDevice(self.device):  # eager launches go to Warp's default device otherwise
-            self._reset_kernels()
+        with wp.ScopedDevice(self.device):  # eager launches go to Warp's default device otherwise; every kernel
+            self._masked_reset()  # of both branches once (the mask is empty: the state and outputs stay)
+            self._full_outputs()
             if self.reset_batch:
                 self._compact_outputs()
         if use_graph:
             self._graph = self._capture(self._substeps)
-            self._graph_reset = self._capture(self._reset_kernels)
-            if self.reset_batch:
-                self._graph_state = self._capture(self._state_kernel)
-                self._graph_compact = self._capture(self._compact_outputs)
+            if self.device.is_cpu or wp.is_conditional_graph_supported():  # CUDA ≥ 12.4 (CPU: Warp's recorded
+                try:  # graphs); else the reset runs eagerly, its branch read on the host
+                    self._graph_reset = self._capture(self._masked_reset)
+                except Exception as e:  # noqa: BLE001 - a driver that refuses the conditional nodes: eager, slower
+                    warnings.warn(f"BatchedBackend: masked reset not captured ({type(e).__name__}: {e}); "
+                                  "it runs eagerly", stacklevel=2)
         with wp.ScopedDevice(self.device):
             mjw.reset_data(self.m, self.d)  # every field at its default once; later resets set the state only
         self.reset()
@@ -220,17 +225,40 @@ class BatchedBackend:
         with self._wp.ScopedDevice(self.device):
             self._mjw.forward(self.m, self.d)
 
-    def _reset_kernels(self) -> None:
-        """The masked reset: the state (qpos, qvel, act from the staging arrays; time, ctrl, the solver's warm
-        start, qacc, act_dot, qfrc_applied zeroed) of the worlds in the mask, then the outputs the observation
-        reads (:meth:`_outputs`). ``mujoco_warp.reset_data`` also clears fields this backend never changes or that
-        the next step recomputes before reading (M, contacts, constraint counts, xfrc_applied, mocap,
-        eq_active, sensordata), at ~7 launches over every world; the reset path runs on almost every control
-        step, so it sets the integrated state only (equivalence with reset_data: tests/test_myoarm.py)."""
+    def _masked_reset(self) -> None:
+        """The masked reset, one captured graph with two conditional branches: count the worlds in the mask (on
+        the device), set their state (:meth:`_state_kernel`), then recompute the outputs the observation reads
+        (:meth:`_outputs`) in the side batch when 0 < count ≤ ``reset_batch`` (:meth:`_compact_outputs`) or over
+        every world when more reset (:meth:`_full_outputs`). No host sync, so the host queues the next launches
+        while the GPU runs (without capture, ``capture_if`` reads the condition on the host)."""
+        wp, k, mask, count = self._wp, self._kernels, self._reset_mask, self._reset_count
+        count.zero_()
+        wp.launch(k.count_mask, dim=self.nworld, inputs=[mask], outputs=[count])
+        wp.launch(k.reset_branches, dim=1, inputs=[count, self.reset_batch],
+                  outputs=[self._branch["compact"], self._branch["full"]])
         self._state_kernel()
+        if self.reset_batch:
+            wp.capture_if(self._branch["compact"], on_true=self._compact_outputs)
+        wp.capture_if(self._branch["full"], on_true=self._full_outputs)
+
+    def _full_outputs(self) -> None:
+        """The outputs of every world, then the worlds not in the mask get their old ones back (those of their
+        last step, as on the compact path and on mujoco C, so that a world's observation does not depend on how
+        many others reset)."""
+        wp, k, d = self._wp, self._kernels, self.d
+        for f, keep in self._keep.items():
+            wp.launch(k.copy_rows, dim=keep.shape, inputs=[getattr(d, f)], outputs=[keep])
         self._outputs()
+        for f, keep in self._keep.items():
+            wp.launch(k.restore_rows, dim=keep.shape, inputs=[self._reset_mask, keep], outputs=[getattr(d, f)])
 
     def _state_kernel(self) -> None:
+        """The state of the worlds in the mask: qpos, qvel, act from the staging arrays; time, ctrl, the solver's
+        warm start, qacc, act_dot, qfrc_applied zeroed. ``mujoco_warp.reset_data`` also clears fields this backend
+        never changes or that the next step recomputes before reading (M, contacts, constraint counts,
+        xfrc_applied, mocap, eq_active, sensordata), at ~7 launches over every world; the reset runs on almost
+        every control step, so it sets the integrated state only (equivalence with reset_data:
+        tests/test_myoarm.py)."""
         d, si = self.d, self._state_in
         self._wp.launch(self._kernels.set_state, dim=d.nworld,
                         inputs=[self._reset_mask, si["qpos"], si["qvel"], si["act"]],
@@ -281,7 +309,7 @@ class BatchedBackend:
             self.ctrl.copy_(ctrl)
         self._launch(self._graph, self._substeps)
 
-    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None, act=None, count=None) -> None:
+    def reset(self, mask: torch.Tensor | None = None, qpos=None, qvel=None, act=None) -> None:
         """Reset the worlds where ``mask`` [N] is True (all when None) and write the given state.
 
         qpos / qvel / act are full [N, n] tensors or rows [n] (rows of unmasked worlds are ignored); absent, the
@@ -290,40 +318,24 @@ class BatchedBackend:
         when at most ``reset_batch`` worlds reset, in the compact batch: the reset worlds' state and muscle
         parameters gathered into a small second model/data, its outputs computed and scattered back (the
         kinematics of every world cost ~0.6 of a physics step on an H100 at 8192 worlds, although ~1 % of the
-        worlds reset per control step). Either way the worlds that do not reset keep their outputs. Captured
-        graphs on CUDA. ``count``: the number of True in ``mask`` if the caller already knows it (it is the one
-        host sync here; 0 returns at once); it must be exact (a smaller one would leave worlds beyond the side
-        batch with stale outputs).
+        worlds reset per control step). Either way the worlds that do not reset keep their outputs. The branch
+        is taken on the device (:meth:`_masked_reset`, one captured graph on CUDA): no host sync.
         """
         if mask is None:
             self._mask_t.fill_(True)
         else:
             self._mask_t.copy_(mask.to(self.torch_device, torch.bool) if torch.is_tensor(mask)
                                else torch.as_tensor(np.asarray(mask, bool), device=self.torch_device))
-        n = self.nworld if mask is None else int(count if count is not None else self._mask_t.sum())
-        if n == 0:
-            return
         for name, value, default in (("qpos", qpos, self._qpos0), ("qvel", qvel, None), ("act", act, None)):
             t = self._state_in_t[name]
             if value is None:
                 t.copy_(default.expand_as(t)) if default is not None else t.zero_()
             else:
                 t.copy_(torch.as_tensor(value, dtype=t.dtype, device=t.device).expand_as(t))
-        if not self.reset_batch or n > self.reset_batch:
-            # over every world; the other worlds keep their outputs (those of their last step), as on the compact
-            # path, so that a world's observation does not depend on how many others reset
-            keep = None if n == self.nworld else {f: getattr(self, f).clone() for f in OUTPUT_FIELDS}
-            self._launch(self._graph_reset, self._reset_kernels)
-            if keep is not None:
-                for f, old in keep.items():
-                    t = getattr(self, f)
-                    t.copy_(torch.where(self._mask_t[:, None], t, old))
-            return
-        self._launch(self._graph_state, self._state_kernel)
-        # the reset worlds first (stable sort of the mask), a fixed-size prefix: no host sync
-        idx = torch.sort(self._mask_t.to(torch.int8), descending=True, stable=True).indices[: self.reset_batch]
-        self._r_idx_t.copy_(idx)
-        self._launch(self._graph_compact, self._compact_outputs)
+        if self.reset_batch:  # the reset worlds first (stable sort of the mask), a fixed-size prefix
+            idx = torch.sort(self._mask_t.to(torch.int8), descending=True, stable=True).indices[: self.reset_batch]
+            self._r_idx_t.copy_(idx)
+        self._launch(self._graph_reset, self._masked_reset)
 
     def set_muscle_strength(self, scale) -> None:
         """Per-world scale of every muscle's peak isometric force: scalar, [N] or [N, 24]."""

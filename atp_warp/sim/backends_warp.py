@@ -1,5 +1,6 @@
 """Warp kernels of :class:`~atp_warp.sim.backends.BatchedBackend`'s masked reset: the state reset of the worlds
-in the mask, and the gather / scatter of the compact side batch (the reset worlds' rows, see its ``reset``)."""
+in the mask, the choice of the output path on the device (no host sync), the gather / scatter of the compact side
+batch (the reset worlds' rows) and the restore of the other worlds' outputs on the full path (see its ``reset``)."""
 
 from __future__ import annotations
 
@@ -55,3 +56,41 @@ def scatter_rows(idx: wp.array(dtype=int), mask: wp.array(dtype=bool), src: wp.a
     w = idx[r]
     if mask[w]:
         dst[w, i] = src[r, i]
+
+
+@wp.kernel(enable_backward=False)
+def count_mask(mask: wp.array(dtype=bool), count: wp.array(dtype=int)):
+    """count[0] += the number of worlds in the mask (count zeroed before)."""
+    w = wp.tid()
+    if mask[w]:
+        wp.atomic_add(count, 0, 1)
+
+
+@wp.kernel(enable_backward=False)
+def reset_branches(count: wp.array(dtype=int), batch: int, compact: wp.array(dtype=int),
+                   full: wp.array(dtype=int)):
+    """Which output path a masked reset of count[0] worlds takes, as the conditions of its two branches: the
+    side batch when 0 < count ≤ batch, every world when count > batch (neither when no world resets)."""
+    n = count[0]
+    compact[0] = 0
+    full[0] = 0
+    if n > 0 and n <= batch:
+        compact[0] = 1
+    if n > batch:
+        full[0] = 1
+
+
+@wp.kernel(enable_backward=False)
+def copy_rows(src: wp.array2d(dtype=float), dst: wp.array2d(dtype=float)):
+    """dst = src (a kernel, not a memcpy: it runs inside a conditional graph branch)."""
+    w, i = wp.tid()
+    dst[w, i] = src[w, i]
+
+
+@wp.kernel(enable_backward=False)
+def restore_rows(mask: wp.array(dtype=bool), keep: wp.array2d(dtype=float), dst: wp.array2d(dtype=float)):
+    """dst[w] = keep[w] for the worlds not in the mask: after the outputs of every world were recomputed, the
+    worlds that did not reset get back the outputs of their last step."""
+    w, i = wp.tid()
+    if not mask[w]:
+        dst[w, i] = keep[w, i]

@@ -215,9 +215,9 @@ class ImitationTask:
     def reset_worlds(self, mask: torch.Tensor, clip: torch.Tensor | None = None, frame: torch.Tensor | None = None):
         """Reference-state initialisation of the worlds in ``mask`` [N] (random clip and phase unless given [N]).
 
-        Works on full [N] tensors with ``torch.where`` (one host sync: how many worlds are masked)."""
-        count = int(mask.sum())
-        if count == 0:
+        Works on full [N] tensors with ``torch.where``, without a host sync on a GPU (the backend picks its
+        output path on the device); on the CPU a step without resets returns at once."""
+        if mask.device.type == "cpu" and not bool(mask.any()):
             return
         m, N, dev = self.motions, self.N, self.device
         if clip is None:
@@ -237,7 +237,7 @@ class ImitationTask:
             u = 2.0 * torch.rand(N, 4, generator=self.gen, device=dev) - 1.0
             q_h = (m.q_h[g] + self.cfg.rsi_noise_rad * u).clamp(self.range_h[:, 0], self.range_h[:, 1])
             qpos = q_h @ self.G.T
-        self.backend.reset(mask, qpos=qpos, qvel=m.pd_r[g], count=count)  # act: relaxed (zeros)
+        self.backend.reset(mask, qpos=qpos, qvel=m.pd_r[g])  # act: relaxed (zeros)
 
     def sample_clips(self, n: int) -> torch.Tensor:
         """[n] clip indices for RSI: uniform over clips (the paper), or by duration (``rsi_clip_weight:
