@@ -284,3 +284,33 @@ def test_script_help_and_exit_code(tmp_path):
     r = subprocess.run([sys.executable, str(root / "sweep.py"), "--config", str(bad), "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "nope" in r.stderr
+
+
+def test_struct_array_equals_warp_struct_instances(tab):
+    """The host-side conversion of pair and controller parameters (one numpy structured array) gives the same
+    device bytes as a list of Warp struct instances filled field by field (the old path), for pairs with
+    different gains, tanks and wearers; a row with a missing or extra field is refused."""
+    import warp as wp
+
+    from atp_warp.control.passivity.controller_warp import PassivityParamsWarp, params_row
+    from atp_warp.structs import struct_array
+    from atp_warp.sweep.pairs_warp import PairParamsWarp, pair_row
+
+    assigns = [{}, {"controller.K_p": 40.0, "tanks.enabled": False, "wearer.delay_s": 0.05},
+               {"wearer.body_mass_kg": 95.0, "tanks.torque.U": 3.0, "controller.k_g": 0.0}]
+    pairs = _pairs(tab, assigns)
+    for struct, rows in ((PassivityParamsWarp, [params_row(p.gains, p.tanks) for p in pairs]),
+                         (PairParamsWarp, [pair_row(p, tab, 1e-3) for p in pairs])):
+        insts = []
+        for r in rows:
+            s = struct()
+            for k, v in r.items():
+                cur = getattr(s, k)
+                setattr(s, k, type(cur)(*np.asarray(v).tolist()) if hasattr(cur, "__len__") else v)
+            insts.append(s)
+        ref = wp.array(insts, dtype=struct, device="cpu").numpy()
+        got = struct_array(struct, rows, "cpu").numpy()
+        assert ref.tobytes() == got.tobytes(), struct.key
+        assert len({got[i].tobytes() for i in range(3)}) == 3  # the pairs differ
+        with pytest.raises(ValueError, match="wrong for"):
+            struct_array(struct, [{**rows[0], "extra": 1}], "cpu")

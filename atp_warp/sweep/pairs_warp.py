@@ -35,6 +35,7 @@ from atp_warp.sim.exo.dynamics_warp import (METHOD_IDS, ExoParamsWarp, exo_corio
                                             exo_gravity, exo_inverse_dynamics, exo_mass_matrix, exo_solve, exo_step,
                                             mat55, params_to_warp, vec5)
 from atp_warp.sim.exo.model import default_params
+from atp_warp.structs import struct_array
 
 from .params import Pair
 from .wearer import MotionTable, ref_arm_for
@@ -80,23 +81,20 @@ class PairParamsWarp:
     tanks_on: int
 
 
-def pair_to_warp(pr: Pair, tab: MotionTable, dt: float) -> PairParamsWarp:
-    """Host helper: the :class:`PairParamsWarp` of one pair."""
-    w, p = pr.wearer, PairParamsWarp()
+def pair_row(pr: Pair, tab: MotionTable, dt: float) -> dict:
+    """Host helper: the fields of one pair's :class:`PairParamsWarp` (for :func:`~atp_warp.structs.struct_array`)."""
+    w = pr.wearer
     f = np.float32
     off = lambda x: f(x) if np.isfinite(x) else f(-1.0)  # noqa: E731
-    p.s_I, p.s_g, p.assist, p.reliance = f(w.inertia_scale), f(w.gravity_scale), f(w.assist_gain), f(w.reliance)
-    p.K_h, p.D_h = vec5(*w.stiffness.astype(f)), vec5(*w.damping.astype(f))
-    p.delay = int(w.delay_steps(dt))
-    p.K_c, p.D_c = vec5(*w.cuff_k.astype(f)), vec5(*w.cuff_d.astype(f))
-    p.latency, p.ramp, p.fric_scale = f(w.latency_s), f(w.ramp_s), f(w.friction_scale)
-    p.col_t, p.col_dur, p.col_tau = off(w.col_time), f(w.col_dur), vec5(*w.col_torque.astype(f))
-    p.rev_t = off(w.rev_time)
-    p.fight_t, p.fight_amp, p.fight_w = off(w.fight_time), vec5(*w.fight_amp.astype(f)), f(2 * np.pi * w.fight_hz)
-    p.clip_start, p.clip_len = int(tab.start[w.clip]), int(tab.length[w.clip])
-    p.active = vec5(*pr.gains.active.astype(f))
-    p.tanks_on = int(pr.tanks.enabled)
-    return p
+    return {"s_I": f(w.inertia_scale), "s_g": f(w.gravity_scale), "assist": f(w.assist_gain),
+            "reliance": f(w.reliance), "K_h": w.stiffness.astype(f), "D_h": w.damping.astype(f),
+            "delay": int(w.delay_steps(dt)), "K_c": w.cuff_k.astype(f), "D_c": w.cuff_d.astype(f),
+            "latency": f(w.latency_s), "ramp": f(w.ramp_s), "fric_scale": f(w.friction_scale),
+            "col_t": off(w.col_time), "col_dur": f(w.col_dur), "col_tau": w.col_torque.astype(f),
+            "rev_t": off(w.rev_time), "fight_t": off(w.fight_time), "fight_amp": w.fight_amp.astype(f),
+            "fight_w": f(2 * np.pi * w.fight_hz), "clip_start": int(tab.start[w.clip]),
+            "clip_len": int(tab.length[w.clip]), "active": pr.gains.active.astype(f),
+            "tanks_on": int(pr.tanks.enabled)}
 
 
 # ------------------------------------------------------------------------------------------ device functions
@@ -368,7 +366,7 @@ class PairBatch:
         self.method = METHOD_IDS[exo_p.method]
         self.ctrl = PassivityController([p.gains for p in pairs], [p.tanks for p in pairs], self.n, device=d)
         self.X, self.Y = self.ctrl.input(), self.ctrl.output()
-        self.params = wp.array([pair_to_warp(p, tab, self.dt) for p in pairs], dtype=PairParamsWarp, device=d)
+        self.params = struct_array(PairParamsWarp, [pair_row(p, tab, self.dt) for p in pairs], d)
         self.tq, self.tqd, self.tqdd = (wp.array(a.astype(np.float32), dtype=vec5, device=d)
                                         for a in (tab.q, tab.qd, tab.qdd))
         self.fps = float(tab.fps)

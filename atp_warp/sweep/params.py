@@ -248,10 +248,11 @@ def _refiner(Q: Any, R: Any, w_s: Any) -> RefinerConfig:
                               w_s=w_s)
 
 
-def gain_violations(g: Gains, tanks: TankParams | None = None) -> list[str]:
-    """The violated gain conditions of ``g`` (and tank conditions of ``tanks``) as 'name (margin m)' strings
-    (empty: all hold)."""
+def gain_violations(g: Gains, tanks: TankParams | None = None, dt: float | None = None) -> list[str]:
+    """The violated gain conditions of ``g`` (and tank conditions of ``tanks`` at the control period ``dt``,
+    default :func:`control_dt`; a plan passes it once instead of parsing the config per pair) as
+    'name (margin m)' strings (empty: all hold)."""
     conds = conditions.evaluate(g)
     if tanks is not None:
-        conds += conditions.evaluate_tanks(tanks, control_dt())
+        conds += conditions.evaluate_tanks(tanks, control_dt() if dt is None else dt)
     return [f"{c.name} (margin {c.margin:.4g})" for c in conds if not c.ok]

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from atp_warp.config import BadInput, load_config, load_yaml
+from atp_warp.control.passivity.gains import control_dt
 
 from .params import Pair, build_pair, check_name, gain_violations
 
@@ -177,10 +178,10 @@ class Plan:
 
 def make_plan(cfg: SweepConfig, clips: Sequence[str], limit: int | None = None) -> Plan:
     """Build every pair (BadInput on the first out-of-range value) and sort out the gain/tank-condition rejects."""
-    pairs, rejected = [], []
+    pairs, rejected, dt = [], [], control_dt()
     for i, a in enumerate(assignments(cfg, limit)):
         pr = build_pair({**cfg.base, **a}, clips, i, where=f"{cfg.path}: pair {i}")
-        bad = gain_violations(pr.gains, pr.tanks)
+        bad = gain_violations(pr.gains, pr.tanks, dt)
         if bad:
             rejected.append({"pair": i, "params": a, "violated": bad})
         else:

@@ -28,6 +28,7 @@ import warp as wp
 
 from atp_warp.config import BadInput
 from atp_warp.sim.exo.dynamics_warp import exo_solve, mat55, vec5
+from atp_warp.structs import struct_array
 
 from .controller_np import STORAGE_FIELDS, TANK_FIELDS
 from .gains import CABLE, DIRECT, Gains, TankParams
@@ -94,30 +95,24 @@ class PassivityParamsWarp:
     u_abort: vec5  # |u| above this: flag 4, safe torque off (controller_np)
 
 
-def params_to_warp(gains: Gains, tanks: TankParams) -> PassivityParamsWarp:
-    """Host helper: one :class:`PassivityParamsWarp` from a gain set and tank parameters."""
-    p = PassivityParamsWarp()
+def params_row(gains: Gains, tanks: TankParams) -> dict:
+    """Host helper: the fields of one world's :class:`PassivityParamsWarp` (for :func:`~atp_warp.structs.struct_array`)
+    from a gain set and tank parameters."""
     f = np.float32
-    p.active = vec5(*gains.active.astype(f))
-    p.direct = vec5(*(DIRECT * gains.active).astype(f))
-    p.cable = wp.vec3(*(CABLE * gains.active)[2:].astype(f))
-    for k in ("K_p", "K_d", "K_v", "K_q"):
-        setattr(p, k, vec5(*getattr(gains, k).astype(f)))
-    for k in ("K", "B", "K_s", "K_theta", "K_e"):
-        setattr(p, k, wp.vec3(*getattr(gains, k).astype(f)))
+    r = {"active": gains.active.astype(f), "direct": (DIRECT * gains.active).astype(f),
+         "cable": (CABLE * gains.active)[2:].astype(f)}
+    for k in ("K_p", "K_d", "K_v", "K_q", "K", "B", "K_s", "K_theta", "K_e"):
+        r[k] = getattr(gains, k).astype(f)
     for k in ("alpha_theta", "beta_e", "beta_q", "k_g", "sgn_eps", "tau_dot_cutoff_hz", "theta_d_filter_hz"):
-        setattr(p, k, f(getattr(gains, k)))
-    p.u_abort = vec5(*np.asarray(gains.u_abort_nm, float).astype(f))
-    p.tanks = int(tanks.enabled)
+        r[k] = f(getattr(gains, k))
+    r["u_abort"] = np.asarray(gains.u_abort_nm, float).astype(f)
+    r["tanks"] = int(tanks.enabled)
     for suffix, t in (("f", tanks.torque), ("o", tanks.observer)):
-        setattr(p, f"U_{suffix}", f(t.U))
-        setattr(p, f"L_{suffix}", f(t.L))
-        setattr(p, f"delta_{suffix}", f(t.delta))
-        setattr(p, f"eps_{suffix}", f(t.eps_w))
-        setattr(p, f"tau_{suffix}", f(t.tau_s))
-    p.rise_f = f(tanks.torque.rise_s)
-    p.order_o = int(tanks.observer.order)
-    return p
+        r[f"U_{suffix}"], r[f"L_{suffix}"], r[f"delta_{suffix}"] = f(t.U), f(t.L), f(t.delta)
+        r[f"eps_{suffix}"], r[f"tau_{suffix}"] = f(t.eps_w), f(t.tau_s)
+    r["rise_f"] = f(tanks.torque.rise_s)
+    r["order_o"] = int(tanks.observer.order)
+    return r
 
 
 @wp.func
@@ -443,7 +438,7 @@ class PassivityController(ControllerBase):
             raise BadInput(f"need one gain set and one tank set per world ({n}), got {len(gl)} and {len(tl)}")
         self.gains, self.tanks = gl, tl
         d = self.device
-        self.params = wp.array([params_to_warp(g, t) for g, t in zip(gl, tl)], dtype=PassivityParamsWarp, device=d)
+        self.params = struct_array(PassivityParamsWarp, [params_row(g, t) for g, t in zip(gl, tl)], d)
         self._dt_dummy = wp.zeros(1, dtype=wp.float32, device=d)
         z = lambda dtype: wp.zeros(n, dtype=dtype, device=d)  # noqa: E731
         self.q_hat, self.eta_q, self.w_tau, self.u_prev = z(vec5), z(vec5), z(vec5), z(vec5)
