@@ -20,5 +20,10 @@ def struct_array(struct: Any, rows: Sequence[dict[str, Any]], device: Any = None
             raise ValueError(f"struct_array: row {i} has fields {sorted(set(r) ^ names)} wrong for {struct.key}")
     a = np.zeros(len(rows), dtype=dtype)
     for name in dtype.names:
-        a[name] = [r[name] for r in rows]
+        col, want = np.asarray([r[name] for r in rows]), dtype[name]
+        if col.shape != (len(rows),) + want.shape:  # no silent broadcast of a scalar or a short vector
+            raise ValueError(f"struct_array: {struct.key}.{name} takes shape {want.shape} a row, got {col.shape[1:]}")
+        if want.base.kind in "iu" and col.dtype.kind not in "iub":  # no silent truncation of 1.9 to 1
+            raise ValueError(f"struct_array: {struct.key}.{name} is an integer field, got {col.dtype}")
+        a[name] = col
     return wp.array(a, dtype=struct, device=device)

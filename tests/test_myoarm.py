@@ -275,6 +275,26 @@ def test_captured_reset_with_device_branches_equals_the_eager_one(batched4_compa
             assert torch.equal(e[f], g[f]), f
 
 
+def test_reset_branches_allocate_no_memory(batched4_compact, monkeypatch):
+    """CUDA refuses memory allocations inside conditional graph bodies (Warp raises at capture), so neither
+    branch of the masked reset may allocate once its scratch buffers exist: counted at Warp's allocator, over
+    both branches of the backend (mujoco_warp's tendon / transmission / actuation would allocate three arrays)."""
+    import warp as wp
+    from warp._src import types as wpt
+
+    b = batched4_compact
+    news = []
+    real = wpt.array._init_new
+    monkeypatch.setattr(wpt.array, "_init_new", lambda self, *a, **k: (news.append(a[1]), real(self, *a, **k))[1])
+    with wp.ScopedDevice(b.device):
+        b._compact_outputs()
+        b._full_outputs()
+    assert news == []
+    with wp.ScopedDevice(b.device):  # the same stages without the kept buffers do allocate (the counter works)
+        b._mjw.fwd_actuation(b.m, b.d)
+    assert news
+
+
 def test_observation_kernel_equals_the_torch_observation(batched4):
     """ImitationTask's Warp observation kernel (mujoco-warp backend) against its torch twin fill_observation on
     the same states: clips and phases differ per world, one world carries a non-finite velocity (→ 0)."""

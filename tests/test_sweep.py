@@ -314,3 +314,16 @@ def test_struct_array_equals_warp_struct_instances(tab):
         assert len({got[i].tobytes() for i in range(3)}) == 3  # the pairs differ
         with pytest.raises(ValueError, match="wrong for"):
             struct_array(struct, [{**rows[0], "extra": 1}], "cpu")
+        vec = next(k for k, v in rows[0].items() if np.ndim(v) == 1)
+        whole = next(k for k, v in rows[0].items() if isinstance(v, int))
+        with pytest.raises(ValueError, match="takes shape"):  # a scalar for a vector field is refused
+            struct_array(struct, [{**rows[0], vec: 1.0}], "cpu")
+        with pytest.raises(ValueError, match="integer field"):
+            struct_array(struct, [{**rows[0], whole: 1.9}], "cpu")
+    # the values land in the right fields (pair 1: K_p 40 on the active joints, tanks off, 50-ms delay)
+    ctrl = struct_array(PassivityParamsWarp, [params_row(p.gains, p.tanks) for p in pairs], "cpu").numpy()
+    wear = struct_array(PairParamsWarp, [pair_row(p, tab, 1e-3) for p in pairs], "cpu").numpy()
+    act = pairs[1].gains.active > 0
+    assert np.all(ctrl["K_p"][1][act] == 40.0) and ctrl["tanks"].tolist() == [1, 0, 1]
+    assert wear["delay"][1] == 50 and wear["tanks_on"].tolist() == [1, 0, 1]
+    assert ctrl["U_f"][2] == 3.0 and ctrl["k_g"][2] == 0.0

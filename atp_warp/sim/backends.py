@@ -15,6 +15,7 @@ views of the Warp arrays (``wp.to_torch`` shares memory), so writing into ``ctrl
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import warnings
 
@@ -133,6 +134,53 @@ class LoopBackend:
             world.set_muscle_strength(s[w])
 
 
+class _KeptScratch:
+    """``warp`` as mujoco_warp's smooth / forward modules see it while :meth:`BatchedBackend._outputs` runs: the
+    same module, except that ``zeros`` / ``empty`` hand out buffers kept from the first pass (``zeros`` clears
+    its buffer with a memset). CUDA refuses memory allocations inside conditional graph bodies (the masked
+    reset's two branches), and ``tendon``, ``transmission`` and ``fwd_actuation`` each allocate one scratch
+    array per call. Within a pass the n-th request of a shape and dtype gets the n-th kept buffer."""
+
+    def __init__(self, wp):
+        self._wp, self._kept, self._used = wp, {}, {}
+
+    def __getattr__(self, name):
+        return getattr(self._wp, name)
+
+    def _buffer(self, shape, dtype, device):
+        key = ((shape,) if isinstance(shape, int) else tuple(shape), dtype, str(self._wp.get_device(device)))
+        k = self._used[key] = self._used.get(key, 0) + 1
+        bufs = self._kept.setdefault(key, [])
+        if k > len(bufs):
+            bufs.append(self._wp.empty(key[0], dtype=dtype, device=device))
+        return bufs[k - 1]
+
+    def empty(self, shape=None, dtype=float, device=None, **kw):
+        if kw.get("requires_grad") or kw.get("pinned"):
+            return self._wp.empty(shape, dtype=dtype, device=device, **kw)
+        return self._buffer(shape, dtype, device)
+
+    def zeros(self, shape=None, dtype=float, device=None, **kw):
+        if kw.get("requires_grad") or kw.get("pinned"):
+            return self._wp.zeros(shape, dtype=dtype, device=device, **kw)
+        a = self._buffer(shape, dtype, device)
+        a.zero_()
+        return a
+
+    @contextlib.contextmanager
+    def installed(self, *modules):
+        """This object as ``wp`` of ``modules`` for the block (one pass)."""
+        saved = [mod.wp for mod in modules]
+        self._used.clear()
+        for mod in modules:
+            mod.wp = self
+        try:
+            yield
+        finally:
+            for mod, w in zip(modules, saved):
+                mod.wp = w
+
+
 class BatchedBackend:
     """``nworld`` MyoArm-24 worlds on mujoco-warp."""
 
@@ -148,6 +196,7 @@ class BatchedBackend:
         from atp_warp.sim import backends_warp
 
         self._fwd_src, self._smooth_src, self._kernels = fwd_src, smooth_src, backends_warp
+        self._scratch = _KeptScratch(wp)  # allocation-free mujoco_warp stages in _outputs
         self.mjm = _model(self.cfg)
         self.nworld = self.cfg.nworld
         self.dt = self.mjm.opt.timestep * self.cfg.nsubsteps
@@ -197,7 +246,7 @@ class BatchedBackend:
             if self.device.is_cpu or wp.is_conditional_graph_supported():  # CUDA ≥ 12.4 (CPU: Warp's recorded
                 try:  # graphs); else the reset runs eagerly, its branch read on the host
                     self._graph_reset = self._capture(self._masked_reset)
-                except Exception as e:  # noqa: BLE001 - a driver that refuses the conditional nodes: eager, slower
+                except RuntimeError as e:  # a driver that refuses the conditional nodes: eager, slower
                     warnings.warn(f"BatchedBackend: masked reset not captured ({type(e).__name__}: {e}); "
                                   "it runs eagerly", stacklevel=2)
         with wp.ScopedDevice(self.device):
@@ -288,20 +337,22 @@ class BatchedBackend:
         ``fwd_velocity`` and ``fwd_actuation``. Inertia, its factorisation, constraints, passive and bias forces
         (``fwd_position``/``fwd_velocity``'s other stages) are left to the next ``step``, which recomputes them
         anyway; this runs over every world on each control step with a reset (tested against a full
-        ``forward`` in tests/test_myoarm.py)."""
+        ``forward`` in tests/test_myoarm.py). mujoco_warp's scratch arrays come from :class:`_KeptScratch`, so
+        that no pass allocates (a condition of the conditional graph branches it runs in)."""
         wp, fwd, smooth = self._wp, self._fwd_src, self._smooth_src
         m, d = (self.m, self.d) if m is None else (m, d)
-        smooth.kinematics(m, d)
-        smooth.com_pos(m, d)
-        smooth.tendon(m, d)
-        smooth.transmission(m, d)
-        wp.launch(fwd._actuator_velocity, dim=(d.nworld, m.nactuator),
-                  inputs=[d.qvel, d.moment_rownnz, d.moment_rowadr, d.moment_colind, d.actuator_moment],
-                  outputs=[d.actuator_velocity])
-        wp.launch(fwd._tendon_velocity, dim=(d.nworld, m.ntendon),
-                  inputs=[m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind, d.qvel, d.ten_J],
-                  outputs=[d.ten_velocity])
-        self._mjw.fwd_actuation(m, d)
+        with self._scratch.installed(smooth, fwd):
+            smooth.kinematics(m, d)
+            smooth.com_pos(m, d)
+            smooth.tendon(m, d)
+            smooth.transmission(m, d)
+            wp.launch(fwd._actuator_velocity, dim=(d.nworld, m.nactuator),
+                      inputs=[d.qvel, d.moment_rownnz, d.moment_rowadr, d.moment_colind, d.actuator_moment],
+                      outputs=[d.actuator_velocity])
+            wp.launch(fwd._tendon_velocity, dim=(d.nworld, m.ntendon),
+                      inputs=[m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind, d.qvel, d.ten_J],
+                      outputs=[d.ten_velocity])
+            fwd.fwd_actuation(m, d)
 
     def step(self, ctrl: torch.Tensor | None = None) -> None:
         """Advance ``nsubsteps`` physics steps in every world holding ``ctrl`` [N, 24]."""

@@ -216,7 +216,8 @@ class ImitationTask:
         """Reference-state initialisation of the worlds in ``mask`` [N] (random clip and phase unless given [N]).
 
         Works on full [N] tensors with ``torch.where``, without a host sync on a GPU (the backend picks its
-        output path on the device); on the CPU a step without resets returns at once."""
+        output path on the device), so there the RSI draws happen on every control step, reset or not (a seed's
+        random stream differs from the CPU's); on the CPU a step without resets returns at once."""
         if mask.device.type == "cpu" and not bool(mask.any()):
             return
         m, N, dev = self.motions, self.N, self.device
