@@ -70,7 +70,8 @@ def bench_env(nworld: int, steps: int, device: str, clips, actions: str) -> dict
     return {"nworld": nworld, "actions": actions, "raw_physics_steps_per_s": raw, "env_physics_steps_per_s": env,
             "env_control_steps_per_s": env / cfg.nsubsteps, "env_over_raw": env / raw,
             "resets_per_step": resets / steps, "reset_batch": be.reset_batch,
-            "graph": be._graph is not None, "nan_resets": int(task.nan_resets), "breakdown_ms": bd}
+            "graph": be._graph is not None, "reset_captured": be._graph_reset is not None,
+            "nan_resets": int(task.nan_resets), "breakdown_ms": bd}
 
 
 def _ms_per_call(fn, reps: int, device) -> float:
