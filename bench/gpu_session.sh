@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One GPU session of issue 10, run on the device machine after the bundle (../shared/device/make-bundle.sh) is in:
-#   bash bench/gpu_session.sh bench     # physics + env + training-throughput benches  (~4 min)
+#   bash bench/gpu_session.sh bench     # physics + env + training-throughput benches  (~4 min); env_gpu.json's
+#                                       # reset_captured says whether the sync-free masked reset was captured
 #   bash bench/gpu_session.sh train     # train on synthetic:train for $TRAIN_S seconds (or $TRAIN_MIN minutes),
 #                                       # evaluate on synthetic:heldout, then the env bench again (warm kernel cache;
 #                                       # SKIP_ENV=1 skips it; SWEEP=1 runs the sweep bench instead); RESUME=ckpt
