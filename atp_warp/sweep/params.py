@@ -66,6 +66,17 @@ def _base_gains(name: str) -> Gains:
 
 
 @functools.lru_cache(maxsize=8)
+def _plant_mismatch(name: str) -> str | None:
+    """Why gain set ``name`` does not fit the exo (its SEA K, B differ from the plant's), or None: per set, not
+    per pair."""
+    g, exo = _base_gains(name), default_params()
+    if np.allclose(g.K, exo.K) and np.allclose(g.B, exo.B):
+        return None
+    return (f"controller.set '{name}' is tuned for another plant (K {g.K.tolist()}, B {g.B.tolist()}; the exo "
+            f"has K {exo.K.tolist()}, B {exo.B.tolist()})")
+
+
+@functools.lru_cache(maxsize=8)
 def _defaults(controller_set: str) -> dict[str, Any]:
     g = _base_gains(controller_set)
     out: dict[str, Any] = {"controller.set": controller_set}
@@ -188,10 +199,9 @@ def build_pair(assign: dict[str, Any], clips: Sequence[str], pair_index: int = 0
     ``motion.clip`` is a name or index of them, null → pair_index mod len(clips)."""
     vals = resolve(assign, where)
     gains = _base_gains(vals["controller.set"])
-    exo = default_params()
-    if not (np.allclose(gains.K, exo.K) and np.allclose(gains.B, exo.B)):
-        raise BadInput(f"{where}: controller.set '{vals['controller.set']}' is tuned for another plant (K "
-                       f"{gains.K.tolist()}, B {gains.B.tolist()}; the exo has K {exo.K.tolist()}, B {exo.B.tolist()})")
+    bad = _plant_mismatch(vals["controller.set"])
+    if bad:
+        raise BadInput(f"{where}: {bad}")
     kw = {k: vals[f"controller.{k}"] for k in GAIN_FIELDS}
     try:
         gains = gains.replace(**kw)
