@@ -1,4 +1,4 @@
-"""Warp struct arrays built on the host in one go."""
+"""Warp struct arrays built on the host in one go (:func:`struct_array`), and the slow reference path."""
 
 from __future__ import annotations
 
@@ -27,3 +27,16 @@ def struct_array(struct: Any, rows: Sequence[dict[str, Any]], device: Any = None
             raise ValueError(f"struct_array: {struct.key}.{name} is an integer field, got {col.dtype}")
         a[name] = col
     return wp.array(a, dtype=struct, device=device)
+
+
+def struct_instances(struct: Any, rows: Sequence[dict[str, Any]], device: Any = None) -> wp.array:
+    """The same array through one Warp struct instance per row, set field by field (Warp's own conversion): the
+    reference of :func:`struct_array` (tests/test_sweep.py) and the baseline of bench/sweep_setup.py."""
+    insts = []
+    for r in rows:
+        s = struct()
+        for k, v in r.items():
+            cur = getattr(s, k)
+            setattr(s, k, type(cur)(*np.asarray(v).tolist()) if hasattr(cur, "__len__") else v)
+        insts.append(s)
+    return wp.array(insts, dtype=struct, device=device)

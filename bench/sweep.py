@@ -68,17 +68,13 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         PairBatch(pairs(min(n, 4)), tab, device=dev).run(10)  # compile or load the modules
         warm = time.perf_counter() - t0
+        b = PairBatch(pairs(n), tab, device=dev)  # set-up cost per pair: bench/sweep_setup.py
         t0 = time.perf_counter()
-        ps = pairs(n)
-        t1 = time.perf_counter()
-        b = PairBatch(ps, tab, device=dev)
-        t2 = time.perf_counter()
         r = b.run(args.steps)
-        sec = time.perf_counter() - t2
+        sec = time.perf_counter() - t0
         batched.append({"nworld": n, "steps": r.steps, "seconds": sec, "pair_steps_per_s": n * r.steps / sec,
                         "speedup_vs_single": n * r.steps / sec / single["pair_steps_per_s"],
                         "first_compile_or_cache_load_s": warm, "graph": dev.is_cuda,
-                        "setup_ms_per_pair": {"build_pair": 1e3 * (t1 - t0) / n, "PairBatch": 1e3 * (t2 - t1) / n},
                         "nan_pairs": int((r.nonfinite | (r.flags != 0)).sum())})
         print(f"sweep bench: {n} pairs: {batched[-1]['pair_steps_per_s']:.0f} pair-steps/s", file=sys.stderr, flush=True)
     name = dev.name if dev.is_cuda else cpu_name()

@@ -1,7 +1,8 @@
 """Host-side set-up cost of a sweep, per pair (before the first GPU step): planning a population config
 (:func:`atp_warp.sweep.plan.make_plan`: build and check every pair), and building the batch
-(:class:`atp_warp.sweep.pairs_warp.PairBatch`: parameters to Warp arrays). Baseline in the same run: the tank
-check with the control period parsed from ``configs/controller.yaml`` per pair, as the plan did until session 5.
+(:class:`atp_warp.sweep.pairs_warp.PairBatch`: parameters to Warp arrays). Baselines in the same run, the
+paths used until session 5: the tank check with the control period parsed from ``configs/controller.yaml`` per
+pair, and the parameter arrays through Warp struct instances (:func:`atp_warp.structs.struct_instances`).
 
     python bench/sweep_setup.py --out bench/results/sweep_setup_cpu.json
 """
@@ -35,8 +36,10 @@ def main(argv: list[str] | None = None) -> int:
 
     wp.config.log_level = wp.LOG_ERROR
     wp.init()
+    from atp_warp.control.passivity.controller_warp import PassivityParamsWarp, params_row
     from atp_warp.control.passivity.gains import control_dt
-    from atp_warp.sweep.pairs_warp import PairBatch
+    from atp_warp.structs import struct_array, struct_instances
+    from atp_warp.sweep.pairs_warp import PairBatch, PairParamsWarp, pair_row
     from atp_warp.sweep.params import gain_violations
     from atp_warp.sweep.plan import load_sweep, make_plan
     from atp_warp.sweep.wearer import motion_table
@@ -56,8 +59,18 @@ def main(argv: list[str] | None = None) -> int:
     t = time.perf_counter()
     PairBatch(pairs, tab, device="cpu")
     batch_ms = 1e3 * (time.perf_counter() - t) / len(pairs)
+    rows = [(PassivityParamsWarp, [params_row(p.gains, p.tanks) for p in pairs]),
+            (PairParamsWarp, [pair_row(p, tab, dt) for p in pairs])]
+    conv = {}
+    for name, fn in (("struct_array", struct_array), ("struct_instances (baseline)", struct_instances)):
+        t = time.perf_counter()
+        for struct, r in rows:
+            fn(struct, r, "cpu")
+        conv[name] = 1e3 * (time.perf_counter() - t) / len(pairs)
+    conv["ratio"] = conv["struct_instances (baseline)"] / conv["struct_array"]
     emit({"bench": "sweep_setup", "machine": cpu_name(), "config": args.config, "pairs": args.pairs,
           "make_plan_ms_per_pair": plan_ms, "PairBatch_ms_per_pair": batch_ms,
+          "parameter_arrays_ms_per_pair": conv,
           "tank_check_ms_per_pair": {"period_once": once_ms, "config_parsed_per_pair (baseline)": parsed_ms,
                                      "ratio": parsed_ms / once_ms}}, args.out)
     return 0

@@ -290,10 +290,8 @@ def test_struct_array_equals_warp_struct_instances(tab):
     """The host-side conversion of pair and controller parameters (one numpy structured array) gives the same
     device bytes as a list of Warp struct instances filled field by field (the old path), for pairs with
     different gains, tanks and wearers; a row with a missing or extra field is refused."""
-    import warp as wp
-
     from atp_warp.control.passivity.controller_warp import PassivityParamsWarp, params_row
-    from atp_warp.structs import struct_array
+    from atp_warp.structs import struct_array, struct_instances
     from atp_warp.sweep.pairs_warp import PairParamsWarp, pair_row
 
     assigns = [{}, {"controller.K_p": 40.0, "tanks.enabled": False, "wearer.delay_s": 0.05},
@@ -301,14 +299,7 @@ def test_struct_array_equals_warp_struct_instances(tab):
     pairs = _pairs(tab, assigns)
     for struct, rows in ((PassivityParamsWarp, [params_row(p.gains, p.tanks) for p in pairs]),
                          (PairParamsWarp, [pair_row(p, tab, 1e-3) for p in pairs])):
-        insts = []
-        for r in rows:
-            s = struct()
-            for k, v in r.items():
-                cur = getattr(s, k)
-                setattr(s, k, type(cur)(*np.asarray(v).tolist()) if hasattr(cur, "__len__") else v)
-            insts.append(s)
-        ref = wp.array(insts, dtype=struct, device="cpu").numpy()
+        ref = struct_instances(struct, rows, "cpu").numpy()
         got = struct_array(struct, rows, "cpu").numpy()
         assert ref.tobytes() == got.tobytes(), struct.key
         assert len({got[i].tobytes() for i in range(3)}) == 3  # the pairs differ
