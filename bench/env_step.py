@@ -1,8 +1,8 @@
 """Imitation-env throughput against raw mujoco-warp on the same model, in the same run (issue 10.1).
 
 For each world count N: raw ``mujoco_warp.step`` (the backend's captured substeps, no observation or reward),
-and the full env step (substeps + observation + reward + resets; the shipped policy's actions by default), both as physics steps/s;
-plus the training throughput (policy inference + PPO update) when --train-iters > 0. JSON to stdout / --out.
+and the full env step (substeps + observation + reward + resets; the shipped policy's actions by default), both
+as physics steps/s; plus the training throughput (policy inference + PPO update) when --train-iters > 0. JSON to stdout / --out.
 
     python bench/env_step.py --device cuda:0 --nworld 1024 8192 32768
 """
@@ -145,7 +145,8 @@ def main(argv=None) -> int:
     clips = resolve_motions(args.motions)
     res = {"bench": "env_step", "device": device,
            "device_name": torch.cuda.get_device_name(0) if device.startswith("cuda") else "cpu",
-           "warp": wp.config.version, "env": [bench_env(n, args.steps, device, clips, args.actions) for n in args.nworld]}
+           "warp": wp.config.version,
+           "env": [bench_env(n, args.steps, device, clips, args.actions) for n in args.nworld]}
     if args.train_iters:
         over = parse_key_values(args.train_set, "--train-set")
         res["train"] = [bench_train(n, args.train_iters, device, clips, over) for n in args.nworld]

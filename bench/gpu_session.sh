@@ -16,19 +16,21 @@
 #   bash bench/gpu_session.sh chunk     # one short piece of a long training (TRAIN_S, default 200 s, NUM_ENVS,
 #                                       # TRAIN_ARGS): continues /tmp/keep/model_latest.pt if an earlier chunk on
 #                                       # this machine left one, else $RESUME; keeps its checkpoint there and returns
-#                                       # it with history.json (EVAL=1: also plays synthetic:heldout). Training calls
-#                                       # of 5-8 min were taken back 7 times in sessions 3-5, so chunks lose at most
+#                                       # it with history.json (EVAL=1: also plays synthetic:heldout). Every training
+#                                       # call of sessions 4 and 5 was taken back (4 of 4), so chunks lose at most
 #                                       # one piece: carry the last returned checkpoint into a fresh machine's bundle
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_ITERS, T4_FAMILIES, NUM_ENVS)
-# DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8 files come back): session.log and the JSON / checkpoint files named below.
+# DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
+# files come back): session.log and the JSON / checkpoint files named below.
 # RESUME: every device call that carried the checkpoint as its own path (carry ["gpu_in"]) was taken back before
 # it finished (5 of 5, 2026-12-13), every call without it completed; carry it inside a bundle part instead
-# (cp gpu_in/resume.pt .devstage/p1/ before the first call: recv.sh copies it to /tmp/stage/, so
+# (cp gpu_in/resume.pt .devstage/p3/ before the first call: recv.sh copies it to /tmp/stage/, so
 # RESUME=/tmp/stage/resume.pt in the later calls).
 set -uo pipefail
 source /tmp/atp-env.sh
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
 OUT=${OUT:-out/gpu}; mkdir -p "$OUT"
+ONE_EPOCH="--set algorithm.num_learning_epochs=1"  # the default TRAIN_ARGS: MuscleMimic's single PPO epoch
 log="$OUT/session.log"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >> "$log" 2>&1
 # train_run DIR SECONDS ENVS ARGS...: one train.py run on synthetic:train (RESUME= continues a checkpoint)
@@ -65,7 +67,7 @@ case "${1:-bench}" in
     [ -z "${SWEEP:-}" ] || sweep_warm
     # shellcheck disable=SC2086
     train_run "$OUT/run" "${TRAIN_S:-$(( ${TRAIN_MIN:-7} * 60 ))}" "${NUM_ENVS:-8192}" \
-      ${TRAIN_ARGS:---set algorithm.num_learning_epochs=1} >> "$log" 2>&1
+      ${TRAIN_ARGS:-$ONE_EPOCH} >> "$log" 2>&1
     heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
     [ -z "${SWEEP:-}" ] || sweep_bench
     [ -n "${SKIP_ENV:-}${SWEEP:-}" ] || timeout 90 python bench/env_step.py --device cuda:0 --nworld 1024 8192 --steps 30 \
@@ -112,7 +114,7 @@ PY
     [ ! -f /tmp/keep/model_latest.pt ] || RESUME=/tmp/keep/model_latest.pt
     echo "== chunk: resume ${RESUME:-none}, ${TRAIN_S:-200} s" >> "$log"
     # shellcheck disable=SC2086
-    train_run "$OUT/run" "${TRAIN_S:-200}" "${NUM_ENVS:-8192}" ${TRAIN_ARGS:---set algorithm.num_learning_epochs=1} \
+    train_run "$OUT/run" "${TRAIN_S:-200}" "${NUM_ENVS:-8192}" ${TRAIN_ARGS:-$ONE_EPOCH} \
       >> "$log" 2>&1
     rm -rf "$OUT/run/exported"
     [ ! -f "$OUT/run/model_latest.pt" ] || cp "$OUT/run/model_latest.pt" /tmp/keep/

@@ -204,6 +204,9 @@ class ImitationTask:
         if getattr(backend, "warp_views", None) is not None:
             import warp as wp
 
+            from atp_warp.tasks import imitation_warp
+
+            self._wp, self._kernels = wp, imitation_warp
             m = self.motions
             self._wp_keep = {"p_r": m.p_r, "pd_r": m.pd_r, "q_h": m.q_h, "start": m.start.long(),
                              "length": m.length.long(), "mus_ten": self.mus_ten.long(), "f_max": self.f_max,
@@ -261,12 +264,9 @@ class ImitationTask:
         obs = torch.empty(self.N, OBS_DIM, device=self.device)
         if self._wp_fixed is None:
             return self._observations_torch(obs)
-        import warp as wp
-
-        from atp_warp.tasks.imitation_warp import observation_kernel
-
+        wp = self._wp
         b, c, v, f, wt = self.backend, self.cfg, self.backend.warp_views, self._wp_fixed, wp.from_torch
-        wp.launch(observation_kernel, dim=self.N, device=b.device,
+        wp.launch(self._kernels.observation_kernel, dim=self.N, device=b.device,
                   inputs=[v["qpos"], v["qvel"], v["ten_length"], v["ten_velocity"], v["actuator_force"], f["p_r"],
                           f["pd_r"], f["start"], f["length"], wt(self.clip), wt(self.frame), f["mus_ten"],
                           f["f_max"], c.scale_qvel, c.scale_ten_length, c.scale_ten_velocity, c.scale_force],
@@ -299,16 +299,13 @@ class ImitationTask:
         world; on the mujoco-warp backend one Warp kernel (:func:`evaluation_kernel`), else torch."""
         if self._wp_fixed is None:
             return self._evaluate_torch(a)
-        import warp as wp
-
-        from atp_warp.tasks.imitation_warp import evaluation_kernel
-
+        wp = self._wp
         b, c, v, f, wt = self.backend, self.cfg, self.backend.warp_views, self._wp_fixed, wp.from_torch
         N, dev = self.N, self.device
         f32 = lambda: torch.empty(N, device=dev)  # noqa: E731
         flag = lambda: torch.empty(N, dtype=torch.bool, device=dev)  # noqa: E731
         out = (f32(), f32(), flag(), f32(), f32(), torch.empty(N, 4, device=dev), flag(), flag())
-        wp.launch(evaluation_kernel, dim=N, device=b.device,
+        wp.launch(self._kernels.evaluation_kernel, dim=N, device=b.device,
                   inputs=[v["qpos"], v["qvel"], v["act"], wt(a.detach().float().contiguous()), f["p_r"], f["pd_r"],
                           f["q_h"], f["start"], f["length"], wt(self.clip), wt(self.frame), wt(self.episode_length),
                           f["ind"], wt(self.sigma_p.view(1)), wt(self.sigma_v.view(1)), c.lambda_a,

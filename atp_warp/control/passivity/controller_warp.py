@@ -96,8 +96,8 @@ class PassivityParamsWarp:
 
 
 def params_row(gains: Gains, tanks: TankParams) -> dict:
-    """Host helper: the fields of one world's :class:`PassivityParamsWarp` (for :func:`~atp_warp.structs.struct_array`)
-    from a gain set and tank parameters."""
+    """Host helper: the fields of one world's :class:`PassivityParamsWarp` from a gain set and tank parameters
+    (for :func:`~atp_warp.structs.struct_array`)."""
     f = np.float32
     r = {"active": gains.active.astype(f), "direct": (DIRECT * gains.active).astype(f),
          "cable": (CABLE * gains.active)[2:].astype(f)}
