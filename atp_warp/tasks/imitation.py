@@ -212,6 +212,9 @@ class ImitationTask:
                              "length": m.length.long(), "mus_ten": self.mus_ten.long(), "f_max": self.f_max,
                              "ind": self.ind.long()}  # the tensors behind the views
             self._wp_fixed = {k: wp.from_torch(t) for k, t in self._wp_keep.items()}
+            self._wp_refs = imitation_warp.MotionRefs()
+            for k in ("p_r", "pd_r", "q_h", "start", "length"):
+                setattr(self._wp_refs, k, self._wp_fixed[k])
         self.reset_worlds(torch.ones(self.N, dtype=torch.bool, device=dev))
 
     # ----------------------------------------------------------------------------------------------- reset
@@ -267,8 +270,8 @@ class ImitationTask:
         wp = self._wp
         b, c, v, f, wt = self.backend, self.cfg, self.backend.warp_views, self._wp_fixed, wp.from_torch
         wp.launch(self._kernels.observation_kernel, dim=self.N, device=b.device,
-                  inputs=[v["qpos"], v["qvel"], v["ten_length"], v["ten_velocity"], v["actuator_force"], f["p_r"],
-                          f["pd_r"], f["start"], f["length"], wt(self.clip), wt(self.frame), f["mus_ten"],
+                  inputs=[v["qpos"], v["qvel"], v["ten_length"], v["ten_velocity"], v["actuator_force"],
+                          self._wp_refs, wt(self.clip), wt(self.frame), f["mus_ten"],
                           f["f_max"], c.scale_qvel, c.scale_ten_length, c.scale_ten_velocity, c.scale_force],
                   outputs=[wt(obs)])
         return obs
@@ -306,8 +309,8 @@ class ImitationTask:
         flag = lambda: torch.empty(N, dtype=torch.bool, device=dev)  # noqa: E731
         out = (f32(), f32(), flag(), f32(), f32(), torch.empty(N, 4, device=dev), flag(), flag())
         wp.launch(self._kernels.evaluation_kernel, dim=N, device=b.device,
-                  inputs=[v["qpos"], v["qvel"], v["act"], wt(a.detach().float().contiguous()), f["p_r"], f["pd_r"],
-                          f["q_h"], f["start"], f["length"], wt(self.clip), wt(self.frame), wt(self.episode_length),
+                  inputs=[v["qpos"], v["qvel"], v["act"], wt(a.detach().float().contiguous()), self._wp_refs,
+                          wt(self.clip), wt(self.frame), wt(self.episode_length),
                           f["ind"], wt(self.sigma_p.view(1)), wt(self.sigma_v.view(1)), c.lambda_a,
                           energy_divisor(c.energy_norm, a.shape[1]), c.terminate_err_rad, self.max_episode_length],
                   outputs=[wt(x) for x in out])

@@ -7,6 +7,18 @@ from __future__ import annotations
 import warp as wp
 
 
+@wp.struct
+class MotionRefs:
+    """The task's motion buffer (fixed for its lifetime): the references p_r, ṗ_r [frames, nq] and q_h [frames, 4]
+    of every clip back to back, each clip's first frame and length."""
+
+    p_r: wp.array2d(dtype=wp.float32)
+    pd_r: wp.array2d(dtype=wp.float32)
+    q_h: wp.array2d(dtype=wp.float32)
+    start: wp.array(dtype=wp.int64)
+    length: wp.array(dtype=wp.int64)
+
+
 @wp.func
 def _finite_or_zero(x: wp.float32):
     if wp.isnan(x) or wp.isinf(x):
@@ -17,9 +29,7 @@ def _finite_or_zero(x: wp.float32):
 @wp.kernel(enable_backward=False)
 def observation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
                        ten_l: wp.array2d(dtype=wp.float32), ten_v: wp.array2d(dtype=wp.float32),
-                       force: wp.array2d(dtype=wp.float32), p_r: wp.array2d(dtype=wp.float32),
-                       pd_r: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
-                       length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
+                       force: wp.array2d(dtype=wp.float32), refs: MotionRefs, clip: wp.array(dtype=wp.int64),
                        frame: wp.array(dtype=wp.int64), mus_ten: wp.array(dtype=wp.int64),
                        f_max: wp.array(dtype=wp.float32), s_qvel: wp.float32, s_l: wp.float32, s_v: wp.float32,
                        s_f: wp.float32, out: wp.array2d(dtype=wp.float32)):
@@ -28,13 +38,13 @@ def observation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtyp
     gathers, non-finite → 0) with the same float32 operations in the same order (equal: tests/test_myoarm.py)."""
     w = wp.tid()
     c = clip[w]
-    g = start[c] + wp.min(frame[w] + wp.int64(1), length[c] - wp.int64(1))
+    g = refs.start[c] + wp.min(frame[w] + wp.int64(1), refs.length[c] - wp.int64(1))
     n = qpos.shape[1]
     for i in range(n):
         p = qpos[w, i]
         pd = qvel[w, i]
-        r = p_r[g, i]
-        rd = pd_r[g, i]
+        r = refs.p_r[g, i]
+        rd = refs.pd_r[g, i]
         out[w, i] = _finite_or_zero(p)
         out[w, n + i] = _finite_or_zero(pd * s_qvel)
         out[w, 2 * n + i] = _finite_or_zero(r)
@@ -52,11 +62,9 @@ def observation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtyp
 
 @wp.kernel(enable_backward=False)
 def evaluation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype=wp.float32),
-                      act: wp.array2d(dtype=wp.float32), a: wp.array2d(dtype=wp.float32),
-                      p_r: wp.array2d(dtype=wp.float32), pd_r: wp.array2d(dtype=wp.float32),
-                      q_h: wp.array2d(dtype=wp.float32), start: wp.array(dtype=wp.int64),
-                      length: wp.array(dtype=wp.int64), clip: wp.array(dtype=wp.int64),
-                      frame: wp.array(dtype=wp.int64), episode_length: wp.array(dtype=wp.int64),
+                      act: wp.array2d(dtype=wp.float32), a: wp.array2d(dtype=wp.float32), refs: MotionRefs,
+                      clip: wp.array(dtype=wp.int64), frame: wp.array(dtype=wp.int64),
+                      episode_length: wp.array(dtype=wp.int64),
                       ind: wp.array(dtype=wp.int64), sigma_p: wp.array(dtype=wp.float32),
                       sigma_v: wp.array(dtype=wp.float32), lambda_a: wp.float32, a_div: wp.float32,
                       terminate_err: wp.float32, max_len: wp.int64,
@@ -70,7 +78,7 @@ def evaluation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype
     path within rounding: tests/test_myoarm.py)."""
     w = wp.tid()
     c = clip[w]
-    g = start[c] + frame[w]
+    g = refs.start[c] + frame[w]
     n = qpos.shape[1]
     sp = wp.float32(0.0)
     sv = wp.float32(0.0)
@@ -80,8 +88,8 @@ def evaluation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype
         pd = qvel[w, i]
         if not (wp.isfinite(p) and wp.isfinite(pd)):
             bad = True
-        ep = p - p_r[g, i]
-        ev = pd - pd_r[g, i]
+        ep = p - refs.p_r[g, i]
+        ev = pd - refs.pd_r[g, i]
         sp += ep * ep
         sv += ev * ev
     sa = wp.float32(0.0)
@@ -100,9 +108,9 @@ def evaluation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype
     reward[w] = wp.where(bad, wp.float32(0.0), r)
     worst = wp.float32(0.0)
     for k in range(ind.shape[0]):
-        e = wp.where(bad, wp.float32(0.0), wp.abs(qpos[w, int(ind[k])] - q_h[g, k]))
+        e = wp.where(bad, wp.float32(0.0), wp.abs(qpos[w, int(ind[k])] - refs.q_h[g, k]))
         sq_err_h[w, k] = e * e
         worst = wp.max(worst, e)
     term = bad or worst > terminate_err
     terminated[w] = term
-    time_out[w] = (not term) and (frame[w] >= length[c] - wp.int64(1) or episode_length[w] >= max_len)
+    time_out[w] = (not term) and (frame[w] >= refs.length[c] - wp.int64(1) or episode_length[w] >= max_len)
