@@ -40,13 +40,20 @@ def test_train_writes_checkpoint_history_and_exports(run):
 
 def test_train_on_the_batched_physics_path(tmp_path):
     """The GPU training path (mujoco-warp backend: Warp observation and evaluation kernels, the compact reset
-    batch) inside the real PPO loop, on Warp's CPU device: 20 envs with a reset batch of 16 worlds."""
-    assert train.main(["--num-envs", "20", "--physics", "batched", "--motions", CLIP, "--set", "num_steps_per_env=6",
-                       "--set", "algorithm.num_mini_batches=1", "--max-iterations", "2", "--log-dir",
-                       str(tmp_path)]) == 0
-    h = history(tmp_path)
+    batch) inside the real PPO loop, on Warp's CPU device: 20 envs with a reset batch of 16 worlds, against the
+    same run on mujoco C worlds in a loop (the CPU path): same seed, same RSI draws and action noise, so the two
+    runs' per-joint tracking errors, rewards and terminations agree through the rollouts and the PPO update up
+    to float32 physics (measured: 1e-7 relative over two iterations)."""
+    args = ["--num-envs", "20", "--motions", CLIP, "--set", "num_steps_per_env=6", "--set",
+            "algorithm.num_mini_batches=1", "--max-iterations", "2"]
+    for physics in ("batched", "loop"):
+        assert train.main([*args, "--physics", physics, "--log-dir", str(tmp_path / physics)]) == 0
+    h, ref = history(tmp_path / "batched"), history(tmp_path / "loop")
     assert [r["iter"] for r in h] == [0, 1] and all(r["nan_resets"] == 0 for r in h)
-    assert all(0.0 < r["rmse_mean_rad"] < 1.0 for r in h)
+    assert sum(r["terminated"] for r in ref) > 0  # the second iteration's rollout terminates (resets are compared)
+    for r, q in zip(h, ref):
+        assert r["rmse_rad"] == pytest.approx(q["rmse_rad"], rel=1e-4, abs=1e-6)
+        assert r["reward"] == pytest.approx(q["reward"], rel=1e-4) and r["terminated"] == q["terminated"]
 
 
 def test_resume_continues_with_the_configured_fixed_lr_and_sigma_floors(run, tmp_path):
