@@ -10,6 +10,7 @@ as physics steps/s; plus the training throughput (policy inference + PPO update)
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 
@@ -122,6 +123,13 @@ def bench_train(nworld: int, iters: int, device: str, clips, overrides: dict) ->
             "collect_s": sum(r["collect_s"] for r in h) / len(h), "learn_s": sum(r["learn_s"] for r in h) / len(h)}
 
 
+def _keep(res: dict, out: str | None) -> None:
+    if out:
+        from atp_warp.config import atomic_write
+
+        atomic_write(out, json.dumps(res, indent=2) + "\n")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--nworld", type=int, nargs="+", default=[8, 32])
@@ -145,11 +153,16 @@ def main(argv=None) -> int:
     clips = resolve_motions(args.motions)
     res = {"bench": "env_step", "device": device,
            "device_name": torch.cuda.get_device_name(0) if device.startswith("cuda") else "cpu",
-           "warp": wp.config.version,
-           "env": [bench_env(n, args.steps, device, clips, args.actions) for n in args.nworld]}
+           "warp": wp.config.version, "env": []}
+    for n in args.nworld:  # --out holds every finished row, so a run stopped at a time limit keeps them
+        res["env"].append(bench_env(n, args.steps, device, clips, args.actions))
+        _keep(res, args.out)
     if args.train_iters:
         over = parse_key_values(args.train_set, "--train-set")
-        res["train"] = [bench_train(n, args.train_iters, device, clips, over) for n in args.nworld]
+        res["train"] = []
+        for n in args.nworld:
+            res["train"].append(bench_train(n, args.train_iters, device, clips, over))
+            _keep(res, args.out)
     emit(res, args.out)
     return 0
 
