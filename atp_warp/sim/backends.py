@@ -230,8 +230,8 @@ class BatchedBackend:
                 R = self.reset_batch
                 self._m_r = mjw.put_model(self.mjm, batch_sizes={"actuator_gainprm": R, "actuator_biasprm": R})
                 self._d_r = mjw.put_data(self.mjm, mjd, nworld=R, nconmax=1, njmax=self.cfg.njmax)
-                self._r_idx = wp.zeros(R, dtype=int)  # world of each side-batch row: the reset worlds first
-            self._r_idx_t = wp.to_torch(self._r_idx)
+        with wp.ScopedDevice(self.device):  # world of each side-batch row, claimed on the device (claim_rows)
+            self._r_idx = wp.zeros(max(self.reset_batch, 1), dtype=int)
         use_graph = self.cfg.graph if self.cfg.graph is not None else self.device.is_cuda
         self._graph = self._graph_reset = None
         self._forward()  # compile (or load from ~/.cache/warp) before any capture
@@ -275,14 +275,14 @@ class BatchedBackend:
             self._mjw.forward(self.m, self.d)
 
     def _masked_reset(self) -> None:
-        """The masked reset, one captured graph with two conditional branches: count the worlds in the mask (on
-        the device), set their state (:meth:`_state_kernel`), then recompute the outputs the observation reads
+        """The masked reset, one captured graph with two conditional branches: count the worlds in the mask and
+        give each a row of the side batch (:func:`claim_rows`, on the device), set their state (:meth:`_state_kernel`), then recompute the outputs the observation reads
         (:meth:`_outputs`) in the side batch when 0 < count ≤ ``reset_batch`` (:meth:`_compact_outputs`) or over
         every world when more reset (:meth:`_full_outputs`). No host sync, so the host queues the next launches
         while the GPU runs (without capture, ``capture_if`` reads the condition on the host)."""
         wp, k, mask, count = self._wp, self._kernels, self._reset_mask, self._reset_count
         count.zero_()
-        wp.launch(k.count_mask, dim=self.nworld, inputs=[mask], outputs=[count])
+        wp.launch(k.claim_rows, dim=self.nworld, inputs=[mask, self.reset_batch], outputs=[count, self._r_idx])
         wp.launch(k.reset_branches, dim=1, inputs=[count, self.reset_batch],
                   outputs=[self._branch["compact"], self._branch["full"]])
         self._state_kernel()
@@ -327,7 +327,7 @@ class BatchedBackend:
                       outputs=[getattr(mr, f)])
         self._outputs(mr, dr)
         for f in OUTPUT_FIELDS:
-            wp.launch(k.scatter_rows, dim=(R, getattr(d, f).shape[1]), inputs=[idx, self._reset_mask,
+            wp.launch(k.scatter_rows, dim=(R, getattr(d, f).shape[1]), inputs=[idx, self._reset_count,
                                                                                   getattr(dr, f)],
                       outputs=[getattr(d, f)])
 
@@ -383,9 +383,6 @@ class BatchedBackend:
                 t.copy_(default.expand_as(t)) if default is not None else t.zero_()
             else:
                 t.copy_(torch.as_tensor(value, dtype=t.dtype, device=t.device).expand_as(t))
-        if self.reset_batch:  # the reset worlds first (stable sort of the mask), a fixed-size prefix
-            idx = torch.sort(self._mask_t.to(torch.int8), descending=True, stable=True).indices[: self.reset_batch]
-            self._r_idx_t.copy_(idx)
         self._launch(self._graph_reset, self._masked_reset)
 
     def set_muscle_strength(self, scale) -> None:

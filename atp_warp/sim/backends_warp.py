@@ -49,21 +49,25 @@ def gather_prm(idx: wp.array(dtype=int), src: wp.array2d(dtype=vec10), dst: wp.a
 
 
 @wp.kernel(enable_backward=False)
-def scatter_rows(idx: wp.array(dtype=int), mask: wp.array(dtype=bool), src: wp.array2d(dtype=float),
+def scatter_rows(idx: wp.array(dtype=int), count: wp.array(dtype=int), src: wp.array2d(dtype=float),
                  dst: wp.array2d(dtype=float)):
-    """dst[idx[r]] = src[r] for the side-batch rows of worlds in the mask (the other rows are padding)."""
+    """dst[idx[r]] = src[r] for the side-batch rows that hold a reset world, r < count[0] (the other rows are
+    padding; the compact path runs only when count[0] ≤ the batch size)."""
     r, i = wp.tid()
-    w = idx[r]
-    if mask[w]:
-        dst[w, i] = src[r, i]
+    if r < count[0]:
+        dst[idx[r], i] = src[r, i]
 
 
 @wp.kernel(enable_backward=False)
-def count_mask(mask: wp.array(dtype=bool), count: wp.array(dtype=int)):
-    """count[0] += the number of worlds in the mask (count zeroed before)."""
+def claim_rows(mask: wp.array(dtype=bool), batch: int, count: wp.array(dtype=int), idx: wp.array(dtype=int)):
+    """count[0] += the number of worlds in the mask (count zeroed before); each of them claims a row of the side
+    batch, idx[row] = world, while rows are left (row < batch). Rows come in any order: the side batch computes
+    each world's outputs on their own, so the result does not depend on it."""
     w = wp.tid()
     if mask[w]:
-        wp.atomic_add(count, 0, 1)
+        row = wp.atomic_add(count, 0, 1)
+        if row < batch:
+            idx[row] = w
 
 
 @wp.kernel(enable_backward=False)
