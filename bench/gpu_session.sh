@@ -20,6 +20,8 @@
 #                                       # call of sessions 4 and 5 was taken back (4 of 4), so chunks lose at most
 #                                       # one piece: carry the last returned checkpoint into a fresh machine's bundle
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_ITERS, T4_FAMILIES, NUM_ENVS)
+# Sizes of a call (H100, session 6): bundle parts p1/p2 0.3 s each; p3's install plus a cold-cache env bench at
+# 8192/1024/4096 worlds 130 s; the same bench with training columns on the warm machine 70 s.
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
 # files come back): session.log and the JSON / checkpoint files named below.
 # RESUME: every device call that carried the checkpoint as its own path (carry ["gpu_in"]) was taken back before
@@ -60,8 +62,8 @@ case "${1:-bench}" in
   bench)
     timeout 240 python bench/physics.py --device cuda:0 --nworld 1024 8192 32768 --steps 100 \
       --rollout-worlds 256 --rollout-steps 100 --out "$OUT/physics_gpu.json" >> "$log" 2>&1
-    timeout 300 python bench/env_step.py --device cuda:0 --nworld 1024 4096 8192 --steps 30 --train-iters 4 \
-      --out "$OUT/env_gpu.json" >> "$log" 2>&1
+    timeout 300 python bench/env_step.py --device cuda:0 --nworld 8192 1024 4096 --steps 30 --train-iters 3 \
+      --train-set algorithm.num_learning_epochs=1 --out "$OUT/env_gpu.json" >> "$log" 2>&1  # env_h100_v7/v8
     ;;
   train)   # SWEEP=1: the sweep bench after the training instead of the env bench
     [ -z "${SWEEP:-}" ] || sweep_warm
