@@ -2,6 +2,7 @@
 
 import mujoco
 import numpy as np
+import pytest
 import torch
 
 from atp_warp.sim import myoarm
@@ -312,6 +313,42 @@ def test_observation_kernel_equals_the_torch_observation(batched4):
         np.testing.assert_array_equal(got.numpy(), ref.numpy())
         assert torch.isfinite(got).all() and (k != 2 or (got[1, 15 + 3] == 0 and got[1, 75 + 3] == 0))
     assert len(set(task.clip.tolist())) > 1
+
+
+def test_adapt_sigma_kernel_equals_the_torch_update(batched4):
+    """The adaptive σ, ē update on the mujoco-warp backend (sums of the evaluation kernel, one-thread kernel, in
+    place) against its torch twin ``_adapt_sigma`` from the same state: all worlds finite, one non-finite (left
+    out of the means), none finite (ē kept); the σ_p floor binds, σ_ṗ follows ē."""
+    from atp_warp.tasks.imitation import ImitationTask, TaskConfig
+    from atp_warp.tasks.motions import resolve_motions
+
+    task = ImitationTask(batched4, resolve_motions("synthetic/reach"), TaskConfig.from_yaml(sigma_p_min=0.2999),
+                         seed=5)
+    names = ("ebar_p", "ebar_v", "sigma_p", "sigma_v")
+    gen = torch.Generator().manual_seed(2)
+    for k in range(6):
+        a = torch.rand(4, 24, generator=gen)
+        batched4.step(a)
+        task.frame += 1
+        task.episode_length += 1
+        if k == 2:
+            batched4.qpos[2, 5] = float("nan")
+        if k == 4:
+            batched4.qvel[:, 0] = float("nan")
+        ev = task._evaluate(a)
+        assert int(ev[2].sum()) == {2: 1, 4: 4}.get(k, 0)
+        before = {n: getattr(task, n).clone() for n in names}
+        task._adapt_sigma(ev[0], ev[1], ~ev[2])
+        ref = {n: getattr(task, n).clone() for n in names}
+        for n in names:
+            setattr(task, n, before[n].clone())
+        task._adapt_sigma_warp()
+        for n in names:
+            assert float(getattr(task, n)) == pytest.approx(float(ref[n]), rel=1e-6, abs=0.0), (k, n)
+        if k == 4:
+            assert float(task.ebar_p) == pytest.approx(float(before["ebar_p"]), rel=1e-6)  # no finite world: kept
+        assert float(task.sigma_p) == pytest.approx(0.2999) and float(task.sigma_v) < 30.0
+        task.reset_worlds(ev[6] | ev[7])
 
 
 def test_evaluation_kernel_equals_the_torch_evaluation(batched4):

@@ -212,6 +212,7 @@ class ImitationTask:
                              "length": m.length.long(), "mus_ten": self.mus_ten.long(), "f_max": self.f_max,
                              "ind": self.ind.long()}  # the tensors behind the views
             self._wp_fixed = {k: wp.from_torch(t) for k, t in self._wp_keep.items()}
+            self._sigma_sums = wp.zeros(3, dtype=wp.float32, device=backend.device)  # Σ mse_p, Σ mse_v, count
             self._wp_refs = imitation_warp.MotionRefs()
             for k in ("p_r", "pd_r", "q_h", "start", "length"):
                 setattr(self._wp_refs, k, self._wp_fixed[k])
@@ -291,7 +292,10 @@ class ImitationTask:
         self.episode_length += 1
         ev = self._evaluate(a)
         mse_p, mse_v, nan, reward, a_norm, sq_err_h, terminated, time_out = ev
-        self._adapt_sigma(mse_p, mse_v, ~nan)
+        if self._wp_fixed is None:
+            self._adapt_sigma(mse_p, mse_v, ~nan)
+        else:
+            self._adapt_sigma_warp()
         self.nan_resets = self.nan_resets + nan.sum()
         info = {"sq_err_h": sq_err_h, "valid": ~nan, "nan": nan, "a_norm": a_norm}
         self.reset_worlds(terminated | time_out)
@@ -308,13 +312,22 @@ class ImitationTask:
         f32 = lambda: torch.empty(N, device=dev)  # noqa: E731
         flag = lambda: torch.empty(N, dtype=torch.bool, device=dev)  # noqa: E731
         out = (f32(), f32(), flag(), f32(), f32(), torch.empty(N, 4, device=dev), flag(), flag())
+        self._sigma_sums.zero_()
         wp.launch(self._kernels.evaluation_kernel, dim=N, device=b.device,
                   inputs=[v["qpos"], v["qvel"], v["act"], wt(a.detach().float().contiguous()), self._wp_refs,
                           wt(self.clip), wt(self.frame), wt(self.episode_length),
                           f["ind"], wt(self.sigma_p.view(1)), wt(self.sigma_v.view(1)), c.lambda_a,
                           energy_divisor(c.energy_norm, a.shape[1]), c.terminate_err_rad, self.max_episode_length],
-                  outputs=[wt(x) for x in out])
+                  outputs=[*(wt(x) for x in out), self._sigma_sums])
         return out
+
+    def _adapt_sigma_warp(self) -> None:
+        """:meth:`_adapt_sigma` on the mujoco-warp backend: one thread over the sums of the evaluation kernel, the
+        σ and ē tensors updated in place (one launch instead of ~25 small torch ops per control step)."""
+        c, wt = self.cfg, self._wp.from_torch
+        self._wp.launch(self._kernels.adapt_sigma_kernel, dim=1, device=self.backend.device,
+                        inputs=[self._sigma_sums, c.alpha_p, c.alpha_v, c.sigma_p_min, c.sigma_v_min],
+                        outputs=[wt(x.view(1)) for x in (self.ebar_p, self.ebar_v, self.sigma_p, self.sigma_v)])
 
     def _evaluate_torch(self, a: torch.Tensor) -> tuple:
         c, m, b = self.cfg, self.motions, self.backend

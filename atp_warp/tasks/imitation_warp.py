@@ -71,11 +71,13 @@ def evaluation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype
                       mse_p: wp.array(dtype=wp.float32), mse_v: wp.array(dtype=wp.float32),
                       nan: wp.array(dtype=wp.bool), reward: wp.array(dtype=wp.float32),
                       a_norm: wp.array(dtype=wp.float32), sq_err_h: wp.array2d(dtype=wp.float32),
-                      terminated: wp.array(dtype=wp.bool), time_out: wp.array(dtype=wp.bool)):
+                      terminated: wp.array(dtype=wp.bool), time_out: wp.array(dtype=wp.bool),
+                      sums: wp.array(dtype=wp.float32)):
     """One control step's outcome, one thread per world: the batched twin of
     :meth:`~atp_warp.tasks.imitation.ImitationTask._evaluate_torch` (tracking errors against the current frame,
     finite check, the reward, |e_h|², termination and time-out; float32 sums in index order, so equal to the torch
-    path within rounding: tests/test_myoarm.py)."""
+    path within rounding: tests/test_myoarm.py). ``sums`` (zeroed before) gathers Σ mse_p, Σ mse_v and the count
+    over the finite worlds for :func:`adapt_sigma_kernel`."""
     w = wp.tid()
     c = clip[w]
     g = refs.start[c] + frame[w]
@@ -114,3 +116,28 @@ def evaluation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype
     term = bad or worst > terminate_err
     terminated[w] = term
     time_out[w] = (not term) and (frame[w] >= refs.length[c] - wp.int64(1) or episode_length[w] >= max_len)
+    if not bad:
+        wp.atomic_add(sums, 0, mp)
+        wp.atomic_add(sums, 1, mv)
+        wp.atomic_add(sums, 2, wp.float32(1.0))
+
+
+@wp.kernel(enable_backward=False)
+def adapt_sigma_kernel(sums: wp.array(dtype=wp.float32), alpha_p: wp.float32, alpha_v: wp.float32,
+                       sigma_p_min: wp.float32, sigma_v_min: wp.float32, ebar_p: wp.array(dtype=wp.float32),
+                       ebar_v: wp.array(dtype=wp.float32), sigma_p: wp.array(dtype=wp.float32),
+                       sigma_v: wp.array(dtype=wp.float32)):
+    """The adaptive reward weights after a step, one thread, in place: ē ← (1−α)ē + α·mean(e²) over the finite
+    worlds (ē kept when none is finite), σ ← max(σ_min, min(σ, ē)); the twin of
+    :meth:`~atp_warp.tasks.imitation.ImitationTask._adapt_sigma` (the batch means summed by atomics, so equal to
+    it within float32 rounding, in any order of the worlds)."""
+    n = sums[2]
+    mp = ebar_p[0]
+    mv = ebar_v[0]
+    if n > wp.float32(0.0):
+        mp = sums[0] / n
+        mv = sums[1] / n
+    ebar_p[0] = (wp.float32(1.0) - alpha_p) * ebar_p[0] + alpha_p * mp
+    ebar_v[0] = (wp.float32(1.0) - alpha_v) * ebar_v[0] + alpha_v * mv
+    sigma_p[0] = wp.max(wp.min(sigma_p[0], ebar_p[0]), sigma_p_min)
+    sigma_v[0] = wp.max(wp.min(sigma_v[0], ebar_v[0]), sigma_v_min)
