@@ -17,11 +17,16 @@ def cpu_name() -> str:
     return platform.processor() or "cpu"
 
 
-def emit(result: dict, out: str | None) -> None:
-    """Print the result as JSON and, with ``out``, write it there atomically (CONTRACTS §4)."""
+def save(result: dict, out: str | None) -> str:
+    """The result as JSON text, written to ``out`` atomically when given (CONTRACTS §4)."""
     text = json.dumps(result, indent=2)
-    print(text)
     if out:
         from atp_warp.config import atomic_write
 
         atomic_write(out, text + "\n")
+    return text
+
+
+def emit(result: dict, out: str | None) -> None:
+    """Print the result as JSON and, with ``out``, write it there (:func:`save`)."""
+    print(save(result, out))

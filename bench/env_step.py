@@ -2,7 +2,8 @@
 
 For each world count N: raw ``mujoco_warp.step`` (the backend's captured substeps, no observation or reward),
 and the full env step (substeps + observation + reward + resets; the shipped policy's actions by default), both
-as physics steps/s; plus the training throughput (policy inference + PPO update) when --train-iters > 0. JSON to stdout / --out.
+as physics steps/s; plus the training throughput (policy inference + PPO update) when --train-iters > 0. JSON to
+stdout / --out (written after every finished row).
 
     python bench/env_step.py --device cuda:0 --nworld 1024 8192 32768
 """
@@ -10,11 +11,10 @@ as physics steps/s; plus the training throughput (policy inference + PPO update)
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
-from _common import emit
+from _common import emit, save
 
 
 def _sync(device):
@@ -123,13 +123,6 @@ def bench_train(nworld: int, iters: int, device: str, clips, overrides: dict) ->
             "collect_s": sum(r["collect_s"] for r in h) / len(h), "learn_s": sum(r["learn_s"] for r in h) / len(h)}
 
 
-def _keep(res: dict, out: str | None) -> None:
-    if out:
-        from atp_warp.config import atomic_write
-
-        atomic_write(out, json.dumps(res, indent=2) + "\n")
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--nworld", type=int, nargs="+", default=[8, 32])
@@ -156,13 +149,13 @@ def main(argv=None) -> int:
            "warp": wp.config.version, "env": []}
     for n in args.nworld:  # --out holds every finished row, so a run stopped at a time limit keeps them
         res["env"].append(bench_env(n, args.steps, device, clips, args.actions))
-        _keep(res, args.out)
+        save(res, args.out)
     if args.train_iters:
         over = parse_key_values(args.train_set, "--train-set")
         res["train"] = []
         for n in args.nworld:
             res["train"].append(bench_train(n, args.train_iters, device, clips, over))
-            _keep(res, args.out)
+            save(res, args.out)
     emit(res, args.out)
     return 0
 

@@ -276,9 +276,10 @@ class BatchedBackend:
 
     def _masked_reset(self) -> None:
         """The masked reset, one captured graph with two conditional branches: count the worlds in the mask and
-        give each a row of the side batch (:func:`claim_rows`, on the device), set their state (:meth:`_state_kernel`), then recompute the outputs the observation reads
-        (:meth:`_outputs`) in the side batch when 0 < count ≤ ``reset_batch`` (:meth:`_compact_outputs`) or over
-        every world when more reset (:meth:`_full_outputs`). No host sync, so the host queues the next launches
+        give each a row of the side batch (:func:`claim_rows`, on the device), set their state
+        (:meth:`_state_kernel`), then recompute the outputs the observation reads (:meth:`_outputs`) in the side
+        batch when 0 < count ≤ ``reset_batch`` (:meth:`_compact_outputs`) or over every world when more reset
+        (:meth:`_full_outputs`). No host sync, so the host queues the next launches
         while the GPU runs (without capture, ``capture_if`` reads the condition on the host)."""
         wp, k, mask, count = self._wp, self._kernels, self._reset_mask, self._reset_count
         count.zero_()
