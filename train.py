@@ -29,6 +29,11 @@ def main(argv=None):
     ap.add_argument("--max-minutes", type=float, default=None, help="stop after this wall time (checkpoint + export)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", default=None, help="checkpoint model_latest.pt to continue from")
+    ap.add_argument("--init-policy", metavar="POLICY", default=None,
+                    help="warm start: the actor of an exported policy.pt (e.g. assets/policy/policy.pt) or of a "
+                         "checkpoint; the critic starts fresh (see --critic-warmup)")
+    ap.add_argument("--critic-warmup", type=int, default=0, metavar="N",
+                    help="train only the critic for the first N iterations (after --init-policy)")
     ap.add_argument("--log-dir", default="runs/muscle")
     ap.add_argument("--export-only", metavar="CKPT", default=None,
                     help="no training: export CKPT's actor to LOG_DIR/exported/policy.{pt,onnx}")
@@ -39,6 +44,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.num_envs < 1 or args.max_iterations < 1:
         raise BadInput("--num-envs and --max-iterations must be >= 1")
+    if args.critic_warmup < 0:
+        raise BadInput("--critic-warmup must be >= 0")
     if not (args.device == "cpu" or args.device.startswith("cuda")):
         raise BadInput(f"--device {args.device!r}: expected cpu or cuda")
     import torch
@@ -57,6 +64,7 @@ def main(argv=None):
     clips = resolve_motions(args.motions)
     res = train(TrainArgs(motions=clips, num_envs=args.num_envs, device=args.device, physics=args.physics,
                           max_iterations=args.max_iterations, seed=args.seed, resume=args.resume,
+                          init_policy=args.init_policy, critic_warmup=args.critic_warmup,
                           log_dir=args.log_dir, max_minutes=args.max_minutes, ppo_overrides=parse_key_values(args.set, "--set"),
                           task_overrides=parse_key_values(args.task_set, "--task-set")))
     if res["rank"] == 0:

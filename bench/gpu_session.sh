@@ -24,6 +24,10 @@
 # 8192/1024/4096 worlds 130 s; the same bench with training columns on the warm machine 70 s.
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
 # files come back): session.log and the JSON / checkpoint files named below.
+# INIT: the training checkpoint of the shipped policy (iteration 849) was lost with session 6's machine; its
+# exported actor is in the repo, so `INIT=assets/policy/policy.pt` plus TRAIN_ARGS with
+# "--set actor.distribution_cfg.init_std=0.5 --task-set sigma_p0=0.005 --task-set sigma_v0=0.5" (its std and a
+# reward scale near its errors) continues from it; the first `chunk` uses INIT, the later ones /tmp/keep.
 # RESUME: every device call that carried the checkpoint as its own path (carry ["gpu_in"]) was taken back before
 # it finished (5 of 5, 2026-12-13), every call without it completed; carry it inside a bundle part instead
 # (cp gpu_in/resume.pt .devstage/p3/ before the first call: recv.sh copies it to /tmp/stage/, so
@@ -36,11 +40,14 @@ ONE_EPOCH="--set algorithm.num_learning_epochs=1"  # the default TRAIN_ARGS: Mus
 log="$OUT/session.log"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >> "$log" 2>&1
 # train_run DIR SECONDS ENVS ARGS...: one train.py run on synthetic:train (RESUME= continues a checkpoint)
+# (else INIT=policy.pt warm-starts the actor, the critic trained alone for WARMUP iterations, default 20)
 train_run() {
-  local dir=$1 secs=$2 envs=$3; shift 3
+  local dir=$1 secs=$2 envs=$3 start=(); shift 3
+  if [ -n "${RESUME:-}" ]; then start=(--resume "$RESUME")
+  elif [ -n "${INIT:-}" ]; then start=(--init-policy "$INIT" --critic-warmup "${WARMUP:-20}"); fi
   timeout $(( secs + 150 )) python train.py --device "${DEVICE:-cuda}" --num-envs "$envs" --max-iterations 100000 \
     --max-minutes "$(python -c "print($secs / 60)")" --motions synthetic:train --log-dir "$dir" \
-    ${RESUME:+--resume "$RESUME"} "$@"
+    "${start[@]}" "$@"
 }
 # heldout DIR JSON: play the run's checkpoint on synthetic:heldout (its exported actor is dropped: re-exported on
 # the CPU from the checkpoint, which keeps the file count low)

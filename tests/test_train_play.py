@@ -2,6 +2,7 @@
 checkpoint + history + TorchScript/ONNX export, resume (iteration count, fixed-schedule lr, σ floors), play's
 CONTRACTS §2 JSON from the trained checkpoint, and bad input as one line with exit 2."""
 
+import dataclasses
 import json
 
 import pytest
@@ -154,3 +155,50 @@ def test_short_seeded_training_on_elbow_flexion_lowers_tracking_rmse(tmp_path):
             out.append(deterministic_rmse(d))
     b, t = sum(base) / 3, sum(trained) / 3
     assert t < 0.9 * b, (base, trained)
+
+
+def test_warm_start_from_the_shipped_policy_with_a_critic_warmup(tmp_path):
+    """--init-policy loads the exported actor (MLP + observation normaliser) into PPO; during --critic-warmup the
+    actor's weights stay exactly the export's and the adaptive schedule's lr stays put (a frozen actor's KL is 0,
+    which would raise it); afterwards PPO moves the actor."""
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.policy_io import SHIPPED_POLICY
+    from atp_warp.tasks.training import TrainArgs, train as run_train
+
+    shipped = torch.jit.load(str(SHIPPED_POLICY))
+    ref = {k: v for k, v in shipped.state_dict().items() if k.startswith("mlp.")}
+    args = TrainArgs(motions=resolve_motions(CLIP), num_envs=2, max_iterations=1, seed=1, quiet=True,
+                     log_dir=str(tmp_path / "w"), init_policy=str(SHIPPED_POLICY), critic_warmup=1,
+                     ppo_overrides={"num_steps_per_env": 4, "algorithm.num_mini_batches": 1,
+                                    "actor.distribution_cfg.init_std": 0.3})
+    res = run_train(args)
+    alg = res["runner"].alg
+    (rec,) = res["history"]
+    assert rec["critic_warmup"] and rec["lr"] == pytest.approx(3e-4) and rec["std"] == pytest.approx(0.3)
+    actor = alg.actor.state_dict()
+    assert all(torch.equal(actor[k].cpu(), v) for k, v in ref.items())
+    obs = torch.randn(16, OBS_DIM)
+    with torch.inference_mode():  # the normaliser saw 8 more samples on top of the export's ~1e8: same outputs
+        assert torch.allclose(torch.jit.script(alg.get_policy().as_jit())(obs), shipped(obs), atol=1e-4)
+    crit = alg.critic.obs_normalizer.state_dict()
+    assert torch.allclose(crit["_mean"], actor["obs_normalizer._mean"])  # the critic's normaliser was seeded
+
+    moved = run_train(dataclasses.replace(args, critic_warmup=0, log_dir=str(tmp_path / "m")))
+    actor = moved["runner"].alg.actor.state_dict()
+    assert not all(torch.equal(actor[k].cpu(), v) for k, v in ref.items())
+
+
+def test_init_policy_bad_input_is_exit_2(tmp_path, capsys):
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    small = torch.nn.Sequential(torch.nn.Linear(3, 2))
+    torch.jit.script(small).save(str(tmp_path / "other.pt"))
+    cases = [(["--init-policy", str(tmp_path / "none.pt")], "file not found"),
+             (["--init-policy", str(tmp_path / "junk.pt")], "not a training checkpoint"),
+             (["--init-policy", str(tmp_path / "other.pt")], "not an actor of this policy's shape"),
+             (["--init-policy", str(tmp_path / "junk.pt"), "--resume", str(tmp_path / "junk.pt")], "give one"),
+             (["--critic-warmup", "-1"], "--critic-warmup")]
+    for argv, expect in cases:
+        assert train.main([*FAST, "--max-iterations", "1", "--log-dir", str(tmp_path / "x"), *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and expect in err[0], (argv, err)
+    assert not (tmp_path / "x").exists()

@@ -37,6 +37,8 @@ class TrainArgs:
     max_iterations: int = 100
     seed: int = 0
     resume: str | None = None
+    init_policy: str | None = None  # warm start: the actor of an exported policy.pt or of a checkpoint
+    critic_warmup: int = 0  # first iterations that train only the critic (after a warm start)
     log_dir: str = "runs/muscle"
     task_overrides: dict = dataclasses.field(default_factory=dict)
     ppo_overrides: dict = dataclasses.field(default_factory=dict)
@@ -130,6 +132,38 @@ def actor_from_checkpoint(path: str | Path, device: str = "cpu"):
     return actor.to(device)
 
 
+def _policy_state_dict(path: str | Path) -> dict:
+    """The actor's weights and observation normaliser of an exported TorchScript ``policy.pt`` (no action std:
+    the export drops it) or of a ``train.py`` checkpoint (with its std)."""
+    try:
+        return {k: v.detach().cpu() for k, v in torch.jit.load(str(path), map_location="cpu").state_dict().items()}
+    except (RuntimeError, ValueError):
+        return actor_from_checkpoint(path).state_dict()
+
+
+def warm_start(alg, path: str | Path) -> list[str]:
+    """Load the actor of ``path`` into PPO's actor (every MLP weight and the observation normaliser must fit;
+    :class:`BadInput` otherwise) and give the fresh critic the same normaliser statistics (same observations);
+    the critic's weights stay fresh, the action std is the checkpoint's or ``actor.distribution_cfg.init_std``.
+    Returns the actor keys left at their initial values."""
+    sd = _policy_state_dict(path)
+    own = alg.actor.state_dict()
+    bad = [k for k, v in sd.items() if k not in own or own[k].shape != v.shape]
+    if bad or not any(k.startswith("mlp.") for k in sd):
+        raise BadInput(f"{path}: not an actor of this policy's shape ({', '.join(bad[:3]) or 'no MLP weights'})")
+    own.update({k: v.to(own[k].device) for k, v in sd.items()})
+    alg.actor.load_state_dict(own)
+    norm = {k.removeprefix("obs_normalizer."): v for k, v in sd.items() if k.startswith("obs_normalizer.")}
+    if norm and getattr(alg.critic, "obs_normalization", False):
+        alg.critic.obs_normalizer.load_state_dict({k: v.to(alg.device) for k, v in norm.items()})
+    return sorted(set(own) - set(sd))
+
+
+def _freeze_actor(alg, frozen: bool) -> None:
+    for prm in alg.actor.parameters():
+        prm.requires_grad_(not frozen)
+
+
 def train(args: TrainArgs, log=print) -> dict:
     """Train; returns a summary with the per-iteration history and the paths written."""
     from rsl_rl.runners import OnPolicyRunner
@@ -138,6 +172,11 @@ def train(args: TrainArgs, log=print) -> dict:
     if rank.distributed:  # torchrun: one process per GPU, each with its own worlds and seed (rsl-rl's multi-GPU)
         args = dataclasses.replace(args, device=rank.device, seed=rank_seed(args.seed, rank.rank),
                                    quiet=args.quiet or rank.rank != 0)
+    if args.resume and args.init_policy:
+        raise BadInput("--resume and --init-policy: give one (a checkpoint to continue, or a policy to start from)")
+    for path in (args.resume, args.init_policy):
+        if path and not Path(path).is_file():
+            raise BadInput(f"{path}: file not found")
     torch.manual_seed(args.seed)
     task_cfg = TaskConfig.from_yaml(**args.task_overrides)
     env = make_env(args.motions, args.num_envs, args.device, args.physics, args.seed, task_cfg)
@@ -151,6 +190,10 @@ def train(args: TrainArgs, log=print) -> dict:
         sys.stdout = stdout
         devnull.close()
     start_it = 0
+    if args.init_policy:
+        kept = warm_start(runner.alg, args.init_policy)
+        if not args.quiet:
+            log(f"warm start from {args.init_policy}" + (f" (fresh: {', '.join(kept)})" if kept else ""))
     if args.resume:
         ckpt = torch.load(args.resume, map_location=str(env.device), weights_only=False)
         if ckpt.get("obs_dim") not in (None, OBS_DIM):
@@ -186,7 +229,16 @@ def train(args: TrainArgs, log=print) -> dict:
                 rew_sum += rewards.mean()
             alg.compute_returns(obs)
         t1 = time.perf_counter()
+        warmup = it < start_it + args.critic_warmup  # actor frozen: only the value function learns, and the lr
+        if warmup:  # stays (a frozen actor's KL of 0 would make the adaptive schedule raise it)
+            lr = alg.learning_rate
+            _freeze_actor(alg, True)
         losses = alg.update()
+        if warmup:
+            _freeze_actor(alg, False)
+            alg.learning_rate = lr
+            for group in alg.optimizer.param_groups:
+                group["lr"] = lr
         t2 = time.perf_counter()
         rmse = env.rmse_per_joint().cpu().tolist()
         rec = {
@@ -195,7 +247,8 @@ def train(args: TrainArgs, log=print) -> dict:
             "sigma_p": float(env.task.sigma_p), "sigma_v": float(env.task.sigma_v),
             "terminated": float(env._terminated), "nan_resets": int(env.task.nan_resets),
             "lr": alg.learning_rate, "std": float(alg.get_policy().output_std.mean()),
-            "wall_s": time.perf_counter() - t_train, "losses": {k: float(v) for k, v in losses.items()},
+            "critic_warmup": warmup, "wall_s": time.perf_counter() - t_train,
+            "losses": {k: float(v) for k, v in losses.items()},
         }
         history.append(rec)
         if not args.quiet:
