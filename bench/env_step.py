@@ -87,8 +87,9 @@ def _ms_per_call(fn, reps: int, device) -> float:
 
 def breakdown(task, act, obs, device) -> dict:
     """Where an env step's time goes, each piece timed alone in a loop (ms per control step): the captured
-    substeps, a whole masked reset of N/64 worlds (the staging copies, the RSI sampling and the backend's reset
-    graph), that graph alone (same mask: its compact branch), the observation, and one
+    substeps, a whole masked reset of N/64 worlds (``reset_worlds``: the task's ``reset_done``, i.e. the mask copy,
+    the RSI kernel and the backend's reset graph; before session 7 the torch staging and RSI draws), that graph
+    alone (same mask: its compact branch), the observation, and one
     full ``task.step``; ``reset_step_fraction``: the share of control steps that had any reset."""
     import torch
 
@@ -104,7 +105,7 @@ def breakdown(task, act, obs, device) -> dict:
         resets.append((task.episode_length < before + 1).any())
 
     out = {"substeps": _ms_per_call(be.step, reps, device),
-           "reset_worlds": _ms_per_call(lambda: task.reset_worlds(done), reps, device),
+           "reset_worlds": _ms_per_call(lambda: task.reset_done(done), reps, device),
            "reset_graph": _ms_per_call(lambda: be._launch(be._graph_reset, be._masked_reset), reps, device),
            "observation": _ms_per_call(task.observations, reps, device),
            "env_step": _ms_per_call(step, reps, device)}

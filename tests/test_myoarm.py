@@ -377,3 +377,46 @@ def test_evaluation_kernel_equals_the_torch_evaluation(batched4):
         seen |= torch.stack([nan.any(), (term & ~nan).any(), tout.any()])
         task.reset_worlds(term | tout)
     assert seen.all(), seen
+
+
+@pytest.mark.parametrize("noise, weight, rsi", [(0.0, "uniform", True), (0.1, "duration", True),
+                                                (0.1, "uniform", False)])
+def test_rsi_kernel_equals_the_torch_reset(batched4, noise, weight, rsi):
+    """The control step's reset on the mujoco-warp backend (rsi_kernel staging the starts, then the backend's
+    reset) against its torch twin ``reset_worlds`` from the same uniforms and mask: the clip (uniform or by
+    duration, edge uniforms 0 and 1⁻ included), phase, episode clock and the reset state, q = G·clamp(q_h,ref +
+    noise) or p_r; the other worlds untouched."""
+    from atp_warp.tasks.imitation import RSI_DRAWS, ImitationTask, TaskConfig
+    from atp_warp.tasks.motions import resolve_motions
+
+    cfg = TaskConfig.from_yaml(rsi_noise_rad=noise, rsi_clip_weight=weight)
+    task = ImitationTask(batched4, resolve_motions("synthetic/reach") + resolve_motions("synthetic/free_motion"),
+                         cfg, seed=7, rsi=rsi)
+    b, gen = batched4, torch.Generator().manual_seed(3)
+    fields = ("qpos", "qvel", "act", "ten_length", "actuator_force")
+    for k in range(4):
+        task.step(torch.rand(4, 24, generator=gen) * 2 - 1)
+        mask = torch.tensor([[True, False, True, True], [False, True, False, False], [True] * 4,
+                             [False, False, True, True]][k])
+        u = torch.rand(4, RSI_DRAWS, generator=gen)
+        u[0, :2], u[1, :2] = 0.0, 1.0 - 2.0**-24
+        state = [t.clone() for t in (task.clip, task.frame, task.episode_length)]
+        phys = {f: getattr(b, f).clone() for f in ("qpos", "qvel", "act")}
+        task.reset_worlds(mask, u=u)
+        ref = [t.clone() for t in (task.clip, task.frame, task.episode_length)]
+        ref_b = {f: getattr(b, f).clone() for f in fields}
+        for t, s in zip((task.clip, task.frame, task.episode_length), state):
+            t.copy_(s)
+        b.reset(torch.ones(4, dtype=torch.bool), **phys)
+        before = {f: getattr(b, f).clone() for f in fields}
+        task._u_buf, task._u_next = u[None], 0  # the next slab is u
+        task.reset_done(mask)
+        for got, want in zip((task.clip, task.frame, task.episode_length), ref):
+            assert torch.equal(got, want), k
+        for f in fields:
+            np.testing.assert_allclose(getattr(b, f)[mask].numpy(), ref_b[f][mask].numpy(), rtol=1e-5, atol=2e-6,
+                                       err_msg=f)
+            assert torch.equal(getattr(b, f)[~mask], before[f][~mask]), f  # (before: outputs of the restore)
+        assert (task.episode_length[mask] == 0).all() and (rsi or (task.frame[mask] == 0).all())
+    if rsi:
+        assert len(set(task.clip.tolist())) > 1 and int(task.frame.max()) > 0

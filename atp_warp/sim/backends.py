@@ -384,6 +384,17 @@ class BatchedBackend:
                 t.copy_(default.expand_as(t)) if default is not None else t.zero_()
             else:
                 t.copy_(torch.as_tensor(value, dtype=t.dtype, device=t.device).expand_as(t))
+        self.reset_staged()
+
+    @property
+    def staging(self) -> dict:
+        """The Warp arrays a reset reads — ``mask`` [N] and the state ``qpos``, ``qvel``, ``act`` [N, n] of the
+        worlds in it — for a kernel that fills them on the device before :meth:`reset_staged` (the imitation
+        task's :func:`~atp_warp.tasks.imitation_warp.rsi_kernel`); :meth:`reset` fills them from torch."""
+        return {"mask": self._reset_mask, **self._state_in}
+
+    def reset_staged(self) -> None:
+        """The masked reset of what :attr:`staging` holds (rows of worlds outside the mask are not read)."""
         self._launch(self._graph_reset, self._masked_reset)
 
     def set_muscle_strength(self, scale) -> None:

@@ -117,6 +117,8 @@ class TaskConfig:
 
 
 OBS_DIM = 6 * myoarm.NQ + 3 * myoarm.NU  # 162
+RSI_DRAWS = 6  # uniforms per world and control step for a reset: clip, phase, 4 × start noise
+RSI_BLOCK = 64  # control steps of uniforms drawn at once (one generator call per block, on every path)
 
 
 class MotionBuffer:
@@ -190,6 +192,7 @@ class ImitationTask:
         self.range_h = torch.as_tensor(info.range_h, dtype=torch.float32, device=dev)
         self.mus_ten = torch.as_tensor(info.muscle_tendon_idx, device=dev)
         self.f_max = torch.as_tensor(backend.mjm.actuator_gainprm[:, 2], dtype=torch.float32, device=dev)
+        m = self.motions
         self.max_episode_length = (int(round(cfg.max_episode_s / cfg.control_dt)) if math.isfinite(cfg.max_episode_s)
                                    else torch.iinfo(torch.int64).max)
         self.clip = torch.zeros(self.N, dtype=torch.long, device=dev)
@@ -200,6 +203,9 @@ class ImitationTask:
         self.sigma_p, self.sigma_v = scalar(cfg.sigma_p0), scalar(cfg.sigma_v0)
         self.ebar_p, self.ebar_v = scalar(cfg.sigma_p0), scalar(cfg.sigma_v0)
         self.nan_resets = 0
+        weights = (m.length - 2) if cfg.rsi_clip_weight == "duration" else torch.ones_like(m.length)
+        self._cdf = torch.cumsum(weights, 0).float()  # cumulative RSI clip weights (sample_clips)
+        self._u_buf, self._u_next = torch.empty(0, self.N, RSI_DRAWS, device=dev), 0
         self._wp_fixed = None  # on the mujoco-warp backend: the fixed inputs of the Warp kernels (imitation_warp)
         if getattr(backend, "warp_views", None) is not None:
             import warp as wp
@@ -207,33 +213,47 @@ class ImitationTask:
             from atp_warp.tasks import imitation_warp
 
             self._wp, self._kernels = wp, imitation_warp
-            m = self.motions
             self._wp_keep = {"p_r": m.p_r, "pd_r": m.pd_r, "q_h": m.q_h, "start": m.start.long(),
                              "length": m.length.long(), "mus_ten": self.mus_ten.long(), "f_max": self.f_max,
-                             "ind": self.ind.long()}  # the tensors behind the views
+                             "ind": self.ind.long(), "cdf": self._cdf, "G": self.G.contiguous(),
+                             "range_h": self.range_h.contiguous()}  # the tensors behind the views
             self._wp_fixed = {k: wp.from_torch(t) for k, t in self._wp_keep.items()}
             self._sigma_sums = wp.zeros(3, dtype=wp.float32, device=backend.device)  # Σ mse_p, Σ mse_v, count
+            self._nan_count = wp.zeros(1, dtype=wp.int32, device=backend.device)
+            self.nan_resets = wp.to_torch(self._nan_count)  # counted by the evaluation kernel
             self._wp_refs = imitation_warp.MotionRefs()
             for k in ("p_r", "pd_r", "q_h", "start", "length"):
                 setattr(self._wp_refs, k, self._wp_fixed[k])
         self.reset_worlds(torch.ones(self.N, dtype=torch.bool, device=dev))
 
     # ----------------------------------------------------------------------------------------------- reset
-    def reset_worlds(self, mask: torch.Tensor, clip: torch.Tensor | None = None, frame: torch.Tensor | None = None):
-        """Reference-state initialisation of the worlds in ``mask`` [N] (random clip and phase unless given [N]).
+    def _uniforms(self) -> torch.Tensor:
+        """This control step's RSI uniforms [N, RSI_DRAWS] (clip, phase, 4 × noise), drawn ``RSI_BLOCK`` steps at
+        a time from the task's generator. Every path takes one slab per step, reset or not, so a seed gives the
+        same starts on mujoco C and on mujoco-warp (on one device)."""
+        if self._u_next >= self._u_buf.shape[0]:
+            self._u_buf = torch.rand(RSI_BLOCK, self.N, RSI_DRAWS, generator=self.gen, device=self.device)
+            self._u_next = 0
+        self._u_next += 1
+        return self._u_buf[self._u_next - 1]
 
-        Works on full [N] tensors with ``torch.where``, without a host sync on a GPU (the backend picks its
-        output path on the device), so there the RSI draws happen on every control step, reset or not (a seed's
-        random stream differs from the CPU's); on the CPU a step without resets returns at once."""
+    def reset_worlds(self, mask: torch.Tensor, clip: torch.Tensor | None = None, frame: torch.Tensor | None = None,
+                     u: torch.Tensor | None = None):
+        """Reference-state initialisation of the worlds in ``mask`` [N] (random clip and phase unless given [N]),
+        from the uniforms ``u`` [N, RSI_DRAWS] (default: the next slab, :meth:`_uniforms`).
+
+        Works on full [N] tensors with ``torch.where``, without a host sync on a GPU; on the CPU a step without
+        resets returns at once. The control step's reset on the mujoco-warp backend is :meth:`reset_done`'s
+        one kernel instead (its twin, equal: tests/test_myoarm.py)."""
+        u = self._uniforms() if u is None else u
         if mask.device.type == "cpu" and not bool(mask.any()):
             return
         m, N, dev = self.motions, self.N, self.device
         if clip is None:
-            clip = self.sample_clips(N)
+            clip = self.sample_clips(N, u[:, 0])
         if frame is None:
             if self.rsi:
-                u = torch.rand(N, generator=self.gen, device=dev)
-                frame = (u * (m.length[clip] - 2).float()).long()
+                frame = (u[:, 1] * (m.length[clip] - 2).float()).long()
             else:
                 frame = torch.zeros(N, dtype=torch.long, device=dev)
         self.clip = torch.where(mask, clip, self.clip)
@@ -242,18 +262,36 @@ class ImitationTask:
         g = m.start[self.clip] + self.frame
         qpos = m.p_r[g]
         if self.cfg.rsi_noise_rad > 0:  # start off the reference (inside q_h's range), so recovery is learned
-            u = 2.0 * torch.rand(N, 4, generator=self.gen, device=dev) - 1.0
-            q_h = (m.q_h[g] + self.cfg.rsi_noise_rad * u).clamp(self.range_h[:, 0], self.range_h[:, 1])
+            noise = self.cfg.rsi_noise_rad * (2.0 * u[:, 2:6] - 1.0)
+            q_h = (m.q_h[g] + noise).clamp(self.range_h[:, 0], self.range_h[:, 1])
             qpos = q_h @ self.G.T
         self.backend.reset(mask, qpos=qpos, qvel=m.pd_r[g])  # act: relaxed (zeros)
 
-    def sample_clips(self, n: int) -> torch.Tensor:
-        """[n] clip indices for RSI: uniform over clips (the paper), or by duration (``rsi_clip_weight:
-        duration``: every frame equally likely, so a 4-min clip gets its share of the library's poses)."""
-        m = self.motions
-        if self.cfg.rsi_clip_weight == "duration":
-            return torch.multinomial((m.length - 2).float(), n, replacement=True, generator=self.gen)
-        return torch.randint(0, m.num_clips, (n,), generator=self.gen, device=self.device)
+    def reset_done(self, done: torch.Tensor | None = None) -> None:
+        """The reset after a control step on the mujoco-warp backend: :func:`~atp_warp.tasks.imitation_warp.
+        rsi_kernel` stages the starts of the worlds in the backend's reset mask (``done`` [N], or as the
+        evaluation kernel left it) from this step's uniforms, then the backend's captured reset runs: two
+        launches instead of ~25 torch ops per step. On the other backends: :meth:`reset_worlds`."""
+        if self._wp_fixed is None:
+            return self.reset_worlds(done)
+        wp, b, c, f, wt = self._wp, self.backend, self.cfg, self._wp_fixed, self._wp.from_torch
+        st = b.staging
+        if done is not None:
+            wp.to_torch(st["mask"]).copy_(done)
+        wp.launch(self._kernels.rsi_kernel, dim=self.N, device=b.device,
+                  inputs=[st["mask"], wt(self._uniforms()), self._wp_refs, f["cdf"], f["G"], f["range_h"],
+                          c.rsi_noise_rad, int(self.rsi)],
+                  outputs=[wt(self.clip), wt(self.frame), wt(self.episode_length), st["qpos"], st["qvel"],
+                           st["act"]])
+        b.reset_staged()
+
+    def sample_clips(self, n: int, u: torch.Tensor | None = None) -> torch.Tensor:
+        """[n] clip indices for RSI from uniforms ``u`` [n] (default: fresh draws) by the cumulative weights:
+        uniform over clips (the paper), or by duration (``rsi_clip_weight: duration``: every frame equally
+        likely, so a 4-min clip gets its share of the library's poses)."""
+        u = torch.rand(n, generator=self.gen, device=self.device) if u is None else u
+        i = torch.searchsorted(self._cdf, u * self._cdf[-1], right=True)
+        return i.clamp(max=self.motions.num_clips - 1)
 
     # ----------------------------------------------------------------------------------------------- step
     def _target_index(self) -> torch.Tensor:
@@ -286,19 +324,29 @@ class ImitationTask:
 
     def step(self, actions: torch.Tensor):
         c, b = self.cfg, self.backend
-        a = (c.action_offset + c.action_scale * actions.to(self.device)).clamp(0.0, 1.0)
-        b.step(a)
-        self.frame += 1
-        self.episode_length += 1
+        if self._wp_fixed is None:
+            a = (c.action_offset + c.action_scale * actions.to(self.device)).clamp(0.0, 1.0)
+            b.step(a)
+            self.frame += 1
+            self.episode_length += 1
+        else:  # the same in one kernel, straight into the backend's ctrl
+            wt = self._wp.from_torch
+            self._wp.launch(self._kernels.pre_step_kernel, dim=self.N, device=b.device,
+                            inputs=[wt(actions.detach().to(self.device, torch.float32).contiguous()),
+                                    c.action_offset, c.action_scale],
+                            outputs=[b.warp_views["ctrl"], wt(self.frame), wt(self.episode_length)])
+            b.step()
+            a = b.ctrl
         ev = self._evaluate(a)
         mse_p, mse_v, nan, reward, a_norm, sq_err_h, terminated, time_out = ev
+        info = {"sq_err_h": sq_err_h, "valid": ~nan, "nan": nan, "a_norm": a_norm}
         if self._wp_fixed is None:
             self._adapt_sigma(mse_p, mse_v, ~nan)
-        else:
+            self.nan_resets = self.nan_resets + nan.sum()
+            self.reset_worlds(terminated | time_out)
+        else:  # the evaluation kernel counted the NaN worlds and left terminated | time_out in the reset mask
             self._adapt_sigma_warp()
-        self.nan_resets = self.nan_resets + nan.sum()
-        info = {"sq_err_h": sq_err_h, "valid": ~nan, "nan": nan, "a_norm": a_norm}
-        self.reset_worlds(terminated | time_out)
+            self.reset_done()
         return self.observations(), reward, terminated, time_out, info
 
     def _evaluate(self, a: torch.Tensor) -> tuple:
@@ -318,7 +366,7 @@ class ImitationTask:
                           wt(self.clip), wt(self.frame), wt(self.episode_length),
                           f["ind"], wt(self.sigma_p.view(1)), wt(self.sigma_v.view(1)), c.lambda_a,
                           energy_divisor(c.energy_norm, a.shape[1]), c.terminate_err_rad, self.max_episode_length],
-                  outputs=[*(wt(x) for x in out), self._sigma_sums])
+                  outputs=[*(wt(x) for x in out), b.staging["mask"], self._sigma_sums, self._nan_count])
         return out
 
     def _adapt_sigma_warp(self) -> None:
