@@ -206,6 +206,8 @@ class ImitationTask:
         weights = (m.length - 2) if cfg.rsi_clip_weight == "duration" else torch.ones_like(m.length)
         self._cdf = torch.cumsum(weights, 0).float()  # cumulative RSI clip weights (sample_clips)
         self._u_buf, self._u_next = torch.empty(0, self.N, RSI_DRAWS, device=dev), 0
+        self.stats = torch.zeros(6, device=dev)  # since reset_stats: Σ|e_h|² [4] and count over finite worlds,
+        # terminations (read by the VecEnv; on mujoco-warp accumulated by the evaluation kernel)
         self._wp_fixed = None  # on the mujoco-warp backend: the fixed inputs of the Warp kernels (imitation_warp)
         if getattr(backend, "warp_views", None) is not None:
             import warp as wp
@@ -343,8 +345,13 @@ class ImitationTask:
         if self._wp_fixed is None:
             self._adapt_sigma(mse_p, mse_v, ~nan)
             self.nan_resets = self.nan_resets + nan.sum()
+            valid = (~nan).float()
+            self.stats[:4] += (sq_err_h * valid[:, None]).sum(0)
+            self.stats[4] += valid.sum()
+            self.stats[5] += terminated.float().sum()
             self.reset_worlds(terminated | time_out)
-        else:  # the evaluation kernel counted the NaN worlds and left terminated | time_out in the reset mask
+        else:  # the evaluation kernel counted the NaN worlds and the statistics, left terminated | time_out in the
+            # reset mask
             self._adapt_sigma_warp()
             self.reset_done()
         return self.observations(), reward, terminated, time_out, info
@@ -366,7 +373,8 @@ class ImitationTask:
                           wt(self.clip), wt(self.frame), wt(self.episode_length),
                           f["ind"], wt(self.sigma_p.view(1)), wt(self.sigma_v.view(1)), c.lambda_a,
                           energy_divisor(c.energy_norm, a.shape[1]), c.terminate_err_rad, self.max_episode_length],
-                  outputs=[*(wt(x) for x in out), b.staging["mask"], self._sigma_sums, self._nan_count])
+                  outputs=[*(wt(x) for x in out), b.staging["mask"], self._sigma_sums, self._nan_count,
+                           wt(self.stats)])
         return out
 
     def _adapt_sigma_warp(self) -> None:

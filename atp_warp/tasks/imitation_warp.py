@@ -73,13 +73,15 @@ def evaluation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype
                       a_norm: wp.array(dtype=wp.float32), sq_err_h: wp.array2d(dtype=wp.float32),
                       terminated: wp.array(dtype=wp.bool), time_out: wp.array(dtype=wp.bool),
                       done: wp.array(dtype=wp.bool), sums: wp.array(dtype=wp.float32),
-                      nan_count: wp.array(dtype=wp.int32)):
+                      nan_count: wp.array(dtype=wp.int32), stats: wp.array(dtype=wp.float32)):
     """One control step's outcome, one thread per world: the batched twin of
     :meth:`~atp_warp.tasks.imitation.ImitationTask._evaluate_torch` (tracking errors against the current frame,
     finite check, the reward, |e_h|², termination and time-out; float32 sums in index order, so equal to the torch
     path within rounding: tests/test_myoarm.py). ``done`` = terminated or timed out (the mask of the reset that
     follows, :func:`rsi_kernel`); ``sums`` (zeroed before) gathers Σ mse_p, Σ mse_v and the count over the finite
-    worlds for :func:`adapt_sigma_kernel`; ``nan_count`` counts the non-finite worlds over the task's life."""
+    worlds for :func:`adapt_sigma_kernel`; ``nan_count`` counts the non-finite worlds over the task's life;
+    ``stats`` accumulates Σ|e_h|² [4] and the count over the finite worlds, and the terminations (the task's
+    tracking statistics, ``ImitationTask.stats``)."""
     w = wp.tid()
     c = clip[w]
     g = refs.start[c] + frame[w]
@@ -115,14 +117,19 @@ def evaluation_kernel(qpos: wp.array2d(dtype=wp.float32), qvel: wp.array2d(dtype
         e = wp.where(bad, wp.float32(0.0), wp.abs(qpos[w, int(ind[k])] - refs.q_h[g, k]))
         sq_err_h[w, k] = e * e
         worst = wp.max(worst, e)
+        if not bad:
+            wp.atomic_add(stats, k, e * e)
     term = bad or worst > terminate_err
     tout = (not term) and (frame[w] >= refs.length[c] - wp.int64(1) or episode_length[w] >= max_len)
     terminated[w] = term
     time_out[w] = tout
     done[w] = term or tout
+    if term:
+        wp.atomic_add(stats, 5, wp.float32(1.0))
     if bad:
         wp.atomic_add(nan_count, 0, 1)
     else:
+        wp.atomic_add(stats, 4, wp.float32(1.0))
         wp.atomic_add(sums, 0, mp)
         wp.atomic_add(sums, 1, mv)
         wp.atomic_add(sums, 2, wp.float32(1.0))

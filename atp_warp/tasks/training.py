@@ -245,7 +245,7 @@ def train(args: TrainArgs, log=print) -> dict:
             "iter": it, "rmse_rad": rmse, "rmse_mean_rad": sum(rmse) / 4, "reward": float(rew_sum) / n_steps,
             "steps_per_s": n_steps * env.num_envs / (t2 - t0), "collect_s": t1 - t0, "learn_s": t2 - t1,
             "sigma_p": float(env.task.sigma_p), "sigma_v": float(env.task.sigma_v),
-            "terminated": float(env._terminated), "nan_resets": int(env.task.nan_resets),
+            "terminated": float(env.terminations), "nan_resets": int(env.task.nan_resets),
             "lr": alg.learning_rate, "std": float(alg.get_policy().output_std.mean()),
             "critic_warmup": warmup, "wall_s": time.perf_counter() - t_train,
             "losses": {k: float(v) for k, v in losses.items()},

@@ -40,23 +40,20 @@ class MyoArmVecEnv(VecEnv):
     def step(self, actions: torch.Tensor):
         obs, reward, terminated, time_out, info = self.task.step(actions)
         self._obs = obs
-        valid = info["valid"].float()
-        self._sq_err += (info["sq_err_h"] * valid[:, None]).sum(0)
-        self._count += valid.sum()
-        self._terminated += terminated.float().sum()
-        extras = {
-            "time_outs": time_out,
-            "log": {"/tracking/err_sq_mean": info["sq_err_h"].mean(), "/reward/a_norm": info["a_norm"].mean(),
-                    "/reward/sigma_p": self.task.sigma_p, "/reward/sigma_v": self.task.sigma_v},
-        }
+        extras = {"time_outs": time_out,  # log: tensors that exist anyway (no extra launches per step)
+                  "log": {"/reward/sigma_p": self.task.sigma_p, "/reward/sigma_v": self.task.sigma_v}}
         return self._td(obs), reward, terminated | time_out, extras
 
     # ------------------------------------------------------------------------------------------ statistics
     def reset_stats(self) -> None:
-        self._sq_err = torch.zeros(4, device=self.device)
-        self._count = torch.zeros((), device=self.device)
-        self._terminated = torch.zeros((), device=self.device)
+        self.task.stats.zero_()
+
+    @property
+    def terminations(self) -> torch.Tensor:
+        """Terminations since the last :meth:`reset_stats`."""
+        return self.task.stats[5]
 
     def rmse_per_joint(self) -> torch.Tensor:
-        """RMSE [4] in rad of q_h over all samples since the last :meth:`reset_stats`."""
-        return (self._sq_err / self._count.clamp(min=1)).sqrt()
+        """RMSE [4] in rad of q_h over all samples of finite worlds since the last :meth:`reset_stats` (the task's
+        statistics, accumulated in its step)."""
+        return (self.task.stats[:4] / self.task.stats[4].clamp(min=1)).sqrt()
