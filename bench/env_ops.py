@@ -1,0 +1,89 @@
+"""Launches per control step of the imitation env on the mujoco-warp backend: torch ops (counted at the dispatcher,
+views and allocations left out) and Warp launches, the backend's captured pieces (the substeps, the masked reset)
+counted as one launch each, as they are on CUDA. A count, not a time, so it is the same on any machine: the
+GPU-side overhead of an env step at small world counts is roughly one short kernel per launch (issue 10.1's
+env / raw ratio at 1 024 worlds, docs/benchmarks.md). JSON to stdout / --out.
+
+    python bench/env_ops.py --steps 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from _common import emit
+
+VIEWS = {"view", "_unsafe_view", "slice", "select", "expand", "alias", "unsqueeze", "squeeze", "t", "transpose",
+         "detach", "as_strided", "permute", "lift_fresh", "empty", "empty_strided"}
+
+
+def count(steps: int, nworld: int, task_set: dict) -> dict:
+    import torch
+    import warp as wp
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    from atp_warp.sim.backends import BackendConfig, BatchedBackend
+    from atp_warp.tasks.imitation import ImitationTask, TaskConfig
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.vecenv import MyoArmVecEnv
+
+    class Ops(TorchDispatchMode):
+        def __init__(self):
+            super().__init__()
+            self.ops: dict[str, int] = {}
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            name = func.overloadpacket.__name__
+            if name not in VIEWS:
+                self.ops[name] = self.ops.get(name, 0) + 1
+            return func(*args, **(kwargs or {}))
+
+    cfg = TaskConfig.from_yaml(**task_set)
+    b = BatchedBackend(BackendConfig(nworld=nworld, nsubsteps=cfg.nsubsteps, device="cpu"))
+    env = MyoArmVecEnv(ImitationTask(b, resolve_motions("synthetic:train"), cfg, seed=0))
+    n, inside = {"launches": 0}, {"depth": 0}
+    launch, backend_launch = wp.launch, b._launch
+
+    def counted_launch(*a, **k):
+        n["launches"] += inside["depth"] == 0
+        return launch(*a, **k)
+
+    def counted_backend_launch(graph, fn):  # one captured graph on CUDA: one launch
+        n["launches"] += 1
+        inside["depth"] += 1
+        try:
+            return backend_launch(graph, fn)
+        finally:
+            inside["depth"] -= 1
+
+    gen = torch.Generator().manual_seed(0)
+    wp.launch, b._launch = counted_launch, counted_backend_launch
+    try:
+        for _ in range(3):
+            env.step(torch.rand(nworld, 24, generator=gen) * 0.2 - 0.1)
+        ops, n["launches"] = Ops(), 0
+        with ops:
+            for _ in range(steps):
+                env.step(torch.zeros(nworld, 24))
+    finally:
+        wp.launch = launch
+    return {"torch_ops_per_step": sum(ops.ops.values()) / steps, "warp_launches_per_step": n["launches"] / steps,
+            "torch_ops": {k: v / steps for k, v in sorted(ops.ops.items(), key=lambda kv: -kv[1])}}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--nworld", type=int, default=8)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    train_like = {"rsi_noise_rad": 0.1, "rsi_clip_weight": "duration"}  # the next training's RSI settings
+    emit({"bench": "env_ops", "steps": args.steps, "nworld": args.nworld,
+          "default_task": count(args.steps, args.nworld, {}),
+          "rsi_noise_and_duration_weights": count(args.steps, args.nworld, train_like)}, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
