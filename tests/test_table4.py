@@ -1,0 +1,37 @@
+"""The paper's Table IV CLI (``python -m atp_warp.tasks.table4``) end to end at a tiny CPU scale: a joint policy
+and one policy per family, each evaluated on the family's clips; table4.json / table4.txt and bad input."""
+
+import json
+import math
+
+import pytest
+
+from atp_warp.tasks import table4
+
+
+def test_table4_trains_joint_and_separate_policies_and_writes_the_table(tmp_path, capsys):
+    out = tmp_path / "t4"
+    rc = table4.main(["--families", "elbow_flexion", "static_hold", "--iterations", "1", "--num-envs", "2",
+                      "--eval-seconds", "0.3", "--out", str(out)])
+    assert rc == 0
+    res = json.loads((out / "table4.json").read_text())
+    assert list(res["families"]) == ["elbow_flexion", "static_hold"] and res["iterations"] == 1
+    for f, row in res["families"].items():
+        for key in ("joint_mean", "joint_std", "separate_mean", "separate_std"):
+            assert len(row[key]) == 4 and all(math.isfinite(v) and v >= 0 for v in row[key]), (f, key)
+        assert row["ratio"] == pytest.approx(sum(row["joint_mean"]) / sum(row["separate_mean"]), rel=1e-9)
+        assert row["minutes"] > 0
+    assert {p.name for p in out.iterdir()} >= {"joint", "sep_elbow_flexion", "sep_static_hold", "table4.txt"}
+    printed = capsys.readouterr().out
+    assert "Jointly trained policy" in printed and "elbow_flexion" in printed
+    assert printed.rstrip("\n").endswith((out / "table4.txt").read_text().rstrip("\n"))  # the printed table
+
+
+@pytest.mark.parametrize("argv, expect", [(["--families", "juggling"], "unknown family"),
+                                          (["--iterations", "0"], "must be positive"),
+                                          (["--eval-seconds", "-1"], "must be positive")])
+def test_table4_bad_input_is_exit_2(argv, expect, tmp_path, capsys):
+    assert table4.main([*argv, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expect in err[0]
+    assert not (tmp_path / "x").exists()
