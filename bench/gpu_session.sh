@@ -19,7 +19,8 @@
 #                                       # it with history.json (EVAL=1: also plays synthetic:heldout). Every training
 #                                       # call of sessions 4 and 5 was taken back (4 of 4), so chunks lose at most
 #                                       # one piece: carry the last returned checkpoint into a fresh machine's bundle
-#   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_ITERS, T4_FAMILIES, NUM_ENVS)
+#   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_MIN minutes per policy, T4_FAMILIES,
+#                                       # NUM_ENVS); resumable: repeat until table4.json comes back
 # Sizes of a call (H100, session 6): bundle parts p1/p2 0.3 s each; p3's install plus a cold-cache env bench at
 # 8192/1024/4096 worlds 130 s; the same bench with training columns on the warm machine 70 s.
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
@@ -129,9 +130,11 @@ PY
     [ ! -f "$OUT/run/model_latest.pt" ] || cp "$OUT/run/model_latest.pt" /tmp/keep/
     [ -z "${EVAL:-}" ] || heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
     ;;
-  table4)   # Table IV at scale: joint vs per-family policies (T4_ITERS per policy; policies stay on the device)
-    timeout 560 python -m atp_warp.tasks.table4 --device cuda --num-envs ${NUM_ENVS:-4096} --iterations ${T4_ITERS:-150} \
-      --eval-seconds 60 --out /tmp/table4 ${T4_FAMILIES:+--families $T4_FAMILIES} >> "$log" 2>&1
+  table4)   # Table IV at scale: joint vs per-family policies, T4_MIN minutes each (one PPO epoch); resumable:
+    # repeat the call on the warm machine until table4.json comes back (finished policies stay in /tmp/table4)
+    timeout 560 python -m atp_warp.tasks.table4 --device cuda --num-envs ${NUM_ENVS:-8192} --iterations 100000 \
+      --minutes-per-policy ${T4_MIN:-1.5} $ONE_EPOCH --eval-seconds 60 --out /tmp/table4 \
+      ${T4_FAMILIES:+--families $T4_FAMILIES} >> "$log" 2>&1
     cp /tmp/table4/table4.json /tmp/table4/table4.txt "$OUT/" 2>/dev/null
     ;;
 esac

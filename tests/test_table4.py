@@ -9,11 +9,13 @@ import pytest
 from atp_warp.tasks import table4
 
 
+ARGS = ["--families", "elbow_flexion", "static_hold", "--iterations", "1", "--num-envs", "2", "--eval-seconds",
+        "0.3", "--set", "num_steps_per_env=8", "--set", "algorithm.num_learning_epochs=1"]
+
+
 def test_table4_trains_joint_and_separate_policies_and_writes_the_table(tmp_path, capsys):
     out = tmp_path / "t4"
-    rc = table4.main(["--families", "elbow_flexion", "static_hold", "--iterations", "1", "--num-envs", "2",
-                      "--eval-seconds", "0.3", "--out", str(out)])
-    assert rc == 0
+    assert table4.main([*ARGS, "--out", str(out)]) == 0
     res = json.loads((out / "table4.json").read_text())
     assert list(res["families"]) == ["elbow_flexion", "static_hold"] and res["iterations"] == 1
     for f, row in res["families"].items():
@@ -25,11 +27,24 @@ def test_table4_trains_joint_and_separate_policies_and_writes_the_table(tmp_path
     printed = capsys.readouterr().out
     assert "Jointly trained policy" in printed and "elbow_flexion" in printed
     assert printed.rstrip("\n").endswith((out / "table4.txt").read_text().rstrip("\n"))  # the printed table
+    assert res["policies"]["joint"]["samples"] == 1 * 8 * 2 and res["ppo_overrides"]["num_steps_per_env"] == 8
+
+    # a second run with the same settings keeps every policy and row; a changed setting retrains
+    assert table4.main([*ARGS, "--out", str(out)]) == 0
+    assert capsys.readouterr().out.count("kept from an earlier run") == 3
+    assert json.loads((out / "table4.json").read_text())["families"] == res["families"]
+    assert table4.main([*ARGS, "--eval-seconds", "0.2", "--out", str(out)]) == 0  # rows only: policies kept
+    assert capsys.readouterr().out.count("kept from an earlier run") == 3
+    assert json.loads((out / "table4.json").read_text())["families"] != res["families"]
+    assert table4.main([*ARGS, "--seed", "1", "--out", str(out)]) == 0
+    assert "kept from an earlier run" not in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("argv, expect", [(["--families", "juggling"], "unknown family"),
                                           (["--iterations", "0"], "must be positive"),
-                                          (["--eval-seconds", "-1"], "must be positive")])
+                                          (["--eval-seconds", "-1"], "must be positive"),
+                                          (["--minutes-per-policy", "0"], "must be positive"),
+                                          (["--set", "algorithm.nope=1"], "no such key")])
 def test_table4_bad_input_is_exit_2(argv, expect, tmp_path, capsys):
     assert table4.main([*argv, "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -2,11 +2,16 @@
 trained separately per clip family; RMSE per joint per family and their ratio.
 
     python -m atp_warp.tasks.table4 --out runs/table4                      # small CPU scale (minutes)
-    python -m atp_warp.tasks.table4 --device cuda --num-envs 4096 --iterations 300 --eval-seconds 60 --out DIR
+    python -m atp_warp.tasks.table4 --device cuda --num-envs 8192 --iterations 100000 --minutes-per-policy 2 \
+        --set algorithm.num_learning_epochs=1 --eval-seconds 60 --out DIR
 
 Each family is evaluated on its own clips (deterministic policy, first ``--eval-seconds`` of every clip); the
 table shows mean(std over clips) per joint; Ratio = mean RMSE of the joint policy / mean RMSE of the separate
 policies (lower is better, as in the paper), with the retention 1/ratio in percent.
+
+Resumable: every finished policy (``DIR/<name>/table4_done.json``) and every finished family row is kept, and a
+second run with the same settings continues where the first stopped (e.g. after a GPU call's time limit);
+changed settings retrain.
 """
 
 from __future__ import annotations
@@ -14,12 +19,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from atp_warp.cli import Parser, guarded
+from atp_warp.cli import Parser, guarded, parse_key_values
 from atp_warp.config import BadInput, atomic_write
 from atp_warp.sim import myoarm
 from atp_warp.tasks.motions import FAMILIES, resolve_motions
@@ -33,27 +39,64 @@ def evaluate(policy, clips, seconds: float, backend: str) -> np.ndarray:
                      for c in clips])
 
 
-def _policy(res) -> torch.nn.Module:
-    return torch.jit.load(res["exported"]["policy.pt"], map_location="cpu")
+DONE = "table4_done.json"  # in a policy's folder: its settings, the training summary and (separate) its row
+
+
+def _done(folder: Path, settings: dict) -> dict | None:
+    """The record of a policy finished with these settings, else None."""
+    try:
+        rec = json.loads((folder / DONE).read_text())
+    except (OSError, ValueError):
+        return None
+    return rec if rec.get("settings") == settings and (folder / "exported" / "policy.pt").is_file() else None
+
+
+def _trained(folder: Path, clips, settings: dict, common: dict, log) -> tuple[torch.nn.Module, dict]:
+    """The policy of ``folder``: kept from an earlier run with the same settings, else trained now (its record
+    is written after the export, so an interrupted training is redone)."""
+    rec = _done(folder, settings)
+    if rec is None:
+        t0 = time.perf_counter()
+        res = train(TrainArgs(motions=clips, log_dir=str(folder), **common))
+        last = res["history"][-1]
+        samples = sum(r["steps_per_s"] * (r["collect_s"] + r["learn_s"]) for r in res["history"])  # steps × envs
+        rec = {"settings": settings, "iterations": len(res["history"]), "train_s": time.perf_counter() - t0,
+               "dataset_rmse_rad": last["rmse_mean_rad"], "samples": int(round(samples))}
+        atomic_write(folder / DONE, json.dumps(rec, indent=2) + "\n")
+        log(f"  trained: {rec['iterations']} iterations, {rec['train_s']:.0f} s, dataset RMSE "
+            f"{rec['dataset_rmse_rad']:.3f} rad")
+    else:
+        log(f"  kept from an earlier run ({rec['iterations']} iterations)")
+    return torch.jit.load(str(folder / "exported" / "policy.pt"), map_location="cpu"), rec
 
 
 def run(families, iterations: int, num_envs: int, device: str, eval_seconds: float, out: Path, seed: int,
-        log=print) -> dict:
+        ppo_overrides: dict | None = None, minutes_per_policy: float | None = None, log=print) -> dict:
     fam_clips = {f: resolve_motions(f"synthetic/{f}") for f in families}
     all_clips = [c for cs in fam_clips.values() for c in cs]
-    common = dict(num_envs=num_envs, device=device, max_iterations=iterations, seed=seed, quiet=True)
+    common = dict(num_envs=num_envs, device=device, max_iterations=iterations, seed=seed, quiet=True,
+                  ppo_overrides=dict(ppo_overrides or {}), max_minutes=minutes_per_policy)
+    settings = {"iterations": iterations, "num_envs": num_envs, "seed": seed, "ppo": common["ppo_overrides"],
+                "minutes_per_policy": minutes_per_policy}
     log(f"joint policy on {len(all_clips)} clips ...")
-    joint = _policy(train(TrainArgs(motions=all_clips, log_dir=str(out / "joint"), **common)))
-    rows = {}
+    joint, joint_rec = _trained(out / "joint", all_clips, {**settings, "families": list(families)}, common, log)
+    rows, policies = {}, {"joint": joint_rec}
     for f, clips in fam_clips.items():
         log(f"separate policy on {f} ({len(clips)} clips) ...")
-        sep = _policy(train(TrainArgs(motions=clips, log_dir=str(out / f"sep_{f}"), **common)))
-        rj, rs = evaluate(joint, clips, eval_seconds, "cpu"), evaluate(sep, clips, eval_seconds, "cpu")
-        rows[f] = {"minutes": sum(c.duration for c in clips) / 60, "joint_mean": rj.mean(0).tolist(),
-                   "joint_std": rj.std(0).tolist(), "separate_mean": rs.mean(0).tolist(),
-                   "separate_std": rs.std(0).tolist(), "ratio": float(rj.mean() / rs.mean())}
+        row_settings = {**settings, "eval_seconds": eval_seconds, "joint": joint_rec["settings"]}
+        sep, rec = _trained(out / f"sep_{f}", clips, settings, common, log)
+        if rec.get("row_settings") != row_settings:  # evaluate (CPU, one core per clip in turn)
+            rj, rs = evaluate(joint, clips, eval_seconds, "cpu"), evaluate(sep, clips, eval_seconds, "cpu")
+            rec["row"] = {"minutes": sum(c.duration for c in clips) / 60, "joint_mean": rj.mean(0).tolist(),
+                          "joint_std": rj.std(0).tolist(), "separate_mean": rs.mean(0).tolist(),
+                          "separate_std": rs.std(0).tolist(), "ratio": float(rj.mean() / rs.mean())}
+            rec["row_settings"] = row_settings
+            atomic_write(out / f"sep_{f}" / DONE, json.dumps(rec, indent=2) + "\n")
+        rows[f] = rec["row"]
+        policies[f"sep_{f}"] = {k: v for k, v in rec.items() if k not in ("row", "row_settings")}
     return {"iterations": iterations, "num_envs": num_envs, "device": device, "eval_seconds": eval_seconds,
-            "families": rows}
+            "ppo_overrides": common["ppo_overrides"], "minutes_per_policy": minutes_per_policy,
+            "policies": policies, "families": rows}
 
 
 def format_table(res: dict) -> str:
@@ -78,16 +121,26 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--eval-seconds", type=float, default=2.0, help="evaluate the first seconds of every clip")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--minutes-per-policy", type=float, default=None,
+                    help="stop each training after this wall time (checkpoint + export), iterations permitting")
+    ap.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override configs/ppo.yaml for every policy, e.g. --set algorithm.num_learning_epochs=1")
     ap.add_argument("--out", required=True, help="folder for the policies, table4.json and table4.txt")
     args = ap.parse_args(argv)
     unknown = [f for f in args.families if f not in FAMILIES]
     if unknown:
         raise BadInput(f"unknown family {unknown[0]!r} (known: {', '.join(FAMILIES)})")
-    if args.iterations < 1 or args.num_envs < 1 or args.eval_seconds <= 0:
-        raise BadInput("--iterations, --num-envs and --eval-seconds must be positive")
+    if (args.iterations < 1 or args.num_envs < 1 or args.eval_seconds <= 0
+            or (args.minutes_per_policy is not None and args.minutes_per_policy <= 0)):
+        raise BadInput("--iterations, --num-envs, --eval-seconds and --minutes-per-policy must be positive")
+    from atp_warp.tasks.training import ppo_config
+
+    overrides = parse_key_values(args.set, "--set")
+    ppo_config(overrides)  # a wrong key is bad input before any training
     torch.set_num_threads(1)
     out = Path(args.out)
-    res = run(args.families, args.iterations, args.num_envs, args.device, args.eval_seconds, out, args.seed)
+    res = run(args.families, args.iterations, args.num_envs, args.device, args.eval_seconds, out, args.seed,
+              overrides, args.minutes_per_policy)
     table = format_table(res)
     print(table)
     atomic_write(out / "table4.json", json.dumps(res, indent=2) + "\n")
