@@ -28,7 +28,8 @@ def main(argv=None):
     ap.add_argument("--max-iterations", type=int, default=100)
     ap.add_argument("--max-minutes", type=float, default=None, help="stop after this wall time (checkpoint + export)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--resume", default=None, help="checkpoint model_latest.pt to continue from")
+    ap.add_argument("--resume", default=None,
+                    help="checkpoint to continue from: model_latest.pt, or a train_state.pt (no optimizer state)")
     ap.add_argument("--init-policy", metavar="POLICY", default=None,
                     help="warm start: the actor of an exported policy.pt (e.g. assets/policy/policy.pt) or of a "
                          "checkpoint; the critic starts fresh (see --critic-warmup)")
@@ -36,7 +37,8 @@ def main(argv=None):
                     help="train only the critic for the first N iterations (after --init-policy)")
     ap.add_argument("--log-dir", default="runs/muscle")
     ap.add_argument("--export-only", metavar="CKPT", default=None,
-                    help="no training: export CKPT's actor to LOG_DIR/exported/policy.{pt,onnx}")
+                    help="no training: export CKPT's actor to LOG_DIR/exported/policy.{pt,onnx} and its "
+                         "resumable state without the optimizer to train_state.pt")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 avoids oversubscription)")
     ap.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override configs/ppo.yaml, e.g. --set algorithm.num_learning_epochs=1")
@@ -57,8 +59,10 @@ def main(argv=None):
     if args.export_only:
         from pathlib import Path
 
-        paths = export_policy(actor_from_checkpoint(args.export_only), Path(args.log_dir) / "exported")
-        print(f"exported {paths['policy.pt']} and {paths['policy.onnx']}")
+        actor = actor_from_checkpoint(args.export_only)  # BadInput unless a checkpoint of this policy
+        state = torch.load(args.export_only, map_location="cpu", weights_only=False)
+        paths = export_policy(actor, Path(args.log_dir) / "exported", state)
+        print(f"exported {paths['policy.pt']}, {paths['policy.onnx']} and {paths['train_state.pt']}")
         return 0
 
     clips = resolve_motions(args.motions)

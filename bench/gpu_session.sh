@@ -28,7 +28,8 @@
 # INIT: the training checkpoint of the shipped policy (iteration 849) was lost with session 6's machine; its
 # exported actor is in the repo, so `INIT=assets/policy/policy.pt` plus TRAIN_ARGS with
 # "--set actor.distribution_cfg.init_std=0.5 --task-set sigma_p0=0.005 --task-set sigma_v0=0.5" (its std and a
-# reward scale near its errors) continues from it; the first `chunk` uses INIT, the later ones /tmp/keep.
+# reward scale near its errors) continues from it; the first `chunk` uses INIT, the later ones /tmp/keep. Once
+# a policy is shipped with its assets/policy/train_state.pt (every export writes one), RESUME= that file instead.
 # RESUME: every device call that carried the checkpoint as its own path (carry ["gpu_in"]) was taken back before
 # it finished (5 of 5, 2026-12-13), every call without it completed; carry it inside a bundle part instead
 # (cp gpu_in/resume.pt .devstage/p3/ before the first call: recv.sh copies it to /tmp/stage/, so

@@ -202,3 +202,26 @@ def test_init_policy_bad_input_is_exit_2(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and expect in err[0], (argv, err)
     assert not (tmp_path / "x").exists()
+
+
+def test_exported_train_state_resumes_without_the_optimizer(run, tmp_path, capsys):
+    """Every export also writes train_state.pt (the checkpoint without the optimizer state: what can live in
+    assets/ and continue a run on another machine); --resume takes it with a fresh Adam and continues the
+    iteration count, the critic's weights included; --export-only writes it from a checkpoint."""
+    state = torch.load(run / "exported" / "train_state.pt", weights_only=False)
+    full = torch.load(run / "model_latest.pt", weights_only=False)
+    assert "optimizer_state_dict" not in state and state["iter"] == full["iter"] == 0
+    assert all(torch.equal(state["critic_state_dict"][k], v) for k, v in full["critic_state_dict"].items())
+    assert (run / "exported" / "train_state.pt").stat().st_size < (run / "model_latest.pt").stat().st_size
+    out = tmp_path / "cont"
+    assert train.main([*FAST, "--max-iterations", "1", "--log-dir", str(out),
+                       "--resume", str(run / "exported" / "train_state.pt")]) == 0
+    (rec,) = history(out)
+    assert rec["iter"] == 1
+    assert train.main(["--export-only", str(run / "model_latest.pt"), "--log-dir", str(tmp_path / "e")]) == 0
+    assert "train_state.pt" in capsys.readouterr().out
+    again = torch.load(tmp_path / "e" / "exported" / "train_state.pt", weights_only=False)
+    assert set(again) == set(state) and again["iter"] == 0
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    assert train.main([*FAST, "--log-dir", str(tmp_path / "j"), "--resume", str(tmp_path / "junk.pt")]) == 2
+    assert "not a training checkpoint" in capsys.readouterr().err

@@ -83,9 +83,19 @@ def _atomic_torch_save(obj, path: Path) -> None:
             os.unlink(tmp)
 
 
-def export_policy(actor, out_dir: Path) -> dict[str, Path]:
+OPTIMIZER_KEYS = ("optimizer_state_dict", "rnd_optimizer_state_dict")
+
+
+def slim_state(ckpt: dict) -> dict:
+    """A checkpoint without the optimizer state (actor, critic, normalisers, iteration, σ, task, clips): about
+    half the size, and what ``--resume`` needs to continue a run with a fresh Adam (``train_state.pt``)."""
+    return {k: v for k, v in ckpt.items() if k not in OPTIMIZER_KEYS}
+
+
+def export_policy(actor, out_dir: Path, state: dict | None = None) -> dict[str, Path]:
     """TorchScript ``policy.pt`` and single-file ONNX ``policy.onnx`` of the deterministic actor (an rsl-rl
-    ``MLPModel``; its observation normaliser is included). Written to a temp folder, then moved."""
+    ``MLPModel``; its observation normaliser is included), and with ``state`` (a checkpoint dict) its
+    :func:`slim_state` as ``train_state.pt``. Written to a temp folder, then moved."""
     import onnx
 
     out_dir = Path(out_dir)
@@ -99,8 +109,12 @@ def export_policy(actor, out_dir: Path) -> dict[str, Path]:
                           output_names=onnx_model.output_names)
         # the exporter may put the weights in a side file: fold them into one self-contained file
         onnx.save_model(onnx.load(str(tmp / "raw.onnx")), str(tmp / "policy.onnx"), save_as_external_data=False)
+        names = ["policy.pt", "policy.onnx"]
+        if state is not None:
+            torch.save(slim_state(state), tmp / "train_state.pt")
+            names.append("train_state.pt")
         paths = {}
-        for name in ("policy.pt", "policy.onnx"):
+        for name in names:
             os.replace(tmp / name, out_dir / name)
             paths[name] = out_dir / name
         return paths
@@ -195,14 +209,22 @@ def train(args: TrainArgs, log=print) -> dict:
         if not args.quiet:
             log(f"warm start from {args.init_policy}" + (f" (fresh: {', '.join(kept)})" if kept else ""))
     if args.resume:
-        ckpt = torch.load(args.resume, map_location=str(env.device), weights_only=False)
+        try:
+            ckpt = torch.load(args.resume, map_location=str(env.device), weights_only=False)
+        except Exception as e:  # noqa: BLE001 - any unreadable file is bad input here
+            raise BadInput(f"{args.resume}: not a training checkpoint ({type(e).__name__})") from None
+        if not isinstance(ckpt, dict) or "actor_state_dict" not in ckpt:
+            raise BadInput(f"{args.resume}: not a training checkpoint (no actor_state_dict)")
         if ckpt.get("obs_dim") not in (None, OBS_DIM):
             raise BadInput(f"{args.resume}: checkpoint observation size {ckpt.get('obs_dim')} != {OBS_DIM}")
+        fresh_adam = "optimizer_state_dict" not in ckpt  # a train_state.pt (slim_state): fresh Adam moments
         try:
-            runner.alg.load(ckpt, None, True)
-        except RuntimeError as e:
+            runner.alg.load(ckpt, {"actor": True, "critic": True, "optimizer": not fresh_adam}, True)
+        except (RuntimeError, KeyError) as e:
             raise BadInput(f"{args.resume}: checkpoint does not fit this policy ({str(e).splitlines()[0]})") from None
         start_it = int(ckpt.get("iter", 0)) + 1
+        if fresh_adam and not args.quiet:
+            log(f"resuming {args.resume} at iteration {start_it} without optimizer state (fresh Adam)")
         if cfg["algorithm"]["schedule"] == "fixed":  # the checkpoint's optimizer brings its adapted lr: a fixed
             runner.alg.learning_rate = float(cfg["algorithm"]["learning_rate"])  # schedule means the configured one
             for group in runner.alg.optimizer.param_groups:
@@ -260,20 +282,22 @@ def train(args: TrainArgs, log=print) -> dict:
         out_of_time = args.max_minutes is not None and rec["wall_s"] > 60 * args.max_minutes
         if rank.rank == 0 and ((it + 1) % cfg["save_interval"] == 0 or it == start_it + args.max_iterations - 1
                                or out_of_time):
-            _save(runner, env, it, log_dir / "model_latest.pt")
+            _atomic_torch_save(_checkpoint(runner, env, it), log_dir / "model_latest.pt")
             atomic_write(log_dir / "history.json", json.dumps(history) + "\n")
         if out_of_time:
             break
-    paths = export_policy(runner.alg.get_policy(), log_dir / "exported") if rank.rank == 0 else {}
+    last_it = history[-1]["iter"] if history else start_it - 1
+    paths = (export_policy(runner.alg.get_policy(), log_dir / "exported", _checkpoint(runner, env, last_it))
+             if rank.rank == 0 else {})
     return {"history": history, "log_dir": str(log_dir), "checkpoint": str(log_dir / "model_latest.pt"),
             "exported": {k: str(v) for k, v in paths.items()}, "env": env, "runner": runner, "rank": rank.rank}
 
 
-def _save(runner, env: MyoArmVecEnv, it: int, path: Path) -> None:
+def _checkpoint(runner, env: MyoArmVecEnv, it: int) -> dict:
     d = runner.alg.save()
     d.update(iter=it, obs_dim=OBS_DIM, num_actions=myoarm.NU, sigma_p=float(env.task.sigma_p),
              sigma_v=float(env.task.sigma_v), task=env.cfg["task"], clips=env.cfg["clips"])
-    _atomic_torch_save(d, path)
+    return d
 
 
 def evaluate_policy(policy, clips, num_envs: int = 32, steps: int = 50, seed: int = 0, task_cfg=None,
