@@ -35,7 +35,7 @@
 # (cp gpu_in/resume.pt .devstage/p3/ before the first call: recv.sh copies it to /tmp/stage/, so
 # RESUME=/tmp/stage/resume.pt in the later calls).
 set -uo pipefail
-source /tmp/atp-env.sh
+[ ! -f /tmp/atp-env.sh ] || source /tmp/atp-env.sh   # the bundle's environment (absent in a CPU dry run)
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
 OUT=${OUT:-out/gpu}; mkdir -p "$OUT"
 ONE_EPOCH="--set algorithm.num_learning_epochs=1"  # the default TRAIN_ARGS: MuscleMimic's single PPO epoch
@@ -121,14 +121,15 @@ PY
     sweep_bench
     ;;
   chunk)
-    mkdir -p /tmp/keep
-    [ ! -f /tmp/keep/model_latest.pt ] || RESUME=/tmp/keep/model_latest.pt
+    keep=${KEEP:-/tmp/keep}   # where the chunks of one machine hand their checkpoint on
+    mkdir -p "$keep"
+    [ ! -f "$keep/model_latest.pt" ] || RESUME=$keep/model_latest.pt
     echo "== chunk: resume ${RESUME:-none}, ${TRAIN_S:-200} s" >> "$log"
     # shellcheck disable=SC2086
     train_run "$OUT/run" "${TRAIN_S:-200}" "${NUM_ENVS:-8192}" ${TRAIN_ARGS:-$ONE_EPOCH} \
       >> "$log" 2>&1
     rm -rf "$OUT/run/exported"
-    [ ! -f "$OUT/run/model_latest.pt" ] || cp "$OUT/run/model_latest.pt" /tmp/keep/
+    [ ! -f "$OUT/run/model_latest.pt" ] || cp "$OUT/run/model_latest.pt" "$keep/"
     [ -z "${EVAL:-}" ] || heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
     ;;
   table4)   # Table IV at scale: joint vs per-family policies, T4_MIN minutes each (one PPO epoch); resumable:

@@ -1,0 +1,38 @@
+"""bench/gpu_session.sh's training chunks as a CPU dry run (DEVICE=cpu), so that the script the scarce GPU calls
+run cannot rot unseen: the first chunk warm-starts from the shipped actor (INIT=) with the next training's
+arguments, the second continues the first one's kept checkpoint."""
+
+import os
+import subprocess
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+TRAIN_ARGS = ("--set num_steps_per_env=4 --set algorithm.num_mini_batches=1 --set algorithm.num_learning_epochs=1 "
+              "--set algorithm.schedule=fixed --set algorithm.learning_rate=1.0e-4 "
+              "--set actor.distribution_cfg.init_std=0.5 --task-set rsi_noise_rad=0.1 "
+              "--task-set rsi_clip_weight=duration --task-set sigma_p0=0.005 --task-set sigma_v0=0.5 "
+              "--task-set sigma_p_min=0.005 --task-set sigma_v_min=0.5")
+
+
+def test_chunks_warm_start_then_continue(tmp_path):
+    env = {**os.environ, "DEVICE": "cpu", "TRAIN_S": "2", "NUM_ENVS": "2", "WARMUP": "1",
+           "INIT": str(ROOT / "assets" / "policy" / "policy.pt"), "TRAIN_ARGS": TRAIN_ARGS,
+           "KEEP": str(tmp_path / "keep")}
+    iters = []
+    for k in range(2):
+        out = tmp_path / f"out{k}"
+        r = subprocess.run(["bash", "bench/gpu_session.sh", "chunk"], cwd=ROOT, env={**env, "OUT": str(out)},
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+        log = (out / "session.log").read_text()
+        assert "error" not in log.lower(), log[-2000:]
+        if k == 0:
+            assert "== chunk: resume none" in log and "warm start from" in log
+        else:
+            assert f"== chunk: resume {tmp_path / 'keep'}/model_latest.pt" in log and "warm start from" not in log
+        ckpt = torch.load(out / "run" / "model_latest.pt", weights_only=False)
+        iters.append(ckpt["iter"])
+        assert (tmp_path / "keep" / "model_latest.pt").is_file() and not (out / "run" / "exported").exists()
+    assert iters[1] > iters[0]  # the second chunk continued the first one's iterations
