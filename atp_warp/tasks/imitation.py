@@ -273,8 +273,11 @@ class ImitationTask:
         """The reset after a control step on the mujoco-warp backend: :func:`~atp_warp.tasks.imitation_warp.
         rsi_kernel` stages the starts of the worlds in the backend's reset mask (``done`` [N], or as the
         evaluation kernel left it) from this step's uniforms, then the backend's captured reset runs: two
-        launches instead of ~25 torch ops per step. On the other backends: :meth:`reset_worlds`."""
+        launches instead of ~25 torch ops per step. On the other backends: :meth:`reset_worlds` (``done``
+        required)."""
         if self._wp_fixed is None:
+            if done is None:
+                raise ValueError("reset_done: the mask is required on a mujoco C backend")
             return self.reset_worlds(done)
         wp, b, c, f, wt = self._wp, self.backend, self.cfg, self._wp_fixed, self._wp.from_torch
         st = b.staging
