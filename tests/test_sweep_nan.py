@@ -28,8 +28,8 @@ def pair_and_table():
     cfg = load_sweep("configs/sweeps/population.yaml")
     speed = load_config("wearer").get("motion", {}).get("max_speed_rad_s", 5.0)
     tab = motion_table(cfg.motions, cfg.seconds + 0.2, float(speed))
-    a = assignments(cfg, 303)[302]
-    pair = build_pair({**cfg.base, **a}, tab.names, 302)
+    a = {**assignments(cfg, 303)[302], "motion.clip": "circles_03"}  # the clip it had (pair i takes clip
+    pair = build_pair({**cfg.base, **a}, tab.names, 302)  # i mod the train clips; the library grew since)
     assert tab.names[pair.wearer.clip] == "circles_03" and pair.wearer.body_mass_kg < 53
     return pair, tab
 

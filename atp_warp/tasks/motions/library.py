@@ -16,7 +16,7 @@ circles          4    elliptical loops of the elbow in (elv_angle, shoulder_elv)
 compound         4    simultaneous shoulder elevation, axial rotation and elbow flexion (and plane)
 static_hold      4    holds at fixed poses with ≤ 0.016 rad physiological sway
 shake            3    bursts of fast small oscillations (3–6 Hz, ≤ 0.12 rad) around a pose
-free_motion      2    long free motion (5 min and 4 min): smoothed noise through a tanh squashing
+free_motion      4    long free motion (5 min, then 4 min each): smoothed noise through a tanh squashing
 =============== ===== =================================================================================
 
 Smoothness: point-to-point moves are minimum-jerk quintics (velocity and acceleration zero at both ends), and
@@ -283,7 +283,7 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("compound", 4, compound),
     Family("static_hold", 4, static_hold),
     Family("shake", 3, shake, v_max=V_MAX_SHAKE),
-    Family("free_motion", 2, free_motion, per_index=True),
+    Family("free_motion", 4, free_motion, per_index=True),
 )}
 
 
