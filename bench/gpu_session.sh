@@ -21,6 +21,9 @@
 #                                       # one piece: carry the last returned checkpoint into a fresh machine's bundle
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_MIN minutes per policy, T4_FAMILIES,
 #                                       # NUM_ENVS); resumable: repeat until table4.json comes back
+# Order for a session (after the three bundle calls): `bench` once (the fused env step's first GPU numbers),
+# then `chunk` with INIT= (first) and TRAIN_ARGS as in docs/design.md, repeated while device time lasts, each
+# returned checkpoint evaluated on the CPU; `table4` calls if time is left.
 # Sizes of a call (H100, session 6): bundle parts p1/p2 0.3 s each; p3's install plus a cold-cache env bench at
 # 8192/1024/4096 worlds 130 s; the same bench with training columns on the warm machine 70 s.
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
