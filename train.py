@@ -34,7 +34,10 @@ def main(argv=None):
                     help="warm start: the actor of an exported policy.pt (e.g. assets/policy/policy.pt) or of a "
                          "checkpoint; the critic starts fresh (see --critic-warmup)")
     ap.add_argument("--critic-warmup", type=int, default=0, metavar="N",
-                    help="train only the critic for the first N iterations (after --init-policy)")
+                    help="train only the critic for the first N iterations (after --init-policy), without value "
+                         "clipping")
+    ap.add_argument("--critic-warmup-lr", type=float, default=None, metavar="LR",
+                    help="learning rate of the critic warm-up (default: the configured one)")
     ap.add_argument("--log-dir", default="runs/muscle")
     ap.add_argument("--export-only", metavar="CKPT", default=None,
                     help="no training: export CKPT's actor to LOG_DIR/exported/policy.{pt,onnx} and its "
@@ -46,8 +49,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.num_envs < 1 or args.max_iterations < 1:
         raise BadInput("--num-envs and --max-iterations must be >= 1")
-    if args.critic_warmup < 0:
-        raise BadInput("--critic-warmup must be >= 0")
+    if args.critic_warmup < 0 or (args.critic_warmup_lr is not None and not args.critic_warmup_lr > 0):
+        raise BadInput("--critic-warmup must be >= 0 and --critic-warmup-lr > 0")
     if not (args.device == "cpu" or args.device.startswith("cuda")):
         raise BadInput(f"--device {args.device!r}: expected cpu or cuda")
     import torch
@@ -69,6 +72,7 @@ def main(argv=None):
     res = train(TrainArgs(motions=clips, num_envs=args.num_envs, device=args.device, physics=args.physics,
                           max_iterations=args.max_iterations, seed=args.seed, resume=args.resume,
                           init_policy=args.init_policy, critic_warmup=args.critic_warmup,
+                          critic_warmup_lr=args.critic_warmup_lr,
                           log_dir=args.log_dir, max_minutes=args.max_minutes, ppo_overrides=parse_key_values(args.set, "--set"),
                           task_overrides=parse_key_values(args.task_set, "--task-set")))
     if res["rank"] == 0:

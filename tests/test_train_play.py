@@ -169,12 +169,14 @@ def test_warm_start_from_the_shipped_policy_with_a_critic_warmup(tmp_path):
     ref = {k: v for k, v in shipped.state_dict().items() if k.startswith("mlp.")}
     args = TrainArgs(motions=resolve_motions(CLIP), num_envs=2, max_iterations=1, seed=1, quiet=True,
                      log_dir=str(tmp_path / "w"), init_policy=str(SHIPPED_POLICY), critic_warmup=1,
+                     critic_warmup_lr=1e-3,
                      ppo_overrides={"num_steps_per_env": 4, "algorithm.num_mini_batches": 1,
                                     "actor.distribution_cfg.init_std": 0.3})
     res = run_train(args)
     alg = res["runner"].alg
     (rec,) = res["history"]
     assert rec["critic_warmup"] and rec["lr"] == pytest.approx(3e-4) and rec["std"] == pytest.approx(0.3)
+    assert alg.use_clipped_value_loss and all(g["lr"] == pytest.approx(3e-4) for g in alg.optimizer.param_groups)
     actor = alg.actor.state_dict()
     assert all(torch.equal(actor[k].cpu(), v) for k, v in ref.items())
     obs = torch.randn(16, OBS_DIM)
@@ -196,7 +198,8 @@ def test_init_policy_bad_input_is_exit_2(tmp_path, capsys):
              (["--init-policy", str(tmp_path / "junk.pt")], "not a training checkpoint"),
              (["--init-policy", str(tmp_path / "other.pt")], "not an actor of this policy's shape"),
              (["--init-policy", str(tmp_path / "junk.pt"), "--resume", str(tmp_path / "junk.pt")], "give one"),
-             (["--critic-warmup", "-1"], "--critic-warmup")]
+             (["--critic-warmup", "-1"], "--critic-warmup"),
+             (["--critic-warmup", "5", "--critic-warmup-lr", "0"], "--critic-warmup-lr")]
     for argv, expect in cases:
         assert train.main([*FAST, "--max-iterations", "1", "--log-dir", str(tmp_path / "x"), *argv]) == 2
         err = capsys.readouterr().err.strip().splitlines()

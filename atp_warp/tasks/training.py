@@ -39,6 +39,7 @@ class TrainArgs:
     resume: str | None = None
     init_policy: str | None = None  # warm start: the actor of an exported policy.pt or of a checkpoint
     critic_warmup: int = 0  # first iterations that train only the critic (after a warm start)
+    critic_warmup_lr: float | None = None  # its learning rate (None: the configured one)
     log_dir: str = "runs/muscle"
     task_overrides: dict = dataclasses.field(default_factory=dict)
     ppo_overrides: dict = dataclasses.field(default_factory=dict)
@@ -173,6 +174,12 @@ def warm_start(alg, path: str | Path) -> list[str]:
     return sorted(set(own) - set(sd))
 
 
+def _set_lr(alg, lr: float) -> None:
+    alg.learning_rate = lr
+    for group in alg.optimizer.param_groups:
+        group["lr"] = lr
+
+
 def _freeze_actor(alg, frozen: bool) -> None:
     for prm in alg.actor.parameters():
         prm.requires_grad_(not frozen)
@@ -226,9 +233,7 @@ def train(args: TrainArgs, log=print) -> dict:
         if fresh_adam and not args.quiet:
             log(f"resuming {args.resume} at iteration {start_it} without optimizer state (fresh Adam)")
         if cfg["algorithm"]["schedule"] == "fixed":  # the checkpoint's optimizer brings its adapted lr: a fixed
-            runner.alg.learning_rate = float(cfg["algorithm"]["learning_rate"])  # schedule means the configured one
-            for group in runner.alg.optimizer.param_groups:
-                group["lr"] = runner.alg.learning_rate
+            _set_lr(runner.alg, float(cfg["algorithm"]["learning_rate"]))  # schedule means the configured one
         env.task.sigma_p.fill_(ckpt.get("sigma_p", task_cfg.sigma_p0))
         env.task.sigma_v.fill_(ckpt.get("sigma_v", task_cfg.sigma_v0))
     alg = runner.alg
@@ -252,15 +257,16 @@ def train(args: TrainArgs, log=print) -> dict:
             alg.compute_returns(obs)
         t1 = time.perf_counter()
         warmup = it < start_it + args.critic_warmup  # actor frozen: only the value function learns, and the lr
-        if warmup:  # stays (a frozen actor's KL of 0 would make the adaptive schedule raise it)
-            lr = alg.learning_rate
-            _freeze_actor(alg, True)
+        if warmup:  # stays (a frozen actor's KL of 0 would make the adaptive schedule raise it); the value loss
+            lr, clipped = alg.learning_rate, alg.use_clipped_value_loss  # is not clipped, or a fresh critic far
+            _freeze_actor(alg, True)  # from returns of ~100 could move only clip_param per step
+            alg.use_clipped_value_loss = False
+            _set_lr(alg, args.critic_warmup_lr or lr)
         losses = alg.update()
         if warmup:
             _freeze_actor(alg, False)
-            alg.learning_rate = lr
-            for group in alg.optimizer.param_groups:
-                group["lr"] = lr
+            alg.use_clipped_value_loss = clipped
+            _set_lr(alg, lr)
         t2 = time.perf_counter()
         rmse = env.rmse_per_joint().cpu().tolist()
         rec = {
