@@ -57,14 +57,14 @@ def main(argv=None):
 
     torch.set_num_threads(args.threads)
     from atp_warp.tasks.motions import resolve_motions
-    from atp_warp.tasks.training import TrainArgs, actor_from_checkpoint, export_policy, train
+    from atp_warp.tasks.training import TrainArgs, actor_from_checkpoint, export_policy, load_checkpoint, train
 
     if args.export_only:
         from pathlib import Path
 
-        actor = actor_from_checkpoint(args.export_only)  # BadInput unless a checkpoint of this policy
-        state = torch.load(args.export_only, map_location="cpu", weights_only=False)
-        paths = export_policy(actor, Path(args.log_dir) / "exported", state)
+        state = load_checkpoint(args.export_only)  # BadInput unless a checkpoint of this policy
+        paths = export_policy(actor_from_checkpoint(args.export_only, ckpt=state), Path(args.log_dir) / "exported",
+                              state)
         print(f"exported {paths['policy.pt']}, {paths['policy.onnx']} and {paths['train_state.pt']}")
         return 0
 

@@ -348,7 +348,7 @@ class ImitationTask:
         if self._wp_fixed is None:
             self._adapt_sigma(mse_p, mse_v, ~nan)
             self.nan_resets = self.nan_resets + nan.sum()
-            valid = (~nan).float()
+            valid = info["valid"].float()
             self.stats[:4] += (sq_err_h * valid[:, None]).sum(0)
             self.stats[4] += valid.sum()
             self.stats[5] += terminated.float().sum()

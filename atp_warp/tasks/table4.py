@@ -30,7 +30,7 @@ from atp_warp.config import BadInput, atomic_write
 from atp_warp.sim import myoarm
 from atp_warp.tasks.motions import FAMILIES, resolve_motions
 from atp_warp.tasks.playback import track
-from atp_warp.tasks.training import TrainArgs, train
+from atp_warp.tasks.training import TrainArgs, ppo_config, train
 
 
 def evaluate(policy, clips, seconds: float, backend: str) -> np.ndarray:
@@ -58,10 +58,10 @@ def _trained(folder: Path, clips, settings: dict, common: dict, log) -> tuple[to
     if rec is None:
         t0 = time.perf_counter()
         res = train(TrainArgs(motions=clips, log_dir=str(folder), **common))
-        last = res["history"][-1]
-        samples = sum(r["steps_per_s"] * (r["collect_s"] + r["learn_s"]) for r in res["history"])  # steps × envs
-        rec = {"settings": settings, "iterations": len(res["history"]), "train_s": time.perf_counter() - t0,
-               "dataset_rmse_rad": last["rmse_mean_rad"], "samples": int(round(samples))}
+        n = len(res["history"])
+        rec = {"settings": settings, "iterations": n, "train_s": time.perf_counter() - t0,
+               "dataset_rmse_rad": res["history"][-1]["rmse_mean_rad"],
+               "samples": n * ppo_config(common["ppo_overrides"])["num_steps_per_env"] * common["num_envs"]}
         atomic_write(folder / DONE, json.dumps(rec, indent=2) + "\n")
         log(f"  trained: {rec['iterations']} iterations, {rec['train_s']:.0f} s, dataset RMSE "
             f"{rec['dataset_rmse_rad']:.3f} rad")
@@ -76,8 +76,7 @@ def run(families, iterations: int, num_envs: int, device: str, eval_seconds: flo
     all_clips = [c for cs in fam_clips.values() for c in cs]
     common = dict(num_envs=num_envs, device=device, max_iterations=iterations, seed=seed, quiet=True,
                   ppo_overrides=dict(ppo_overrides or {}), max_minutes=minutes_per_policy)
-    settings = {"iterations": iterations, "num_envs": num_envs, "seed": seed, "ppo": common["ppo_overrides"],
-                "minutes_per_policy": minutes_per_policy}
+    settings = {k: common[k] for k in ("max_iterations", "num_envs", "seed", "ppo_overrides", "max_minutes")}
     log(f"joint policy on {len(all_clips)} clips ...")
     joint, joint_rec = _trained(out / "joint", all_clips, {**settings, "families": list(families)}, common, log)
     rows, policies = {}, {"joint": joint_rec}
@@ -133,8 +132,6 @@ def main(argv=None) -> int:
     if (args.iterations < 1 or args.num_envs < 1 or args.eval_seconds <= 0
             or (args.minutes_per_policy is not None and args.minutes_per_policy <= 0)):
         raise BadInput("--iterations, --num-envs, --eval-seconds and --minutes-per-policy must be positive")
-    from atp_warp.tasks.training import ppo_config
-
     overrides = parse_key_values(args.set, "--set")
     ppo_config(overrides)  # a wrong key is bad input before any training
     torch.set_num_threads(1)

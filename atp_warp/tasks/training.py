@@ -123,11 +123,9 @@ def export_policy(actor, out_dir: Path, state: dict | None = None) -> dict[str, 
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def actor_from_checkpoint(path: str | Path, device: str = "cpu"):
-    """The rsl-rl actor (``MLPModel``) of a ``train.py`` checkpoint; wrong shapes are :class:`BadInput`."""
-    from rsl_rl.models import MLPModel
-    from tensordict import TensorDict
-
+def load_checkpoint(path: str | Path, device: str = "cpu") -> dict:
+    """A ``train.py`` checkpoint (``model_latest.pt`` or ``train_state.pt``) as its dict; a file that is not one,
+    or one of another observation size, is :class:`BadInput`."""
     try:
         ckpt = torch.load(str(path), map_location=device, weights_only=False)
     except Exception as e:  # noqa: BLE001 - any unreadable file is bad input here
@@ -136,6 +134,16 @@ def actor_from_checkpoint(path: str | Path, device: str = "cpu"):
         raise BadInput(f"{path}: not a training checkpoint (no actor_state_dict)")
     if ckpt.get("obs_dim") not in (None, OBS_DIM):
         raise BadInput(f"{path}: checkpoint observation size {ckpt.get('obs_dim')} != {OBS_DIM}")
+    return ckpt
+
+
+def actor_from_checkpoint(path: str | Path, device: str = "cpu", ckpt: dict | None = None):
+    """The rsl-rl actor (``MLPModel``) of a ``train.py`` checkpoint (``ckpt``: its dict, already loaded); wrong
+    shapes are :class:`BadInput`."""
+    from rsl_rl.models import MLPModel
+    from tensordict import TensorDict
+
+    ckpt = load_checkpoint(path, device) if ckpt is None else ckpt
     cfg = ppo_config()["actor"]
     cfg.pop("class_name")
     obs = TensorDict({"policy": torch.zeros(1, OBS_DIM)}, batch_size=[1])
@@ -153,7 +161,7 @@ def _policy_state_dict(path: str | Path) -> dict:
     try:
         return {k: v.detach().cpu() for k, v in torch.jit.load(str(path), map_location="cpu").state_dict().items()}
     except (RuntimeError, ValueError):
-        return actor_from_checkpoint(path).state_dict()
+        return load_checkpoint(path)["actor_state_dict"]
 
 
 def warm_start(alg, path: str | Path) -> list[str]:
@@ -216,14 +224,7 @@ def train(args: TrainArgs, log=print) -> dict:
         if not args.quiet:
             log(f"warm start from {args.init_policy}" + (f" (fresh: {', '.join(kept)})" if kept else ""))
     if args.resume:
-        try:
-            ckpt = torch.load(args.resume, map_location=str(env.device), weights_only=False)
-        except Exception as e:  # noqa: BLE001 - any unreadable file is bad input here
-            raise BadInput(f"{args.resume}: not a training checkpoint ({type(e).__name__})") from None
-        if not isinstance(ckpt, dict) or "actor_state_dict" not in ckpt:
-            raise BadInput(f"{args.resume}: not a training checkpoint (no actor_state_dict)")
-        if ckpt.get("obs_dim") not in (None, OBS_DIM):
-            raise BadInput(f"{args.resume}: checkpoint observation size {ckpt.get('obs_dim')} != {OBS_DIM}")
+        ckpt = load_checkpoint(args.resume, str(env.device))
         fresh_adam = "optimizer_state_dict" not in ckpt  # a train_state.pt (slim_state): fresh Adam moments
         try:
             runner.alg.load(ckpt, {"actor": True, "critic": True, "optimizer": not fresh_adam}, True)
