@@ -7,6 +7,16 @@ import pytest
 warnings.filterwarnings("ignore", message="Attaching a spec")
 
 
+def pytest_configure(config):
+    """Start Warp before any test, so every test sees one numeric environment whatever runs before it: Warp's
+    start changes the last bits of some CPU arithmetic, which the chaotic closed loops of the scenario tests
+    amplify (docs/anomaly.md: collision drop ratio 0.965 without, 0.987 with)."""
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+
+
 @pytest.fixture(scope="session")
 def myoarm_model():
     from atp_warp.sim.myoarm import build_model

@@ -18,13 +18,7 @@ torch.set_num_threads(1)
 
 @pytest.fixture(scope="module")
 def cfg():
-    """The pipeline config, in a process where Warp is initialised (as in the whole suite, where earlier tests
-    initialise it): Warp's start changes the last bits of the loop's arithmetic and the chaotic loop amplifies
-    them (drop ratio 0.965 without, 0.987 with; docs/anomaly.md), so the test runs in one environment whatever
-    runs before it."""
-    import warp as wp
-
-    wp.init()
+    """The pipeline config (Warp is started for every test by conftest.py: the loop's result depends on it)."""
     assert (ASSETS / "anomaly" / "anomaly.pt").is_file()
     return dict(load_config("pipeline"))
 
