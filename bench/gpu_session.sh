@@ -72,8 +72,8 @@ sweep_bench() {
     --single-steps 300 --out "$OUT/sweep_gpu.json" >> "$log" 2>&1
 }
 case "${1:-bench}" in
-  bench)
-    timeout 240 python bench/physics.py --device cuda:0 --nworld 1024 8192 32768 --steps 100 \
+  bench)   # SKIP_PHYSICS=1: only the env / training bench (raw physics is measured inside it too)
+    [ -n "${SKIP_PHYSICS:-}" ] || timeout 240 python bench/physics.py --device cuda:0 --nworld 1024 8192 32768 --steps 100 \
       --rollout-worlds 256 --rollout-steps 100 --out "$OUT/physics_gpu.json" >> "$log" 2>&1
     timeout 300 python bench/env_step.py --device cuda:0 --nworld 8192 1024 4096 --steps 30 --train-iters 3 \
       --train-set algorithm.num_learning_epochs=1 --out "$OUT/env_gpu.json" >> "$log" 2>&1  # env_h100_v7/v8
