@@ -14,30 +14,15 @@ import sys
 
 from _common import emit
 
-VIEWS = {"view", "_unsafe_view", "slice", "select", "expand", "alias", "unsqueeze", "squeeze", "t", "transpose",
-         "detach", "as_strided", "permute", "lift_fresh", "empty", "empty_strided"}
-
 
 def count(steps: int, nworld: int, task_set: dict) -> dict:
     import torch
     import warp as wp
-    from torch.utils._python_dispatch import TorchDispatchMode
-
     from atp_warp.sim.backends import BackendConfig, BatchedBackend
     from atp_warp.tasks.imitation import ImitationTask, TaskConfig
     from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.opcount import TorchOpCounter
     from atp_warp.tasks.vecenv import MyoArmVecEnv
-
-    class Ops(TorchDispatchMode):
-        def __init__(self):
-            super().__init__()
-            self.ops: dict[str, int] = {}
-
-        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-            name = func.overloadpacket.__name__
-            if name not in VIEWS:
-                self.ops[name] = self.ops.get(name, 0) + 1
-            return func(*args, **(kwargs or {}))
 
     cfg = TaskConfig.from_yaml(**task_set)
     b = BatchedBackend(BackendConfig(nworld=nworld, nsubsteps=cfg.nsubsteps, device="cpu"))
@@ -62,13 +47,13 @@ def count(steps: int, nworld: int, task_set: dict) -> dict:
     try:
         for _ in range(3):
             env.step(torch.rand(nworld, 24, generator=gen) * 0.2 - 0.1)
-        ops, n["launches"] = Ops(), 0
+        ops, n["launches"] = TorchOpCounter(), 0
         with ops:
             for _ in range(steps):
                 env.step(torch.zeros(nworld, 24))
     finally:
         wp.launch = launch
-    return {"torch_ops_per_step": sum(ops.ops.values()) / steps, "warp_launches_per_step": n["launches"] / steps,
+    return {"torch_ops_per_step": ops.total / steps, "warp_launches_per_step": n["launches"] / steps,
             "torch_ops": {k: v / steps for k, v in sorted(ops.ops.items(), key=lambda kv: -kv[1])}}
 
 

@@ -426,28 +426,17 @@ def test_env_step_on_mujoco_warp_issues_few_torch_ops(batched4):
     """On the mujoco-warp backend the env step's work is Warp kernels: the torch ops left per control step are the
     `valid` flags, `terminated | time_out` and the TensorDict (bench/env_ops.py counts them; each torch op is a
     separate short kernel on a GPU, which is what the env / raw ratio at small world counts pays for)."""
-    from torch.utils._python_dispatch import TorchDispatchMode
-
     from atp_warp.tasks.imitation import ImitationTask, TaskConfig
     from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.opcount import TorchOpCounter
     from atp_warp.tasks.vecenv import MyoArmVecEnv
-
-    free = {"view", "_unsafe_view", "slice", "select", "expand", "alias", "unsqueeze", "detach", "as_strided",
-            "lift_fresh", "empty", "empty_strided"}
-
-    class Ops(TorchDispatchMode):
-        n = 0
-
-        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-            Ops.n += func.overloadpacket.__name__ not in free
-            return func(*args, **(kwargs or {}))
 
     cfg = TaskConfig.from_yaml(rsi_noise_rad=0.005, rsi_clip_weight="duration", terminate_err_rad=0.01)
     env = MyoArmVecEnv(ImitationTask(batched4, resolve_motions("synthetic/reach"), cfg, seed=0))
     x = torch.full((4, 24), 5.0)  # saturated excitations and a tight bound: worlds terminate and reset
     before = env.task.episode_length.clone()
-    with Ops():
+    with TorchOpCounter() as ops:
         for _ in range(10):
             env.step(x)
-    assert Ops.n <= 4 * 10, Ops.n
+    assert 0 < ops.total <= 4 * 10, ops.ops
     assert float(env.terminations) > 0 and (env.task.episode_length < before + 10).any()  # resets ran

@@ -202,7 +202,7 @@ class ImitationTask:
         scalar = lambda x: torch.tensor(float(x), device=dev)  # noqa: E731
         self.sigma_p, self.sigma_v = scalar(cfg.sigma_p0), scalar(cfg.sigma_v0)
         self.ebar_p, self.ebar_v = scalar(cfg.sigma_p0), scalar(cfg.sigma_v0)
-        self.nan_resets = 0
+        self._nan = torch.zeros(1, dtype=torch.int32, device=dev)  # NaN/Inf worlds reset so far (nan_resets)
         weights = (m.length - 2) if cfg.rsi_clip_weight == "duration" else torch.ones_like(m.length)
         self._cdf = torch.cumsum(weights, 0).float()  # cumulative RSI clip weights (sample_clips)
         self._u_buf, self._u_next = torch.empty(0, self.N, RSI_DRAWS, device=dev), 0
@@ -222,11 +222,16 @@ class ImitationTask:
             self._wp_fixed = {k: wp.from_torch(t) for k, t in self._wp_keep.items()}
             self._sigma_sums = wp.zeros(3, dtype=wp.float32, device=backend.device)  # Σ mse_p, Σ mse_v, count
             self._nan_count = wp.zeros(1, dtype=wp.int32, device=backend.device)
-            self.nan_resets = wp.to_torch(self._nan_count)  # counted by the evaluation kernel
+            self._nan = wp.to_torch(self._nan_count)  # counted by the evaluation kernel
             self._wp_refs = imitation_warp.MotionRefs()
             for k in ("p_r", "pd_r", "q_h", "start", "length"):
                 setattr(self._wp_refs, k, self._wp_fixed[k])
         self.reset_worlds(torch.ones(self.N, dtype=torch.bool, device=dev))
+
+    @property
+    def nan_resets(self) -> int:
+        """Worlds reset because their physics produced NaN/Inf, since construction (reads the device: a sync)."""
+        return int(self._nan.sum())
 
     # ----------------------------------------------------------------------------------------------- reset
     def _uniforms(self) -> torch.Tensor:
@@ -347,7 +352,7 @@ class ImitationTask:
         info = {"sq_err_h": sq_err_h, "valid": ~nan, "nan": nan, "a_norm": a_norm}
         if self._wp_fixed is None:
             self._adapt_sigma(mse_p, mse_v, ~nan)
-            self.nan_resets = self.nan_resets + nan.sum()
+            self._nan += nan.sum()
             valid = info["valid"].float()
             self.stats[:4] += (sq_err_h * valid[:, None]).sum(0)
             self.stats[4] += valid.sum()
