@@ -5,6 +5,7 @@ import json
 import math
 
 import pytest
+import torch
 
 from atp_warp.tasks import table4
 
@@ -35,7 +36,20 @@ def test_table4_trains_joint_and_separate_policies_and_writes_the_table(tmp_path
     assert json.loads((out / "table4.json").read_text())["families"] == res["families"]
     assert table4.main([*ARGS, "--eval-seconds", "0.2", "--out", str(out)]) == 0  # rows only: policies kept
     assert capsys.readouterr().out.count("kept from an earlier run") == 3
-    assert json.loads((out / "table4.json").read_text())["families"] != res["families"]
+    rows = json.loads((out / "table4.json").read_text())["families"]
+    assert rows != res["families"]
+    # a policy whose weights changed (e.g. retrained after its record was lost) has its rows re-evaluated
+    joint_pt = out / "joint" / "exported" / "policy.pt"
+    m = torch.jit.load(str(joint_pt))
+    with torch.no_grad():
+        for p in m.parameters():
+            p.mul_(0.5)
+    m.save(str(joint_pt))
+    assert table4.main([*ARGS, "--eval-seconds", "0.2", "--out", str(out)]) == 0
+    assert capsys.readouterr().out.count("kept from an earlier run") == 3
+    new = json.loads((out / "table4.json").read_text())["families"]
+    for f in rows:
+        assert new[f]["separate_mean"] == rows[f]["separate_mean"] and new[f]["joint_mean"] != rows[f]["joint_mean"]
     assert table4.main([*ARGS, "--seed", "1", "--out", str(out)]) == 0
     assert "kept from an earlier run" not in capsys.readouterr().out
 

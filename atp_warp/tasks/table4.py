@@ -17,6 +17,7 @@ changed settings retrain.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -51,6 +52,11 @@ def _done(folder: Path, settings: dict) -> dict | None:
     return rec if rec.get("settings") == settings and (folder / "exported" / "policy.pt").is_file() else None
 
 
+def _sha256(path: Path) -> str:
+    """Fingerprint of an exported policy: a row is re-evaluated whenever either of its policies was retrained."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def _trained(folder: Path, clips, settings: dict, common: dict, log) -> tuple[torch.nn.Module, dict]:
     """The policy of ``folder``: kept from an earlier run with the same settings, else trained now (its record
     is written after the export, so an interrupted training is redone)."""
@@ -82,8 +88,9 @@ def run(families, iterations: int, num_envs: int, device: str, eval_seconds: flo
     rows, policies = {}, {"joint": joint_rec}
     for f, clips in fam_clips.items():
         log(f"separate policy on {f} ({len(clips)} clips) ...")
-        row_settings = {**settings, "eval_seconds": eval_seconds, "joint": joint_rec["settings"]}
         sep, rec = _trained(out / f"sep_{f}", clips, settings, common, log)
+        row_settings = {**settings, "eval_seconds": eval_seconds, "joint": joint_rec["settings"],
+                        "weights": [_sha256(out / d / "exported" / "policy.pt") for d in ("joint", f"sep_{f}")]}
         if rec.get("row_settings") != row_settings:  # evaluate (CPU, one core per clip in turn)
             rj, rs = evaluate(joint, clips, eval_seconds, "cpu"), evaluate(sep, clips, eval_seconds, "cpu")
             rec["row"] = {"minutes": sum(c.duration for c in clips) / 60, "joint_mean": rj.mean(0).tolist(),
