@@ -27,8 +27,12 @@ def count(steps: int, nworld: int, task_set: dict) -> dict:
     cfg = TaskConfig.from_yaml(**task_set)
     b = BatchedBackend(BackendConfig(nworld=nworld, nsubsteps=cfg.nsubsteps, device="cpu"))
     env = MyoArmVecEnv(ImitationTask(b, resolve_motions("synthetic:train"), cfg, seed=0))
-    n, inside = {"launches": 0}, {"depth": 0}
-    launch, backend_launch = wp.launch, b._launch
+    n, inside = {"launches": 0, "wrappers": 0}, {"depth": 0}
+    launch, backend_launch, from_torch = wp.launch, b._launch, wp.from_torch
+
+    def counted_from_torch(*a, **k):  # host-side work per step: one Warp array wrapper per call
+        n["wrappers"] += 1
+        return from_torch(*a, **k)
 
     def counted_launch(*a, **k):
         n["launches"] += inside["depth"] == 0
@@ -43,17 +47,18 @@ def count(steps: int, nworld: int, task_set: dict) -> dict:
             inside["depth"] -= 1
 
     gen = torch.Generator().manual_seed(0)
-    wp.launch, b._launch = counted_launch, counted_backend_launch
+    wp.launch, b._launch, wp.from_torch = counted_launch, counted_backend_launch, counted_from_torch
     try:
         for _ in range(3):
             env.step(torch.rand(nworld, 24, generator=gen) * 0.2 - 0.1)
-        ops, n["launches"] = TorchOpCounter(), 0
+        ops, n["launches"], n["wrappers"] = TorchOpCounter(), 0, 0
         with ops:
             for _ in range(steps):
                 env.step(torch.zeros(nworld, 24))
     finally:
-        wp.launch = launch
+        wp.launch, wp.from_torch = launch, from_torch
     return {"torch_ops_per_step": ops.total / steps, "warp_launches_per_step": n["launches"] / steps,
+            "from_torch_wrappers_per_step": n["wrappers"] / steps,
             "torch_ops": {k: v / steps for k, v in sorted(ops.ops.items(), key=lambda kv: -kv[1])}}
 
 

@@ -341,7 +341,7 @@ def test_adapt_sigma_kernel_equals_the_torch_update(batched4):
         task._adapt_sigma(ev[0], ev[1], ~ev[2])
         ref = {n: getattr(task, n).clone() for n in names}
         for n in names:
-            setattr(task, n, before[n].clone())
+            getattr(task, n).copy_(before[n])  # in place: the Warp kernels hold views of these tensors
         task._adapt_sigma_warp()
         for n in names:
             assert float(getattr(task, n)) == pytest.approx(float(ref[n]), rel=1e-6, abs=0.0), (k, n)
@@ -440,3 +440,26 @@ def test_env_step_on_mujoco_warp_issues_few_torch_ops(batched4):
             env.step(x)
     assert 0 < ops.total <= 4 * 10, ops.ops
     assert float(env.terminations) > 0 and (env.task.episode_length < before + 10).any()  # resets ran
+
+
+def test_warp_state_wrappers_stay_bound_to_the_task_tensors(batched4):
+    """The Warp kernels use wrappers of the task's persistent tensors made once at construction: every writer
+    (the torch reset, the torch σ update, the env step, PPO's episode-length setter) must update them in place."""
+    from atp_warp.tasks.imitation import ImitationTask, TaskConfig
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.vecenv import MyoArmVecEnv
+
+    env = MyoArmVecEnv(ImitationTask(batched4, resolve_motions("synthetic/reach"),
+                                     TaskConfig.from_yaml(terminate_err_rad=0.01), seed=0))
+    task = env.task
+    for _ in range(3):
+        env.step(torch.full((4, 24), 5.0))  # terminations: the Warp reset runs
+    task.reset_worlds(torch.tensor([True, False, True, False]))
+    ev = task._evaluate(batched4.ctrl)
+    task._adapt_sigma(ev[0], ev[1], ~ev[2])
+    env.episode_length_buf = torch.randint(0, 5, (4,))
+    for k, arr in task._wp_state.items():
+        assert arr.ptr == getattr(task, k).data_ptr(), k
+    frame = task.frame.clone()
+    env.step(torch.zeros(4, 24))
+    assert ((task.frame == frame + 1) | (task.episode_length == 0)).all()  # the kernels wrote the task's tensors

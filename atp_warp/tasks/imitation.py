@@ -220,6 +220,10 @@ class ImitationTask:
                              "ind": self.ind.long(), "cdf": self._cdf, "G": self.G.contiguous(),
                              "range_h": self.range_h.contiguous()}  # the tensors behind the views
             self._wp_fixed = {k: wp.from_torch(t) for k, t in self._wp_keep.items()}
+            # the task's persistent state, wrapped once (every writer updates these tensors in place)
+            self._wp_state = {k: wp.from_torch(getattr(self, k)) for k in ("clip", "frame", "episode_length", "stats")}
+            self._wp_state.update({k: wp.from_torch(getattr(self, k).view(1))
+                                   for k in ("sigma_p", "sigma_v", "ebar_p", "ebar_v")})
             self._sigma_sums = wp.zeros(3, dtype=wp.float32, device=backend.device)  # Σ mse_p, Σ mse_v, count
             self._nan_count = wp.zeros(1, dtype=wp.int32, device=backend.device)
             self._nan = wp.to_torch(self._nan_count)  # counted by the evaluation kernel
@@ -263,9 +267,9 @@ class ImitationTask:
                 frame = (u[:, 1] * (m.length[clip] - 2).float()).long()
             else:
                 frame = torch.zeros(N, dtype=torch.long, device=dev)
-        self.clip = torch.where(mask, clip, self.clip)
-        self.frame = torch.where(mask, frame, self.frame)
-        self.episode_length = torch.where(mask, torch.zeros_like(self.episode_length), self.episode_length)
+        self.clip.copy_(torch.where(mask, clip, self.clip))  # in place: the Warp kernels hold views of these
+        self.frame.copy_(torch.where(mask, frame, self.frame))
+        self.episode_length.masked_fill_(mask, 0)
         g = m.start[self.clip] + self.frame
         qpos = m.p_r[g]
         if self.cfg.rsi_noise_rad > 0:  # start off the reference (inside q_h's range), so recovery is learned
@@ -284,15 +288,14 @@ class ImitationTask:
             if done is None:
                 raise ValueError("reset_done: the mask is required on a mujoco C backend")
             return self.reset_worlds(done)
-        wp, b, c, f, wt = self._wp, self.backend, self.cfg, self._wp_fixed, self._wp.from_torch
+        wp, b, c, f, ws, wt = self._wp, self.backend, self.cfg, self._wp_fixed, self._wp_state, self._wp.from_torch
         st = b.staging
         if done is not None:
             wp.to_torch(st["mask"]).copy_(done)
         wp.launch(self._kernels.rsi_kernel, dim=self.N, device=b.device,
                   inputs=[st["mask"], wt(self._uniforms()), self._wp_refs, f["cdf"], f["G"], f["range_h"],
                           c.rsi_noise_rad, int(self.rsi)],
-                  outputs=[wt(self.clip), wt(self.frame), wt(self.episode_length), st["qpos"], st["qvel"],
-                           st["act"]])
+                  outputs=[ws["clip"], ws["frame"], ws["episode_length"], st["qpos"], st["qvel"], st["act"]])
         b.reset_staged()
 
     def sample_clips(self, n: int, u: torch.Tensor | None = None) -> torch.Tensor:
@@ -317,12 +320,12 @@ class ImitationTask:
         if self._wp_fixed is None:
             return self._observations_torch(obs)
         wp = self._wp
-        b, c, v, f, wt = self.backend, self.cfg, self.backend.warp_views, self._wp_fixed, wp.from_torch
+        b, c, v, f, ws = self.backend, self.cfg, self.backend.warp_views, self._wp_fixed, self._wp_state
         wp.launch(self._kernels.observation_kernel, dim=self.N, device=b.device,
                   inputs=[v["qpos"], v["qvel"], v["ten_length"], v["ten_velocity"], v["actuator_force"],
-                          self._wp_refs, wt(self.clip), wt(self.frame), f["mus_ten"],
+                          self._wp_refs, ws["clip"], ws["frame"], f["mus_ten"],
                           f["f_max"], c.scale_qvel, c.scale_ten_length, c.scale_ten_velocity, c.scale_force],
-                  outputs=[wt(obs)])
+                  outputs=[wp.from_torch(obs)])
         return obs
 
     def _observations_torch(self, obs: torch.Tensor) -> torch.Tensor:
@@ -340,11 +343,11 @@ class ImitationTask:
             self.frame += 1
             self.episode_length += 1
         else:  # the same in one kernel, straight into the backend's ctrl
-            wt = self._wp.from_torch
+            ws = self._wp_state
             self._wp.launch(self._kernels.pre_step_kernel, dim=self.N, device=b.device,
-                            inputs=[wt(actions.detach().to(self.device, torch.float32).contiguous()),
+                            inputs=[self._wp.from_torch(actions.detach().to(self.device, torch.float32).contiguous()),
                                     c.action_offset, c.action_scale],
-                            outputs=[b.warp_views["ctrl"], wt(self.frame), wt(self.episode_length)])
+                            outputs=[b.warp_views["ctrl"], ws["frame"], ws["episode_length"]])
             b.step()
             a = b.ctrl
         ev = self._evaluate(a)
@@ -370,7 +373,8 @@ class ImitationTask:
         if self._wp_fixed is None:
             return self._evaluate_torch(a)
         wp = self._wp
-        b, c, v, f, wt = self.backend, self.cfg, self.backend.warp_views, self._wp_fixed, wp.from_torch
+        b, c, v, f, ws = self.backend, self.cfg, self.backend.warp_views, self._wp_fixed, self._wp_state
+        wt = wp.from_torch
         N, dev = self.N, self.device
         f32 = lambda: torch.empty(N, device=dev)  # noqa: E731
         flag = lambda: torch.empty(N, dtype=torch.bool, device=dev)  # noqa: E731
@@ -378,20 +382,20 @@ class ImitationTask:
         self._sigma_sums.zero_()
         wp.launch(self._kernels.evaluation_kernel, dim=N, device=b.device,
                   inputs=[v["qpos"], v["qvel"], v["act"], wt(a.detach().float().contiguous()), self._wp_refs,
-                          wt(self.clip), wt(self.frame), wt(self.episode_length),
-                          f["ind"], wt(self.sigma_p.view(1)), wt(self.sigma_v.view(1)), c.lambda_a,
+                          ws["clip"], ws["frame"], ws["episode_length"],
+                          f["ind"], ws["sigma_p"], ws["sigma_v"], c.lambda_a,
                           energy_divisor(c.energy_norm, a.shape[1]), c.terminate_err_rad, self.max_episode_length],
                   outputs=[*(wt(x) for x in out), b.staging["mask"], self._sigma_sums, self._nan_count,
-                           wt(self.stats)])
+                           ws["stats"]])
         return out
 
     def _adapt_sigma_warp(self) -> None:
         """:meth:`_adapt_sigma` on the mujoco-warp backend: one thread over the sums of the evaluation kernel, the
         σ and ē tensors updated in place (one launch instead of ~25 small torch ops per control step)."""
-        c, wt = self.cfg, self._wp.from_torch
+        c, ws = self.cfg, self._wp_state
         self._wp.launch(self._kernels.adapt_sigma_kernel, dim=1, device=self.backend.device,
                         inputs=[self._sigma_sums, c.alpha_p, c.alpha_v, c.sigma_p_min, c.sigma_v_min],
-                        outputs=[wt(x.view(1)) for x in (self.ebar_p, self.ebar_v, self.sigma_p, self.sigma_v)])
+                        outputs=[ws[k] for k in ("ebar_p", "ebar_v", "sigma_p", "sigma_v")])
 
     def _evaluate_torch(self, a: torch.Tensor) -> tuple:
         c, m, b = self.cfg, self.motions, self.backend
@@ -416,7 +420,7 @@ class ImitationTask:
         has = n > 0
         mp = torch.where(has, (torch.where(valid, mse_p, 0.0) * v).sum() / n.clamp(min=1), self.ebar_p)
         mv = torch.where(has, (torch.where(valid, mse_v, 0.0) * v).sum() / n.clamp(min=1), self.ebar_v)
-        self.ebar_p = (1 - c.alpha_p) * self.ebar_p + c.alpha_p * mp
-        self.ebar_v = (1 - c.alpha_v) * self.ebar_v + c.alpha_v * mv
-        self.sigma_p = torch.minimum(self.sigma_p, self.ebar_p).clamp(min=c.sigma_p_min)
-        self.sigma_v = torch.minimum(self.sigma_v, self.ebar_v).clamp(min=c.sigma_v_min)
+        self.ebar_p.copy_((1 - c.alpha_p) * self.ebar_p + c.alpha_p * mp)  # in place, as on the Warp path
+        self.ebar_v.copy_((1 - c.alpha_v) * self.ebar_v + c.alpha_v * mv)
+        self.sigma_p.copy_(torch.minimum(self.sigma_p, self.ebar_p).clamp(min=c.sigma_p_min))
+        self.sigma_v.copy_(torch.minimum(self.sigma_v, self.ebar_v).clamp(min=c.sigma_v_min))
