@@ -45,12 +45,13 @@ ONE_EPOCH="--set algorithm.num_learning_epochs=1"  # the default TRAIN_ARGS: Mus
 log="$OUT/session.log"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >> "$log" 2>&1
 # train_run DIR SECONDS ENVS ARGS...: one train.py run on synthetic:train (RESUME= continues a checkpoint)
-# (else INIT=policy.pt warm-starts the actor, the critic trained alone for WARMUP iterations, default 100, at
-# lr 1e-3 without value clipping: on the CPU its value loss fell 127 -> 14 in 75 such iterations)
+# (else INIT=policy.pt warm-starts the actor, the critic trained alone for WARMUP iterations, default 400 (~2 min
+# at 8192 envs), at lr 1e-3 without value clipping: on the CPU its value loss fell 127 -> 14 in 75 such iterations,
+# and after 100 of them continued PPO degraded the held-out tracking more than after 400, docs/design.md)
 train_run() {
   local dir=$1 secs=$2 envs=$3 start=(); shift 3
   if [ -n "${RESUME:-}" ]; then start=(--resume "$RESUME")
-  elif [ -n "${INIT:-}" ]; then start=(--init-policy "$INIT" --critic-warmup "${WARMUP:-100}" --critic-warmup-lr 1e-3); fi
+  elif [ -n "${INIT:-}" ]; then start=(--init-policy "$INIT" --critic-warmup "${WARMUP:-400}" --critic-warmup-lr 1e-3); fi
   timeout $(( secs + 150 )) python train.py --device "${DEVICE:-cuda}" --num-envs "$envs" --max-iterations 100000 \
     --max-minutes "$(python -c "print($secs / 60)")" --motions synthetic:train --log-dir "$dir" \
     "${start[@]}" "$@"
