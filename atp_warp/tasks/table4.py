@@ -86,11 +86,13 @@ def run(families, iterations: int, num_envs: int, device: str, eval_seconds: flo
     log(f"joint policy on {len(all_clips)} clips ...")
     joint, joint_rec = _trained(out / "joint", all_clips, {**settings, "families": list(families)}, common, log)
     rows, policies = {}, {"joint": joint_rec}
+    joint_sha = _sha256(out / "joint" / "exported" / "policy.pt")
     for f, clips in fam_clips.items():
         log(f"separate policy on {f} ({len(clips)} clips) ...")
         sep, rec = _trained(out / f"sep_{f}", clips, settings, common, log)
-        row_settings = {**settings, "eval_seconds": eval_seconds, "joint": joint_rec["settings"],
-                        "weights": [_sha256(out / d / "exported" / "policy.pt") for d in ("joint", f"sep_{f}")]}
+        # what the row depends on: both policies' weights (any retraining changes them) and the evaluation
+        row_settings = {"eval_seconds": eval_seconds,
+                        "weights": [joint_sha, _sha256(out / f"sep_{f}" / "exported" / "policy.pt")]}
         if rec.get("row_settings") != row_settings:  # evaluate (CPU, one core per clip in turn)
             rj, rs = evaluate(joint, clips, eval_seconds, "cpu"), evaluate(sep, clips, eval_seconds, "cpu")
             rec["row"] = {"minutes": sum(c.duration for c in clips) / 60, "joint_mean": rj.mean(0).tolist(),
