@@ -2,7 +2,8 @@
 views and allocations left out) and Warp launches, the backend's captured pieces (the substeps, the masked reset)
 counted as one launch each, as they are on CUDA. A count, not a time, so it is the same on any machine: the
 GPU-side overhead of an env step at small world counts is roughly one short kernel per launch (issue 10.1's
-env / raw ratio at 1 024 worlds, docs/benchmarks.md). JSON to stdout / --out.
+env / raw ratio at 1 024 worlds, docs/benchmarks.md). Also counted: ``wp.from_torch`` wrappers per step (host
+work), with the host time of one wrapper timed in the same run (``from_torch_host_us``). JSON to stdout / --out.
 
     python bench/env_ops.py --steps 20
 """
@@ -62,6 +63,25 @@ def count(steps: int, nworld: int, task_set: dict) -> dict:
             "torch_ops": {k: v / steps for k, v in sorted(ops.ops.items(), key=lambda kv: -kv[1])}}
 
 
+def wrapper_cost_us(nworld: int, calls: int = 2000, rounds: int = 5) -> float:
+    """Host time of one ``wp.from_torch`` of a [nworld] int64 tensor (µs, median of ``rounds``): what each
+    wrapper per step costs the host, the one timed figure here (machine-dependent, unlike the counts)."""
+    import time
+
+    import torch
+    import warp as wp
+
+    wp.init()
+    t = torch.zeros(nworld, dtype=torch.long)
+    res = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            wp.from_torch(t)
+        res.append((time.perf_counter() - t0) / calls * 1e6)
+    return sorted(res)[rounds // 2]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=20)
@@ -71,7 +91,8 @@ def main(argv=None) -> int:
     train_like = {"rsi_noise_rad": 0.1, "rsi_clip_weight": "duration"}  # the next training's RSI settings
     emit({"bench": "env_ops", "steps": args.steps, "nworld": args.nworld,
           "default_task": count(args.steps, args.nworld, {}),
-          "rsi_noise_and_duration_weights": count(args.steps, args.nworld, train_like)}, args.out)
+          "rsi_noise_and_duration_weights": count(args.steps, args.nworld, train_like),
+          "from_torch_host_us": wrapper_cost_us(args.nworld)}, args.out)
     return 0
 
 
