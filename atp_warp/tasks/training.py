@@ -245,6 +245,7 @@ def train(args: TrainArgs, log=print) -> dict:
     history = []
     n_steps = cfg["num_steps_per_env"]
     t_train = time.perf_counter()
+    saved = None  # the last checkpoint written (the export reuses it)
     for it in range(start_it, start_it + args.max_iterations):
         t0 = time.perf_counter()
         env.reset_stats()
@@ -289,13 +290,15 @@ def train(args: TrainArgs, log=print) -> dict:
         out_of_time = args.max_minutes is not None and rec["wall_s"] > 60 * args.max_minutes
         if rank.rank == 0 and ((it + 1) % cfg["save_interval"] == 0 or it == start_it + args.max_iterations - 1
                                or out_of_time):
-            _atomic_torch_save(_checkpoint(runner, env, it), log_dir / "model_latest.pt")
+            saved = _checkpoint(runner, env, it)
+            _atomic_torch_save(saved, log_dir / "model_latest.pt")
             atomic_write(log_dir / "history.json", json.dumps(history) + "\n")
         if out_of_time:
             break
     last_it = history[-1]["iter"] if history else start_it - 1
-    paths = (export_policy(runner.alg.get_policy(), log_dir / "exported", _checkpoint(runner, env, last_it))
-             if rank.rank == 0 else {})
+    if rank.rank == 0 and (saved is None or saved["iter"] != last_it):  # the loop saves its last iteration
+        saved = _checkpoint(runner, env, last_it)
+    paths = export_policy(runner.alg.get_policy(), log_dir / "exported", saved) if rank.rank == 0 else {}
     return {"history": history, "log_dir": str(log_dir), "checkpoint": str(log_dir / "model_latest.pt"),
             "exported": {k: str(v) for k, v in paths.items()}, "env": env, "runner": runner, "rank": rank.rank}
 
