@@ -32,7 +32,32 @@ def actor():
 
 @pytest.fixture(scope="module")
 def jit_policy(actor):
-    return torch.jit.script(actor.as_jit())
+    from atp_warp.tasks.policy_io import deterministic_jit
+
+    return deterministic_jit(actor)
+
+
+def test_mean_activation_is_the_mean_of_the_squashed_gaussian():
+    """MeanActivation against Monte Carlo of the stochastic policy's squashed action, its numpy twin, and its
+    limit σ → 0 (the plain clip of the mean)."""
+    from atp_warp.tasks.policy_io import MeanActivation, mean_activation_np
+
+    g = torch.Generator().manual_seed(1)
+    mu = torch.linspace(-4.0, 4.0, 41, dtype=torch.float64)[:, None].expand(41, 3)
+    std = torch.tensor([0.05, 0.5, 1.5], dtype=torch.float64)
+    head = MeanActivation(std, 0.5, 0.5).double()
+    u = (0.5 + 0.5 * head(mu)).numpy()  # the squash of the head's output (its inverse map, so inside [0, 1])
+    eps = torch.randn(200_000, 1, 1, generator=g, dtype=torch.float64)
+    samples = (0.5 + 0.5 * (mu + std * eps)).clamp(0.0, 1.0)
+    se = samples.std(0).numpy() / np.sqrt(len(eps))
+    assert (np.abs(u - samples.mean(0).numpy()) < 5 * se + 1e-6).all()
+    assert ((u >= 0) & (u <= 1)).all()
+    # not the clip of the mean where the noise reaches a bound: at μ = -1 (clip of the mean: 0) with σ = 0.5,
+    # E[max(N(0, 0.25²), 0)] = 0.25·φ(0) = 0.0997
+    assert u[15, 1] > 0.09 and abs(float(0.5 + 0.5 * mu[15, 1]) - 0.0) < 1e-12
+    np.testing.assert_allclose(mean_activation_np(mu.numpy(), std.numpy(), 0.5, 0.5), head(mu).numpy(), atol=1e-12)
+    tiny = MeanActivation(torch.full((3,), 1e-8), 0.5, 0.5).double()
+    np.testing.assert_allclose(0.5 + 0.5 * tiny(mu).numpy(), (0.5 + 0.5 * mu).clamp(0, 1).numpy(), atol=1e-6)
 
 
 def test_export_torchscript_and_onnx_agree(actor, tmp_path):
@@ -41,18 +66,24 @@ def test_export_torchscript_and_onnx_agree(actor, tmp_path):
     from onnx.reference import ReferenceEvaluator
 
     from atp_warp.config import BadInput
-    from atp_warp.tasks.policy_io import load_policy
-    from atp_warp.tasks.training import export_policy
+    from atp_warp.tasks.policy_io import load_policy, mean_activation_head
+    from atp_warp.tasks.training import _policy_state_dict, export_policy
 
     paths = export_policy(actor, tmp_path / "exported")
     assert sorted(p.name for p in (tmp_path / "exported").iterdir()) == ["policy.onnx", "policy.pt"]
     x = torch.randn(3, OBS_DIM)
     with torch.no_grad():
-        ref = actor.as_jit()(x).numpy()
+        mu = actor.as_jit()(x)
+        ref = mean_activation_head(actor)(mu).numpy()  # the deterministic output: the mean activation of μ
+    assert np.abs(ref - mu.numpy()).max() > 0.05  # the head is there (the fixture's std is 1)
     np.testing.assert_allclose(load_policy(paths["policy.pt"])(x).detach().numpy(), ref, rtol=1e-5, atol=1e-5)
     model = onnx.load(str(paths["policy.onnx"]))  # self-contained: no external data file
     out = ReferenceEvaluator(model).run(None, {model.graph.input[0].name: x.numpy()})[0]
     np.testing.assert_allclose(out, ref, rtol=1e-4, atol=1e-5)
+    # a warm start (--init-policy) from the export gets every actor tensor back, the action std from the head
+    sd = _policy_state_dict(paths["policy.pt"])
+    assert sorted(sd) == sorted(actor.state_dict())
+    torch.testing.assert_close(sd["distribution.std_param"], actor.distribution.std_param.detach())
     bad = {"actor_state_dict": {"mlp.0.weight": torch.zeros(3, 3)}, "obs_dim": OBS_DIM}
     torch.save(bad, tmp_path / "bad.pt")
     with pytest.raises(BadInput, match="wrong shape"):
@@ -61,11 +92,16 @@ def test_export_torchscript_and_onnx_agree(actor, tmp_path):
 
 
 
-def test_numpy_policy_matches_torchscript(jit_policy):
+def test_numpy_policy_matches_torchscript(actor, jit_policy):
+    """With the MeanActivation head (exports since session 9) and without it (the plain MLP mean: earlier exports
+    such as the shipped policy)."""
     x = torch.randn(5, OBS_DIM, dtype=torch.float64)
-    with torch.no_grad():
-        ref = jit_policy(x.float()).double().numpy()
-    np.testing.assert_allclose(NumpyPolicy(jit_policy)(x.numpy()), ref, rtol=1e-4, atol=1e-5)
+    plain = torch.jit.script(actor.as_jit())
+    for pol in (jit_policy, plain):
+        with torch.no_grad():
+            ref = pol(x.float()).double().numpy()
+        np.testing.assert_allclose(NumpyPolicy(pol)(x.numpy()), ref, rtol=1e-4, atol=1e-5)
+    assert NumpyPolicy(jit_policy).head is not None and NumpyPolicy(plain).head is None
 
 
 def test_same_observation_and_torque_as_task(jit_policy):

@@ -16,10 +16,12 @@ import numpy as np
 from atp_warp.sim import myoarm
 from atp_warp.sim.backends import BackendConfig, SingleBackend
 from atp_warp.tasks.imitation import OBS_DIM, TaskConfig, fill_observation
+from atp_warp.tasks.policy_io import mean_activation_np
 
 
 class NumpyPolicy:
-    """Deterministic MLP policy (rsl-rl MLPModel export: normaliser → Linear/ELU … → Linear) in numpy."""
+    """Deterministic MLP policy (rsl-rl MLPModel export: normaliser → Linear/ELU … → Linear → the
+    :class:`~atp_warp.tasks.policy_io.MeanActivation` head where the export has one) in numpy."""
 
     def __init__(self, jit_module):
         sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in jit_module.state_dict().items()}
@@ -29,6 +31,9 @@ class NumpyPolicy:
         self.inv_std = 1.0 / (std + eps)
         idx = sorted({int(k.split(".")[1]) for k in sd if k.startswith("mlp.") and k.endswith(".weight")})
         self.layers = [(sd[f"mlp.{i}.weight"].T.copy(), sd[f"mlp.{i}.bias"]) for i in idx]
+        # the MeanActivation head of the export (absent in exports before it: then the MLP's mean is the action)
+        self.head = ((sd["deterministic_output.std"].astype(np.float64), float(sd["deterministic_output.offset"]),
+                      float(sd["deterministic_output.scale"])) if "deterministic_output.std" in sd else None)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """float32 forward pass (the policy was trained in float32)."""
@@ -38,7 +43,8 @@ class NumpyPolicy:
             x = x @ W + b
             if i < last:
                 x = np.maximum(x, 0.0) + np.expm1(np.minimum(x, 0.0))  # ELU
-        return x.astype(np.float64)
+        x = x.astype(np.float64)
+        return x if self.head is None else mean_activation_np(x, *self.head)
 
 
 def single_thread_blas() -> None:

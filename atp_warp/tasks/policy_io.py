@@ -1,10 +1,17 @@
 """Loading muscle-controller policies: exported TorchScript (``policy.pt``), ONNX is for other runtimes, or a
-training checkpoint of ``train.py`` (``model_*.pt``). Wrong shapes are :class:`BadInput` (exit 2)."""
+training checkpoint of ``train.py`` (``model_*.pt``). Wrong shapes are :class:`BadInput` (exit 2).
+
+The deterministic policy is the *mean activation* of the stochastic one PPO trains (:class:`MeanActivation`):
+the exported output x' is the raw action whose squash clip(o + s·x', 0, 1) equals E[clip(o + s·(μ + σε), 0, 1)],
+ε ~ N(0, 1), with μ the actor MLP's output and σ its learned action std (docs/design.md, "mean activation").
+"""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from atp_warp.config import ASSETS, BadInput
@@ -12,6 +19,61 @@ from atp_warp.sim import myoarm
 from atp_warp.tasks.imitation import OBS_DIM
 
 SHIPPED_POLICY = ASSETS / "policy" / "policy.pt"
+
+
+class MeanActivation(torch.nn.Module):
+    """Deterministic output head μ [N, NU] -> x' [N, NU] with clip(o + s·x', 0, 1) = E[clip(o + s·(μ + σε), 0, 1)]:
+    the mean muscle excitation the stochastic policy delivers (its noise is filtered by the activation dynamics).
+    With u = o + s·x ~ N(m, d²), m = o + s·μ, d = s·σ: E[clip(u, 0, 1)] = e(0) − e(1), e(c) = E[max(u − c, 0)]
+    = (m − c)·Φ((m − c)/d) + d·φ((m − c)/d). Buffers ``std`` [NU] (σ), ``offset`` (o) and ``scale`` (s) travel with
+    the exported file; :func:`mean_activation_np` is its numpy twin. Exported to ONNX via Erf/Exp."""
+
+    def __init__(self, std: torch.Tensor, offset: float, scale: float):
+        super().__init__()
+        self.register_buffer("std", std.detach().float().cpu().clone().reshape(-1))
+        self.register_buffer("offset", torch.tensor(float(offset)))
+        self.register_buffer("scale", torch.tensor(float(scale)))
+
+    def forward(self, mu: torch.Tensor) -> torch.Tensor:
+        m = self.offset + self.scale * mu
+        d = (self.scale * self.std).clamp(min=1e-6)
+        return (_relu_mean(m, d) - _relu_mean(m - 1.0, d) - self.offset) / self.scale
+
+
+def _relu_mean(m: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+    """E[max(u, 0)] for u ~ N(m, d²)."""
+    z = m / d
+    return m * 0.5 * (1.0 + torch.erf(z * (1.0 / math.sqrt(2.0)))) + d * torch.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+
+
+def mean_activation_np(mu: np.ndarray, std: np.ndarray, offset: float, scale: float) -> np.ndarray:
+    """:class:`MeanActivation` in numpy (float64), for the single-core :class:`~atp_warp.control.torque_ref.NumpyPolicy`."""
+    from scipy.special import ndtr
+
+    m, d = offset + scale * mu, np.maximum(scale * std, 1e-6)
+
+    def relu_mean(x):
+        z = x / d
+        return x * ndtr(z) + d * np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+
+    return (relu_mean(m) - relu_mean(m - 1.0) - offset) / scale
+
+
+def mean_activation_head(actor) -> MeanActivation:
+    """The :class:`MeanActivation` of an rsl-rl ``MLPModel`` with a Gaussian distribution (its learned std, the
+    action squash of ``configs/task.yaml``)."""
+    from atp_warp.tasks.imitation import TaskConfig
+
+    cfg = TaskConfig.from_yaml()
+    return MeanActivation(actor.distribution.std_param.clamp(*actor.distribution.std_range), cfg.action_offset,
+                          cfg.action_scale)
+
+
+def deterministic_jit(actor) -> torch.nn.Module:
+    """rsl-rl's TorchScript copy of ``actor`` with the :class:`MeanActivation` head (scripted, on the CPU)."""
+    m = actor.as_jit()
+    m.deterministic_output = mean_activation_head(actor)
+    return torch.jit.script(m.to("cpu"))
 
 
 def load_policy(path: str | Path | None = None, device: str = "cpu") -> torch.nn.Module:
@@ -37,4 +99,4 @@ def load_policy(path: str | Path | None = None, device: str = "cpu") -> torch.nn
 def _from_checkpoint(p: Path, device: str) -> torch.nn.Module:
     from atp_warp.tasks.training import actor_from_checkpoint
 
-    return torch.jit.script(actor_from_checkpoint(p, device).as_jit()).to(device)
+    return deterministic_jit(actor_from_checkpoint(p, device)).to(device)

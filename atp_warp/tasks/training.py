@@ -26,6 +26,7 @@ from atp_warp.sim import myoarm
 from atp_warp.sim.backends import BackendConfig, make_backend
 from atp_warp.tasks.imitation import OBS_DIM, ImitationTask, TaskConfig
 from atp_warp.tasks.vecenv import MyoArmVecEnv
+from atp_warp.tasks.policy_io import deterministic_jit, mean_activation_head
 
 
 @dataclasses.dataclass
@@ -95,7 +96,8 @@ def slim_state(ckpt: dict) -> dict:
 
 def export_policy(actor, out_dir: Path, state: dict | None = None) -> dict[str, Path]:
     """TorchScript ``policy.pt`` and single-file ONNX ``policy.onnx`` of the deterministic actor (an rsl-rl
-    ``MLPModel``; its observation normaliser is included), and with ``state`` (a checkpoint dict) its
+    ``MLPModel``; its observation normaliser and the :class:`~atp_warp.tasks.policy_io.MeanActivation` head of its
+    action std are included), and with ``state`` (a checkpoint dict) its
     :func:`slim_state` as ``train_state.pt``. Written to a temp folder, then moved."""
     import onnx
 
@@ -103,8 +105,10 @@ def export_policy(actor, out_dir: Path, state: dict | None = None) -> dict[str, 
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out_dir, prefix=".export."))
     try:
-        torch.jit.script(actor.as_jit().to("cpu")).save(str(tmp / "policy.pt"))  # as_jit/as_onnx copy the weights
-        onnx_model = actor.as_onnx(verbose=False).to("cpu").eval()
+        deterministic_jit(actor).save(str(tmp / "policy.pt"))  # as_jit/as_onnx copy the weights
+        onnx_model = actor.as_onnx(verbose=False)
+        onnx_model.deterministic_output = mean_activation_head(actor)
+        onnx_model = onnx_model.to("cpu").eval()
         torch.onnx.export(onnx_model, onnx_model.get_dummy_inputs(), str(tmp / "raw.onnx"), export_params=True,
                           opset_version=18, input_names=onnx_model.input_names,
                           output_names=onnx_model.output_names)
@@ -156,12 +160,17 @@ def actor_from_checkpoint(path: str | Path, device: str = "cpu", ckpt: dict | No
 
 
 def _policy_state_dict(path: str | Path) -> dict:
-    """The actor's weights and observation normaliser of an exported TorchScript ``policy.pt`` (no action std:
-    the export drops it) or of a ``train.py`` checkpoint (with its std)."""
+    """The actor's weights, observation normaliser and action std of an exported TorchScript ``policy.pt`` (the
+    std from its :class:`~atp_warp.tasks.policy_io.MeanActivation` head; exports without one have none) or of a
+    ``train.py`` checkpoint."""
     try:
-        return {k: v.detach().cpu() for k, v in torch.jit.load(str(path), map_location="cpu").state_dict().items()}
+        sd = {k: v.detach().cpu() for k, v in torch.jit.load(str(path), map_location="cpu").state_dict().items()}
     except (RuntimeError, ValueError):
         return load_checkpoint(path)["actor_state_dict"]
+    head = {k: sd.pop(f"deterministic_output.{k}", None) for k in ("std", "offset", "scale")}
+    if head["std"] is not None:  # the MeanActivation head keeps the action std of the exported actor
+        sd["distribution.std_param"] = head["std"]
+    return sd
 
 
 def warm_start(alg, path: str | Path) -> list[str]:
