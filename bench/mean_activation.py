@@ -1,0 +1,99 @@
+"""Deterministic tracking with and without the MeanActivation head (docs/design.md, "mean activation"): the same
+actor played twice on the same clips from their first frame (mujoco C, one core, as ``play.py``), once with the
+plain MLP mean as its action, once with the head of action std ``--std`` (the actor's std when the policy file
+has a head, else this value for every muscle). Also the share of deterministic actions clipped at 0 or 1.
+JSON to stdout / --out.
+
+    python bench/mean_activation.py --policy assets/policy/policy.pt --std 0.519756 --motions synthetic:heldout
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from _common import emit
+
+
+def _pair(policy_path: str | None, std: float | None):
+    """(plain, with head) NumpyPolicy of the policy file; the head's std is the file's own or ``std``."""
+    import torch
+
+    from atp_warp.config import BadInput
+    from atp_warp.control.torque_ref import NumpyPolicy
+    from atp_warp.tasks.imitation import OBS_DIM
+    from atp_warp.tasks.policy_io import SHIPPED_POLICY, deterministic_jit, load_policy
+    from atp_warp.tasks.training import _policy_state_dict, actor_from_checkpoint
+
+    path = policy_path or SHIPPED_POLICY
+    load_policy(path)  # BadInput for a file that is not a policy of this shape
+    sd = _policy_state_dict(path)
+    if "distribution.std_param" not in sd:
+        if std is None:
+            raise BadInput(f"{path}: has no action std; give --std")
+        sd["distribution.std_param"] = torch.full((24,), float(std))
+    actor = actor_from_checkpoint(path, ckpt={"actor_state_dict": sd, "obs_dim": OBS_DIM})
+    head = NumpyPolicy(deterministic_jit(actor))
+    plain = NumpyPolicy(deterministic_jit(actor))
+    plain.head = None
+    return plain, head, sd["distribution.std_param"].tolist()
+
+
+def _recording(pol):
+    """``pol`` (a NumpyPolicy) that also keeps its squashed actions u = 0.5 + 0.5·x (the task's squash) in ``.u``."""
+    from atp_warp.control.torque_ref import NumpyPolicy
+
+    class Recording(NumpyPolicy):
+        def __init__(self):
+            self.__dict__.update(pol.__dict__)
+            self.u = []
+
+        def __call__(self, obs):
+            x = NumpyPolicy.__call__(self, obs)
+            self.u.append(0.5 + 0.5 * x[0])
+            return x
+
+    return Recording()
+
+
+def compare(policy_path: str | None, std: float | None, motions: str, seconds: float | None) -> dict:
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.playback import track
+
+    plain, head, stds = _pair(policy_path, std)
+    rows = {}
+    for c in resolve_motions(motions):
+        row = {}
+        for name, pol in (("plain", plain), ("head", head)):
+            rec = _recording(pol)
+            r = track(c, rec, seconds=seconds)
+            u = np.array(rec.u)
+            row[name] = {"rmse_mean_rad": r["rmse_mean_rad"], "rmse_rad": r["rmse_rad"],
+                         "u_at_0": float(np.mean(u <= 0.0)), "u_at_1": float(np.mean(u >= 1.0))}
+        row["seconds"] = r["seconds"]
+        rows[c.name] = row
+        print(f"{c.name:20s} plain {row['plain']['rmse_mean_rad']:.4f}  head {row['head']['rmse_mean_rad']:.4f}",
+              file=sys.stderr, flush=True)
+    mean = {k: float(np.mean([r[k]["rmse_mean_rad"] for r in rows.values()])) for k in ("plain", "head")}
+    return {"policy": str(policy_path or "shipped"), "std": stds, "motions": motions, "seconds": seconds,
+            "mean_over_clips_rad": mean, "clips": rows}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", default=None, help="policy file (default: the shipped one)")
+    ap.add_argument("--std", type=float, default=None, help="action std for a policy file without a head")
+    ap.add_argument("--motions", default="synthetic:heldout")
+    ap.add_argument("--seconds", type=float, default=None, help="play at most this long per clip (default: all)")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    emit({"bench": "mean_activation", **compare(args.policy, args.std, args.motions, args.seconds)}, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    from atp_warp.cli import guarded
+
+    sys.exit(guarded(main)())
