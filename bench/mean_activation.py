@@ -1,7 +1,8 @@
 """Deterministic tracking with and without the MeanActivation head (docs/design.md, "mean activation"): the same
 actor played twice on the same clips from their first frame (mujoco C, one core, as ``play.py``), once with the
 plain MLP mean as its action, once with the head of action std ``--std`` (the actor's std when the policy file
-has a head, else this value for every muscle). Also the share of deterministic actions clipped at 0 or 1.
+has a head, else this value for every muscle). Also per clip: the worst 10-s window, the share of the
+excitations at the bounds 0 and 1, and the median |x| of the raw actions.
 JSON to stdout / --out.
 
     python bench/mean_activation.py --policy assets/policy/policy.pt --std 0.519756 --motions synthetic:heldout
@@ -10,6 +11,7 @@ JSON to stdout / --out.
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 
 import numpy as np
@@ -36,42 +38,57 @@ def _pair(policy_path: str | None, std: float | None):
         sd["distribution.std_param"] = torch.full((24,), float(std))
     actor = actor_from_checkpoint(path, ckpt={"actor_state_dict": sd, "obs_dim": OBS_DIM})
     head = NumpyPolicy(deterministic_jit(actor))
-    plain = NumpyPolicy(deterministic_jit(actor))
-    plain.head = None
+    plain = copy.copy(head)
+    plain.head = None  # the MLP's mean as the action (what exports without a head do)
     return plain, head, sd["distribution.std_param"].tolist()
 
 
 def _recording(pol):
-    """``pol`` (a NumpyPolicy) that also keeps its squashed actions u = 0.5 + 0.5·x (the task's squash) in ``.u``."""
+    """``pol`` (a NumpyPolicy) that also keeps its raw actions x in ``.x``."""
     from atp_warp.control.torque_ref import NumpyPolicy
 
     class Recording(NumpyPolicy):
         def __init__(self):
             self.__dict__.update(pol.__dict__)
-            self.u = []
+            self.x = []
 
         def __call__(self, obs):
             x = NumpyPolicy.__call__(self, obs)
-            self.u.append(0.5 + 0.5 * x[0])
+            self.x.append(x[0])
             return x
 
     return Recording()
 
 
+def _worst_window(series: dict, n: int) -> float:
+    """Largest mean-over-joints RMSE (rad) of consecutive n-step windows (the whole clip if shorter)."""
+    e = (series["q_h"] - series["q_ref"]) ** 2
+    k = max(1, len(e) // n)
+    w = np.sqrt(e[: k * n].reshape(k, -1, e.shape[1]).mean(1)).mean(1) if len(e) >= n else np.sqrt(e.mean(0)).mean()
+    return float(np.max(w))
+
+
 def compare(policy_path: str | None, std: float | None, motions: str, seconds: float | None) -> dict:
+    from atp_warp.tasks.imitation import TaskConfig
     from atp_warp.tasks.motions import resolve_motions
     from atp_warp.tasks.playback import track
 
+    cfg = TaskConfig.from_yaml()
+    o, sc = cfg.action_offset, cfg.action_scale
+    window = int(round(10.0 / cfg.control_dt))
     plain, head, stds = _pair(policy_path, std)
     rows = {}
     for c in resolve_motions(motions):
         row = {}
         for name, pol in (("plain", plain), ("head", head)):
             rec = _recording(pol)
-            r = track(c, rec, seconds=seconds)
-            u = np.array(rec.u)
+            r = track(c, rec, seconds=seconds, task_cfg=cfg)
+            x = np.array(rec.x)
+            u = o + sc * x
             row[name] = {"rmse_mean_rad": r["rmse_mean_rad"], "rmse_rad": r["rmse_rad"],
-                         "u_at_0": float(np.mean(u <= 0.0)), "u_at_1": float(np.mean(u >= 1.0))}
+                         "worst_10s_window_rad": _worst_window(r["_series"], window),
+                         "u_at_0": float(np.mean(u <= 0.0)), "u_at_1": float(np.mean(u >= 1.0)),
+                         "median_abs_x": float(np.median(np.abs(x)))}
         row["seconds"] = r["seconds"]
         rows[c.name] = row
         print(f"{c.name:20s} plain {row['plain']['rmse_mean_rad']:.4f}  head {row['head']['rmse_mean_rad']:.4f}",

@@ -14,17 +14,25 @@ from atp_warp.sim.backends import BackendConfig, LoopBackend
 from atp_warp.tasks.imitation import OBS_DIM, ImitationTask, TaskConfig
 
 
-@pytest.fixture(scope="module")
-def actor():
+def _mlp_actor(init_std: float | None = None):
     from rsl_rl.models import MLPModel
 
     from atp_warp.tasks.training import ppo_config
 
-    torch.manual_seed(0)
     cfg = ppo_config()["actor"]
     cfg.pop("class_name")
+    if init_std is not None:
+        cfg["distribution_cfg"]["init_std"] = init_std
     obs = TensorDict({"policy": torch.zeros(1, OBS_DIM)}, batch_size=[1])
-    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", myoarm.NU, **cfg)
+    return MLPModel(obs, {"actor": ["policy"]}, "actor", myoarm.NU, **cfg)
+
+
+@pytest.fixture(scope="module")
+def actor():
+    torch.manual_seed(0)
+    actor = _mlp_actor()
+    with torch.no_grad():
+        actor.distribution.std_param.uniform_(0.3, 1.5)  # a learned std that differs per muscle
     actor.obs_normalizer._mean.uniform_(-0.5, 0.5)  # a non-trivial normaliser
     actor.obs_normalizer._std.uniform_(0.5, 2.0)
     return actor
@@ -58,6 +66,12 @@ def test_mean_activation_is_the_mean_of_the_squashed_gaussian():
     np.testing.assert_allclose(mean_activation_np(mu.numpy(), std.numpy(), 0.5, 0.5), head(mu).numpy(), atol=1e-12)
     tiny = MeanActivation(torch.full((3,), 1e-8), 0.5, 0.5).double()
     np.testing.assert_allclose(0.5 + 0.5 * tiny(mu).numpy(), (0.5 + 0.5 * mu).clamp(0, 1).numpy(), atol=1e-6)
+    # far outside the bounds (float32's m == m - 1 beyond 2^24, ±inf): the bound itself; NaN stays NaN
+    big = torch.tensor([[-np.inf, -1e9, 1e9, np.inf, np.nan]]).T.expand(5, 3)
+    want = np.array([0.0, 0.0, 1.0, 1.0, np.nan])[:, None].repeat(3, 1)
+    np.testing.assert_allclose(0.5 + 0.5 * MeanActivation(std, 0.5, 0.5)(big).numpy(), want, atol=1e-6)
+    np.testing.assert_allclose(0.5 + 0.5 * mean_activation_np(big.numpy().astype(float), std.numpy(), 0.5, 0.5), want,
+                               atol=1e-12)
 
 
 def test_export_torchscript_and_onnx_agree(actor, tmp_path):
@@ -75,7 +89,7 @@ def test_export_torchscript_and_onnx_agree(actor, tmp_path):
     with torch.no_grad():
         mu = actor.as_jit()(x)
         ref = mean_activation_head(actor)(mu).numpy()  # the deterministic output: the mean activation of μ
-    assert np.abs(ref - mu.numpy()).max() > 0.05  # the head is there (the fixture's std is 1)
+    assert np.abs(ref - mu.numpy()).max() > 0.01  # the head is there (the fixture's std is 0.3-1.5)
     np.testing.assert_allclose(load_policy(paths["policy.pt"])(x).detach().numpy(), ref, rtol=1e-5, atol=1e-5)
     model = onnx.load(str(paths["policy.onnx"]))  # self-contained: no external data file
     out = ReferenceEvaluator(model).run(None, {model.graph.input[0].name: x.numpy()})[0]
@@ -84,6 +98,21 @@ def test_export_torchscript_and_onnx_agree(actor, tmp_path):
     sd = _policy_state_dict(paths["policy.pt"])
     assert sorted(sd) == sorted(actor.state_dict())
     torch.testing.assert_close(sd["distribution.std_param"], actor.distribution.std_param.detach())
+    # warm_start itself: a fresh actor of another init_std takes the export's weights and std
+    from types import SimpleNamespace
+
+    from atp_warp.tasks.training import warm_start
+    fresh = _mlp_actor(init_std=0.2)
+    warm_start(SimpleNamespace(actor=fresh, critic=SimpleNamespace(obs_normalization=False), device="cpu"),
+               paths["policy.pt"])
+    for k, v in actor.state_dict().items():
+        torch.testing.assert_close(fresh.state_dict()[k], v)
+    # the squash of the run's own task settings (a checkpoint's ``task``), not configs/task.yaml's
+    other = export_policy(actor, tmp_path / "other", {"task": {"action_offset": 0.3, "action_scale": 0.7},
+                                                      "actor_state_dict": actor.state_dict()})
+    head = dict(torch.jit.load(str(other["policy.pt"])).state_dict())
+    assert float(head["deterministic_output.offset"]) == pytest.approx(0.3)
+    assert float(head["deterministic_output.scale"]) == pytest.approx(0.7)
     bad = {"actor_state_dict": {"mlp.0.weight": torch.zeros(3, 3)}, "obs_dim": OBS_DIM}
     torch.save(bad, tmp_path / "bad.pt")
     with pytest.raises(BadInput, match="wrong shape"):

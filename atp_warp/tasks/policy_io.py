@@ -28,6 +28,9 @@ class MeanActivation(torch.nn.Module):
     = (m − c)·Φ((m − c)/d) + d·φ((m − c)/d). Buffers ``std`` [NU] (σ), ``offset`` (o) and ``scale`` (s) travel with
     the exported file; :func:`mean_activation_np` is its numpy twin. Exported to ONNX via Erf/Exp."""
 
+    __constants__ = ["min_d"]
+    min_d = 1e-6  # floor on s·σ (rsl-rl clamps σ at 1e-6 too)
+
     def __init__(self, std: torch.Tensor, offset: float, scale: float):
         super().__init__()
         self.register_buffer("std", std.detach().float().cpu().clone().reshape(-1))
@@ -35,44 +38,64 @@ class MeanActivation(torch.nn.Module):
         self.register_buffer("scale", torch.tensor(float(scale)))
 
     def forward(self, mu: torch.Tensor) -> torch.Tensor:
-        m = self.offset + self.scale * mu
-        d = (self.scale * self.std).clamp(min=1e-6)
+        d = (self.scale * self.std).clamp(min=self.min_d)
+        # beyond 10 d of a bound E[clip] is the bound to float precision; the clamp also keeps ±inf and
+        # float32's m == m - 1 (|m| > 2^24) out of the formula
+        m = torch.minimum(torch.maximum(self.offset + self.scale * mu, -10.0 * d), 1.0 + 10.0 * d)
         return (_relu_mean(m, d) - _relu_mean(m - 1.0, d) - self.offset) / self.scale
 
 
 def _relu_mean(m: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
-    """E[max(u, 0)] for u ~ N(m, d²)."""
+    """E[max(u, 0)] for u ~ N(m, d²) = m·Φ(m/d) + d·φ(m/d)."""
     z = m / d
-    return m * 0.5 * (1.0 + torch.erf(z * (1.0 / math.sqrt(2.0)))) + d * torch.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+    return m * 0.5 * (1.0 + torch.erf(z / math.sqrt(2.0))) + d * torch.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)
 
 
 def mean_activation_np(mu: np.ndarray, std: np.ndarray, offset: float, scale: float) -> np.ndarray:
     """:class:`MeanActivation` in numpy (float64), for the single-core :class:`~atp_warp.control.torque_ref.NumpyPolicy`."""
     from scipy.special import ndtr
 
-    m, d = offset + scale * mu, np.maximum(scale * std, 1e-6)
+    d = np.maximum(scale * std, MeanActivation.min_d)
+    m = np.minimum(np.maximum(offset + scale * mu, -10.0 * d), 1.0 + 10.0 * d)
 
     def relu_mean(x):
         z = x / d
-        return x * ndtr(z) + d * np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+        return x * ndtr(z) + d * np.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)
 
     return (relu_mean(m) - relu_mean(m - 1.0) - offset) / scale
 
 
-def mean_activation_head(actor) -> MeanActivation:
-    """The :class:`MeanActivation` of an rsl-rl ``MLPModel`` with a Gaussian distribution (its learned std, the
-    action squash of ``configs/task.yaml``)."""
+def squash_of(state: dict | None) -> tuple[float, float]:
+    """(offset, scale) of the action squash a = clip(offset + scale·x, 0, 1) a run trained with: a checkpoint's
+    ``task`` settings (``--task-set`` included), else ``configs/task.yaml``."""
+    task = (state or {}).get("task") or {}
+    if "action_offset" in task and "action_scale" in task:
+        return float(task["action_offset"]), float(task["action_scale"])
     from atp_warp.tasks.imitation import TaskConfig
 
     cfg = TaskConfig.from_yaml()
-    return MeanActivation(actor.distribution.std_param.clamp(*actor.distribution.std_range), cfg.action_offset,
-                          cfg.action_scale)
+    return cfg.action_offset, cfg.action_scale
 
 
-def deterministic_jit(actor) -> torch.nn.Module:
-    """rsl-rl's TorchScript copy of ``actor`` with the :class:`MeanActivation` head (scripted, on the CPU)."""
+def action_std(actor) -> torch.Tensor:
+    """The learned action std σ [NU] of an rsl-rl ``MLPModel`` with a Gaussian distribution (scalar or log
+    parameterisation, clamped to its range as in sampling)."""
+    dist = actor.distribution
+    if hasattr(dist, "std_param"):
+        return dist.std_param.detach().clamp(*dist.std_range)
+    return dist.log_std_param.detach().clamp(*dist.log_std_range).exp()
+
+
+def mean_activation_head(actor, state: dict | None = None) -> MeanActivation:
+    """The :class:`MeanActivation` of ``actor`` (its learned σ) and the squash of its run (:func:`squash_of`)."""
+    return MeanActivation(action_std(actor), *squash_of(state))
+
+
+def deterministic_jit(actor, state: dict | None = None) -> torch.nn.Module:
+    """rsl-rl's TorchScript copy of ``actor`` with the :class:`MeanActivation` head (scripted, on the CPU);
+    ``state``: the run's checkpoint dict, for its squash."""
     m = actor.as_jit()
-    m.deterministic_output = mean_activation_head(actor)
+    m.deterministic_output = mean_activation_head(actor, state)
     return torch.jit.script(m.to("cpu"))
 
 
@@ -97,6 +120,7 @@ def load_policy(path: str | Path | None = None, device: str = "cpu") -> torch.nn
 
 
 def _from_checkpoint(p: Path, device: str) -> torch.nn.Module:
-    from atp_warp.tasks.training import actor_from_checkpoint
+    from atp_warp.tasks.training import actor_from_checkpoint, load_checkpoint
 
-    return deterministic_jit(actor_from_checkpoint(p, device)).to(device)
+    ckpt = load_checkpoint(p, device)
+    return deterministic_jit(actor_from_checkpoint(p, device, ckpt=ckpt), ckpt).to(device)

@@ -97,7 +97,7 @@ def slim_state(ckpt: dict) -> dict:
 def export_policy(actor, out_dir: Path, state: dict | None = None) -> dict[str, Path]:
     """TorchScript ``policy.pt`` and single-file ONNX ``policy.onnx`` of the deterministic actor (an rsl-rl
     ``MLPModel``; its observation normaliser and the :class:`~atp_warp.tasks.policy_io.MeanActivation` head of its
-    action std are included), and with ``state`` (a checkpoint dict) its
+    action std and the squash of ``state``'s run are included), and with ``state`` (a checkpoint dict) its
     :func:`slim_state` as ``train_state.pt``. Written to a temp folder, then moved."""
     import onnx
 
@@ -105,9 +105,9 @@ def export_policy(actor, out_dir: Path, state: dict | None = None) -> dict[str, 
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out_dir, prefix=".export."))
     try:
-        deterministic_jit(actor).save(str(tmp / "policy.pt"))  # as_jit/as_onnx copy the weights
+        deterministic_jit(actor, state).save(str(tmp / "policy.pt"))  # as_jit/as_onnx copy the weights
         onnx_model = actor.as_onnx(verbose=False)
-        onnx_model.deterministic_output = mean_activation_head(actor)
+        onnx_model.deterministic_output = mean_activation_head(actor, state)
         onnx_model = onnx_model.to("cpu").eval()
         torch.onnx.export(onnx_model, onnx_model.get_dummy_inputs(), str(tmp / "raw.onnx"), export_params=True,
                           opset_version=18, input_names=onnx_model.input_names,
@@ -176,10 +176,13 @@ def _policy_state_dict(path: str | Path) -> dict:
 def warm_start(alg, path: str | Path) -> list[str]:
     """Load the actor of ``path`` into PPO's actor (every MLP weight and the observation normaliser must fit;
     :class:`BadInput` otherwise) and give the fresh critic the same normaliser statistics (same observations);
-    the critic's weights stay fresh, the action std is the checkpoint's or ``actor.distribution_cfg.init_std``.
-    Returns the actor keys left at their initial values."""
+    the critic's weights stay fresh. The action std is the checkpoint's, or that of an export's MeanActivation
+    head (either wins over ``actor.distribution_cfg.init_std``), else ``init_std``. Returns the actor keys left at
+    their initial values."""
     sd = _policy_state_dict(path)
     own = alg.actor.state_dict()
+    if "distribution.std_param" in sd and "distribution.log_std_param" in own:  # std_type: log
+        sd["distribution.log_std_param"] = sd.pop("distribution.std_param").log()
     bad = [k for k, v in sd.items() if k not in own or own[k].shape != v.shape]
     if bad or not any(k.startswith("mlp.") for k in sd):
         raise BadInput(f"{path}: not an actor of this policy's shape ({', '.join(bad[:3]) or 'no MLP weights'})")
