@@ -22,8 +22,11 @@
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_MIN minutes per policy, T4_FAMILIES,
 #                                       # NUM_ENVS); resumable: repeat until table4.json comes back
 # Order for a session (after the three bundle calls): `bench` once (the fused env step's first GPU numbers),
-# then `chunk` with INIT= (first) and TRAIN_ARGS as in docs/design.md, repeated while device time lasts, each
-# returned checkpoint evaluated on the CPU; `table4` calls if time is left.
+# then `chunk` from scratch with the A settings of docs/design.md (TRAIN_ARGS="--set
+# algorithm.num_learning_epochs=1 --task-set rsi_noise_rad=0.1 --task-set rsi_clip_weight=duration --task-set
+# sigma_p_min=0.005 --task-set sigma_v_min=0.5"; on the CPU every PPO continuation of an INIT= warm start
+# degraded the deterministic tracking, session 8), repeated while device time lasts, each returned checkpoint
+# evaluated on the CPU (its export now carries the MeanActivation head of its own std); `table4` if time is left.
 # Sizes of a call (H100, session 6): bundle parts p1/p2 0.3 s each; p3's install plus a cold-cache env bench at
 # 8192/1024/4096 worlds 130 s; the same bench with training columns on the warm machine 70 s.
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
