@@ -2,7 +2,8 @@
 actor played twice on the same clips from their first frame (mujoco C, one core, as ``play.py``), once with the
 plain MLP mean as its action, once with the head of action std ``--std`` (the actor's std when the policy file
 has a head, else this value for every muscle). Also per clip: the worst 10-s window, the share of the
-excitations at the bounds 0 and 1, and the median |x| of the raw actions.
+excitations at the bounds 0 and 1, and the median |x| of the raw actions; and the µs per NumpyPolicy call of
+both (``policy_call_us``, the plain one the baseline, same run).
 JSON to stdout / --out.
 
     python bench/mean_activation.py --policy assets/policy/policy.pt --std 0.519756 --motions synthetic:heldout
@@ -13,10 +14,11 @@ from __future__ import annotations
 import argparse
 import copy
 import sys
+import time
 
 import numpy as np
 
-from _common import emit
+from _common import cpu_name, emit
 
 
 def _pair(policy_path: str | None, std: float | None):
@@ -63,9 +65,27 @@ def _recording(pol):
 def _worst_window(series: dict, n: int) -> float:
     """Largest mean-over-joints RMSE (rad) of consecutive n-step windows (the whole clip if shorter)."""
     e = (series["q_h"] - series["q_ref"]) ** 2
-    k = max(1, len(e) // n)
-    w = np.sqrt(e[: k * n].reshape(k, -1, e.shape[1]).mean(1)).mean(1) if len(e) >= n else np.sqrt(e.mean(0)).mean()
-    return float(np.max(w))
+    k = len(e) // n
+    windows = e[: k * n].reshape(k, n, -1) if k else e[None]
+    return float(np.sqrt(windows.mean(1)).mean(1).max())
+
+
+def _call_us(pols: dict, calls: int = 2000, rounds: int = 5) -> dict:
+    """Median µs per call of each NumpyPolicy on one observation (the 200-Hz lane's batch of 1), the policies
+    interleaved round by round so that load on the machine hits both alike."""
+    from atp_warp.control.torque_ref import single_thread_blas
+    from atp_warp.tasks.imitation import OBS_DIM
+
+    single_thread_blas()  # as TorqueReference (the one-core lane)
+    obs = np.random.default_rng(0).standard_normal((1, OBS_DIM))
+    t = {k: [] for k in pols}
+    for _ in range(rounds):
+        for k, pol in pols.items():
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                pol(obs)
+            t[k].append((time.perf_counter() - t0) / calls * 1e6)
+    return {k: float(np.median(v)) for k, v in t.items()}
 
 
 def compare(policy_path: str | None, std: float | None, motions: str, seconds: float | None) -> dict:
@@ -77,6 +97,7 @@ def compare(policy_path: str | None, std: float | None, motions: str, seconds: f
     o, sc = cfg.action_offset, cfg.action_scale
     window = int(round(10.0 / cfg.control_dt))
     plain, head, stds = _pair(policy_path, std)
+    call_us = _call_us({"plain": plain, "head": head})
     rows = {}
     for c in resolve_motions(motions):
         row = {}
@@ -95,7 +116,7 @@ def compare(policy_path: str | None, std: float | None, motions: str, seconds: f
               file=sys.stderr, flush=True)
     mean = {k: float(np.mean([r[k]["rmse_mean_rad"] for r in rows.values()])) for k in ("plain", "head")}
     return {"policy": str(policy_path or "shipped"), "std": stds, "motions": motions, "seconds": seconds,
-            "mean_over_clips_rad": mean, "clips": rows}
+            "mean_over_clips_rad": mean, "policy_call_us": call_us, "cpu": cpu_name(), "clips": rows}
 
 
 def main(argv=None) -> int:

@@ -61,8 +61,11 @@ def test_mean_activation_is_the_mean_of_the_squashed_gaussian():
     assert (np.abs(u - samples.mean(0).numpy()) < 5 * se + 1e-6).all()
     assert ((u >= 0) & (u <= 1)).all()
     # not the clip of the mean where the noise reaches a bound: at μ = -1 (clip of the mean: 0) with σ = 0.5,
-    # E[max(N(0, 0.25²), 0)] = 0.25·φ(0) = 0.0997
-    assert u[15, 1] > 0.09 and abs(float(0.5 + 0.5 * mu[15, 1]) - 0.0) < 1e-12
+    # u ~ N(0, 0.25²): E[clip(u, 0, 1)] = 0.25·φ(0) − (0.25·φ(4) − Φ(−4)) = 0.0997 by hand (math.erfc)
+    import math
+    phi = lambda z: math.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)  # noqa: E731
+    hand = 0.25 * phi(0.0) - (0.25 * phi(4.0) - 0.5 * math.erfc(4 / math.sqrt(2)))
+    assert float(mu[15, 1]) == pytest.approx(-1.0) and u[15, 1] == pytest.approx(hand, rel=1e-9)
     np.testing.assert_allclose(mean_activation_np(mu.numpy(), std.numpy(), 0.5, 0.5), head(mu).numpy(), atol=1e-12)
     tiny = MeanActivation(torch.full((3,), 1e-8), 0.5, 0.5).double()
     np.testing.assert_allclose(0.5 + 0.5 * tiny(mu).numpy(), (0.5 + 0.5 * mu).clamp(0, 1).numpy(), atol=1e-6)

@@ -13,20 +13,21 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.special import ndtr
 
 from atp_warp.config import ASSETS, BadInput
 from atp_warp.sim import myoarm
-from atp_warp.tasks.imitation import OBS_DIM
+from atp_warp.tasks.imitation import OBS_DIM, TaskConfig
 
 SHIPPED_POLICY = ASSETS / "policy" / "policy.pt"
 
 
 class MeanActivation(torch.nn.Module):
     """Deterministic output head μ [N, NU] -> x' [N, NU] with clip(o + s·x', 0, 1) = E[clip(o + s·(μ + σε), 0, 1)]:
-    the mean muscle excitation the stochastic policy delivers (its noise is filtered by the activation dynamics).
+    the mean muscle excitation the stochastic policy delivers (the activation dynamics filter its noise).
     With u = o + s·x ~ N(m, d²), m = o + s·μ, d = s·σ: E[clip(u, 0, 1)] = e(0) − e(1), e(c) = E[max(u − c, 0)]
-    = (m − c)·Φ((m − c)/d) + d·φ((m − c)/d). Buffers ``std`` [NU] (σ), ``offset`` (o) and ``scale`` (s) travel with
-    the exported file; :func:`mean_activation_np` is its numpy twin. Exported to ONNX via Erf/Exp."""
+    = (m − c)·Φ((m − c)/d) + d·φ((m − c)/d). Buffers ``std`` [NU] (σ), ``offset`` (o) and ``scale`` (s) travel
+    with the exported file; :func:`mean_activation_np` is its numpy twin. Exported to ONNX via Erf/Exp."""
 
     __constants__ = ["min_d"]
     min_d = 1e-6  # floor on s·σ (rsl-rl clamps σ at 1e-6 too)
@@ -52,9 +53,8 @@ def _relu_mean(m: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
 
 
 def mean_activation_np(mu: np.ndarray, std: np.ndarray, offset: float, scale: float) -> np.ndarray:
-    """:class:`MeanActivation` in numpy (float64), for the single-core :class:`~atp_warp.control.torque_ref.NumpyPolicy`."""
-    from scipy.special import ndtr
-
+    """:class:`MeanActivation` in numpy (float64), for the single-core
+    :class:`~atp_warp.control.torque_ref.NumpyPolicy`."""
     d = np.maximum(scale * std, MeanActivation.min_d)
     m = np.minimum(np.maximum(offset + scale * mu, -10.0 * d), 1.0 + 10.0 * d)
 
@@ -71,8 +71,6 @@ def squash_of(state: dict | None) -> tuple[float, float]:
     task = (state or {}).get("task") or {}
     if "action_offset" in task and "action_scale" in task:
         return float(task["action_offset"]), float(task["action_scale"])
-    from atp_warp.tasks.imitation import TaskConfig
-
     cfg = TaskConfig.from_yaml()
     return cfg.action_offset, cfg.action_scale
 

@@ -25,8 +25,8 @@ from atp_warp.dist import rank_info, rank_seed
 from atp_warp.sim import myoarm
 from atp_warp.sim.backends import BackendConfig, make_backend
 from atp_warp.tasks.imitation import OBS_DIM, ImitationTask, TaskConfig
-from atp_warp.tasks.vecenv import MyoArmVecEnv
 from atp_warp.tasks.policy_io import deterministic_jit, mean_activation_head
+from atp_warp.tasks.vecenv import MyoArmVecEnv
 
 
 @dataclasses.dataclass
@@ -167,9 +167,11 @@ def _policy_state_dict(path: str | Path) -> dict:
         sd = {k: v.detach().cpu() for k, v in torch.jit.load(str(path), map_location="cpu").state_dict().items()}
     except (RuntimeError, ValueError):
         return load_checkpoint(path)["actor_state_dict"]
-    head = {k: sd.pop(f"deterministic_output.{k}", None) for k in ("std", "offset", "scale")}
-    if head["std"] is not None:  # the MeanActivation head keeps the action std of the exported actor
-        sd["distribution.std_param"] = head["std"]
+    std = sd.pop("deterministic_output.std", None)  # the MeanActivation head keeps the actor's action std; its
+    sd.pop("deterministic_output.offset", None)      # squash is the run's task setting, not an actor weight
+    sd.pop("deterministic_output.scale", None)
+    if std is not None:
+        sd["distribution.std_param"] = std
     return sd
 
 
