@@ -1,7 +1,8 @@
 """Deterministic tracking with and without the MeanActivation head (docs/design.md, "mean activation"): the same
 actor played twice on the same clips from their first frame (mujoco C, one core, as ``play.py``), once with the
 plain MLP mean as its action, once with the head of action std ``--std`` (the actor's std when the policy file
-has a head, else this value for every muscle). Also per clip: the worst 10-s window, the share of the
+has a head, else this value for every muscle); with ``--sampled`` a third time as PPO trained it, the action
+x = mean + std·ε with seeded ε ~ N(0, 1) at every control step (``sampled``). Also per clip: the worst 10-s window, the share of the
 excitations at the bounds 0 and 1, and the median |x| of the raw actions; and the µs per NumpyPolicy call of
 both (``policy_call_us``, the plain one the baseline, same run).
 JSON to stdout / --out.
@@ -45,17 +46,20 @@ def _pair(policy_path: str | None, std: float | None):
     return plain, head, sd["distribution.std_param"].tolist()
 
 
-def _recording(pol):
-    """``pol`` (a NumpyPolicy) that also keeps its raw actions x in ``.x``."""
+def _recording(pol, noise_std=None, seed: int = 0):
+    """``pol`` (a NumpyPolicy) that also keeps its raw actions x in ``.x``; with ``noise_std`` [24] it adds
+    noise_std·ε, ε ~ N(0, 1) seeded, to every action (the stochastic policy of the training)."""
     from atp_warp.control.torque_ref import NumpyPolicy
 
     class Recording(NumpyPolicy):
         def __init__(self):
             self.__dict__.update(pol.__dict__)
-            self.x = []
+            self.x, self.rng = [], np.random.default_rng(seed)
 
         def __call__(self, obs):
             x = NumpyPolicy.__call__(self, obs)
+            if noise_std is not None:
+                x = x + np.asarray(noise_std) * self.rng.standard_normal(x.shape)
             self.x.append(x[0])
             return x
 
@@ -88,7 +92,8 @@ def _call_us(pols: dict, calls: int = 2000, rounds: int = 5) -> dict:
     return {k: float(np.median(v)) for k, v in t.items()}
 
 
-def compare(policy_path: str | None, std: float | None, motions: str, seconds: float | None) -> dict:
+def compare(policy_path: str | None, std: float | None, motions: str, seconds: float | None,
+            sampled: bool = False) -> dict:
     from atp_warp.tasks.imitation import TaskConfig
     from atp_warp.tasks.motions import resolve_motions
     from atp_warp.tasks.playback import track
@@ -98,11 +103,12 @@ def compare(policy_path: str | None, std: float | None, motions: str, seconds: f
     window = int(round(10.0 / cfg.control_dt))
     plain, head, stds = _pair(policy_path, std)
     call_us = _call_us({"plain": plain, "head": head})
+    modes = {"plain": (plain, None), "head": (head, None)} | ({"sampled": (plain, stds)} if sampled else {})
     rows = {}
     for c in resolve_motions(motions):
         row = {}
-        for name, pol in (("plain", plain), ("head", head)):
-            rec = _recording(pol)
+        for name, (pol, noise) in modes.items():
+            rec = _recording(pol, noise)  # sampled: the same noise sequence for every clip
             r = track(c, rec, seconds=seconds, task_cfg=cfg)
             x = np.array(rec.x)
             u = o + sc * x
@@ -112,9 +118,8 @@ def compare(policy_path: str | None, std: float | None, motions: str, seconds: f
                          "median_abs_x": float(np.median(np.abs(x)))}
         row["seconds"] = r["seconds"]
         rows[c.name] = row
-        print(f"{c.name:20s} plain {row['plain']['rmse_mean_rad']:.4f}  head {row['head']['rmse_mean_rad']:.4f}",
-              file=sys.stderr, flush=True)
-    mean = {k: float(np.mean([r[k]["rmse_mean_rad"] for r in rows.values()])) for k in ("plain", "head")}
+        print(f"{c.name:20s}", *(f"{k} {row[k]['rmse_mean_rad']:.4f}" for k in modes), file=sys.stderr, flush=True)
+    mean = {k: float(np.mean([r[k]["rmse_mean_rad"] for r in rows.values()])) for k in modes}
     return {"policy": str(policy_path or "shipped"), "std": stds, "motions": motions, "seconds": seconds,
             "mean_over_clips_rad": mean, "policy_call_us": call_us, "cpu": cpu_name(), "clips": rows}
 
@@ -125,9 +130,11 @@ def main(argv=None) -> int:
     ap.add_argument("--std", type=float, default=None, help="action std for a policy file without a head")
     ap.add_argument("--motions", default="synthetic:heldout")
     ap.add_argument("--seconds", type=float, default=None, help="play at most this long per clip (default: all)")
+    ap.add_argument("--sampled", action="store_true", help="also play the stochastic policy (seeded noise)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
-    emit({"bench": "mean_activation", **compare(args.policy, args.std, args.motions, args.seconds)}, args.out)
+    emit({"bench": "mean_activation", **compare(args.policy, args.std, args.motions, args.seconds, args.sampled)},
+         args.out)
     return 0
 
 
