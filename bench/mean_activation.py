@@ -2,9 +2,9 @@
 actor played twice on the same clips from their first frame (mujoco C, one core, as ``play.py``), once with the
 plain MLP mean as its action, once with the head of action std ``--std`` (the actor's std when the policy file
 has a head, else this value for every muscle); with ``--sampled`` a third time as PPO trained it, the action
-x = mean + std·ε with seeded ε ~ N(0, 1) at every control step (``sampled``). Also per clip: the worst 10-s window, the share of the
-excitations at the bounds 0 and 1, and the median |x| of the raw actions; and the µs per NumpyPolicy call of
-both (``policy_call_us``, the plain one the baseline, same run).
+x = mean + std·ε with seeded ε ~ N(0, 1) at every control step (``sampled``). Also per clip: the worst 10-s
+window, the share of the excitations at the bounds 0 and 1, and the median |x| of the raw actions; and the µs
+per NumpyPolicy call of plain and head (``policy_call_us``, the plain one the baseline, same run).
 JSON to stdout / --out.
 
     python bench/mean_activation.py --policy assets/policy/policy.pt --std 0.519756 --motions synthetic:heldout
@@ -51,6 +51,8 @@ def _recording(pol, noise_std=None, seed: int = 0):
     noise_std·ε, ε ~ N(0, 1) seeded, to every action (the stochastic policy of the training)."""
     from atp_warp.control.torque_ref import NumpyPolicy
 
+    std = None if noise_std is None else np.asarray(noise_std, dtype=float)
+
     class Recording(NumpyPolicy):
         def __init__(self):
             self.__dict__.update(pol.__dict__)
@@ -58,8 +60,8 @@ def _recording(pol, noise_std=None, seed: int = 0):
 
         def __call__(self, obs):
             x = NumpyPolicy.__call__(self, obs)
-            if noise_std is not None:
-                x = x + np.asarray(noise_std) * self.rng.standard_normal(x.shape)
+            if std is not None:
+                x = x + std * self.rng.standard_normal(x.shape)
             self.x.append(x[0])
             return x
 

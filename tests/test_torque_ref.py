@@ -1,6 +1,7 @@
 """Single-core torque reference: numpy policy == TorchScript, same observation as the training task, τ_h = Gᵀ qfrc,
 and the streaming update at the IMU rate."""
 
+import math
 
 import numpy as np
 import pytest
@@ -62,7 +63,6 @@ def test_mean_activation_is_the_mean_of_the_squashed_gaussian():
     assert ((u >= 0) & (u <= 1)).all()
     # not the clip of the mean where the noise reaches a bound: at μ = -1 (clip of the mean: 0) with σ = 0.5,
     # u ~ N(0, 0.25²): E[clip(u, 0, 1)] = 0.25·φ(0) − (0.25·φ(4) − Φ(−4)) = 0.0997 by hand (math.erfc)
-    import math
     phi = lambda z: math.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)  # noqa: E731
     hand = 0.25 * phi(0.0) - (0.25 * phi(4.0) - 0.5 * math.erfc(4 / math.sqrt(2)))
     assert float(mu[15, 1]) == pytest.approx(-1.0) and u[15, 1] == pytest.approx(hand, rel=1e-9)

@@ -23,11 +23,12 @@ SHIPPED_POLICY = ASSETS / "policy" / "policy.pt"
 
 
 class MeanActivation(torch.nn.Module):
-    """Deterministic output head μ [N, NU] -> x' [N, NU] with clip(o + s·x', 0, 1) = E[clip(o + s·(μ + σε), 0, 1)]:
+    """Deterministic output head μ -> x' [N, NU] with clip(o + s·x', 0, 1) = E[clip(o + s·(μ + σε), 0, 1)]:
     the mean muscle excitation the stochastic policy delivers (the activation dynamics filter its noise).
-    With u = o + s·x ~ N(m, d²), m = o + s·μ, d = s·σ: E[clip(u, 0, 1)] = e(0) − e(1), e(c) = E[max(u − c, 0)]
-    = (m − c)·Φ((m − c)/d) + d·φ((m − c)/d). Buffers ``std`` [NU] (σ), ``offset`` (o) and ``scale`` (s) travel
-    with the exported file; :func:`mean_activation_np` is its numpy twin. Exported to ONNX via Erf/Exp."""
+    With u = o + s·x ~ N(m, d²), m = o + s·μ, d = s·σ: E[clip(u, 0, 1)] = e(0) − e(1),
+    e(c) = E[max(u − c, 0)] = (m − c)·Φ((m − c)/d) + d·φ((m − c)/d). Buffers ``std`` [NU] (σ), ``offset``
+    (o) and ``scale`` (s) travel with the exported file; :func:`mean_activation_np` is its numpy twin.
+    Exported to ONNX via Erf/Exp."""
 
     __constants__ = ["min_d"]
     min_d = 1e-6  # floor on s·σ (rsl-rl clamps σ at 1e-6 too)
