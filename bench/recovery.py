@@ -1,0 +1,110 @@
+"""Recovery from large tracking errors (issue 10.3's dominant failure, docs/design.md): the deterministic policy
+started off the reference, as a perturbed reference-state initialisation would, and played for ``--horizon`` s.
+
+For every clip, ``--starts`` start frames evenly spaced over the clip and every offset δ of ``--offsets`` (rad),
+the arm starts at q_h = clamp(q_h,ref(t0) + δ·e_joint, range of q_h) with the reference's velocity, zero
+activation (mujoco C, one core, as ``play.py``); δ = 0 is the on-reference baseline of the same starts. Per offset:
+``recovered`` (share of trials whose |error| of ``--joint`` stays below ``--tol`` over the last second),
+``t_recover_s_median`` (median time until that error first falls below ``--tol``; trials that never do count as
+infinite), ``err_end_rad_median`` and the mean-over-joints RMSE of the horizon. Training terminates an episode at
+``terminate_err_rad`` (configs/task.yaml, 0.5 rad), so offsets beyond it are states the policy never trained in.
+JSON to stdout / --out.
+
+    python bench/recovery.py --policy assets/policy/policy.pt --motions synthetic:heldout --out F
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from _common import cpu_name, emit
+
+
+def trial(tr, q_ref, qd_ref, k0: int, delta: float, j: int, n: int, range_h) -> np.ndarray:
+    """|q_h - q_ref| [n, 4] of one start at frame k0 with offset ``delta`` on coordinate ``j``."""
+    q0 = q_ref[k0].copy()
+    q0[j] += delta
+    tr.reset(np.clip(q0, range_h[:, 0], range_h[:, 1]), qd_ref[k0])
+    err = np.empty((n, 4))
+    for k in range(n):
+        tr.control_step(q_ref[k0 + k + 1], qd_ref[k0 + k + 1])
+        err[k] = np.abs(tr.q_h - q_ref[k0 + k + 1])
+    return err
+
+
+def summarize(errs: list[np.ndarray], j: int, tol: float, tail: int, dt: float) -> dict:
+    """The per-offset numbers of the module docstring from the trials' error series."""
+    ej = np.array([e[:, j] for e in errs])  # [trials, n]
+    below = ej < tol
+    first = np.where(below.any(1), below.argmax(1) * dt, np.inf)
+    return {"trials": len(errs), "recovered": float(np.mean(ej[:, -tail:].max(1) < tol)),
+            "t_recover_s_median": float(np.median(first)), "err_end_rad_median": float(np.median(ej[:, -1])),
+            "rmse_mean_rad": float(np.mean([np.sqrt((e**2).mean(0)).mean() for e in errs]))}
+
+
+def run(policy: str | None, motions: str, offsets: list[float], joint: str, starts: int, horizon: float,
+        tol: float) -> dict:
+    from atp_warp.config import BadInput
+    from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
+    from atp_warp.sim import myoarm
+    from atp_warp.tasks.imitation import TaskConfig
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.policy_io import load_policy
+
+    if joint not in myoarm.INDEPENDENT:
+        raise BadInput(f"--joint {joint!r}: not one of {', '.join(myoarm.INDEPENDENT)}")
+    if starts < 1 or horizon <= 1.0 or tol <= 0.0:
+        raise BadInput("need --starts >= 1, --horizon > 1 s (its last second is scored) and --tol > 0")
+    j = myoarm.INDEPENDENT.index(joint)
+    cfg = TaskConfig.from_yaml()
+    tr = TorqueReference(NumpyPolicy(load_policy(policy)), cfg)
+    range_h = myoarm.info().range_h
+    n, tail = int(round(horizon / cfg.control_dt)), int(round(1.0 / cfg.control_dt))
+    deltas = [0.0] + [d for d in offsets if d != 0.0]
+    errs = {d: [] for d in deltas}
+    clips = resolve_motions(motions)
+    for c in clips:
+        r = c.resample(1.0 / cfg.control_dt)
+        if len(r.qpos) <= n + 1:
+            raise BadInput(f"{c.name}: shorter than --horizon {horizon} s")
+        for k0 in np.linspace(0, len(r.qpos) - n - 2, starts).astype(int):
+            for d in deltas:
+                errs[d].append(trial(tr, r.qpos, r.qvel, int(k0), d, j, n, range_h))
+        print(f"{c.name:20s} recovered at δ={deltas[-1]:+.2f}: "
+              f"{np.mean([e[-tail:, j].max() < tol for e in errs[deltas[-1]][-starts:]]):.2f}", file=sys.stderr,
+              flush=True)
+    return {"policy": str(policy or "shipped"), "motions": motions, "clips": [c.name for c in clips],
+            "joint": joint, "starts_per_clip": starts, "horizon_s": horizon, "tol_rad": tol,
+            "terminate_err_rad": cfg.terminate_err_rad, "cpu": cpu_name(),
+            "by_offset": {f"{d:+.2f}": summarize(errs[d], j, tol, tail, cfg.control_dt) for d in deltas}}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", default=None, help="policy file (default: the shipped one)")
+    ap.add_argument("--motions", default="synthetic:heldout")
+    ap.add_argument("--offsets", default="-1.0,-0.45,0.45,1.0", help="start offsets δ in rad, comma-separated")
+    ap.add_argument("--joint", default="elbow_flexion", help="the coordinate that starts off the reference")
+    ap.add_argument("--starts", type=int, default=6, help="start frames per clip, evenly spaced")
+    ap.add_argument("--horizon", type=float, default=4.0, help="seconds played from each start")
+    ap.add_argument("--tol", type=float, default=0.2, help="recovered: |error| below this (rad)")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    from atp_warp.config import BadInput
+
+    try:
+        offsets = [float(s) for s in args.offsets.split(",") if s.strip()]
+    except ValueError:
+        raise BadInput(f"--offsets {args.offsets!r}: not comma-separated numbers") from None
+    emit({"bench": "recovery", **run(args.policy, args.motions, offsets, args.joint, args.starts, args.horizon,
+                                    args.tol)}, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    from atp_warp.cli import guarded
+
+    sys.exit(guarded(main)())
