@@ -4,11 +4,15 @@ nearest frame of the training clips (scipy ``cKDTree``); median, p90 and max per
 visits is one the policy must extrapolate to. JSON to stdout / --out.
 
     python bench/pose_coverage.py --train synthetic:train --heldout synthetic:heldout
+
+``--free-motion-s S`` asks what if: the library's free-motion clips after the first (free_motion_01.., all in the
+training split; free_motion_00, held out, keeps its 300 s and its poses) were S s long instead of 240 s.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 import numpy as np
@@ -32,14 +36,33 @@ def coverage(train_spec: str, heldout_spec: str, every: int = 5) -> dict:
             "heldout": heldout_spec, "every": every, "clips": rows}
 
 
+def lengthen_free_motion(seconds: float) -> None:
+    """The what-if of ``--free-motion-s`` (this process only): free_motion_NN, NN >= 1, become ``seconds`` long."""
+    from atp_warp.tasks.motions import library as lib
+
+    def make(rng, index: int):
+        return lib._free(rng, 300.0 if index == 0 else seconds)
+
+    lib.FAMILIES["free_motion"] = dataclasses.replace(lib.FAMILIES["free_motion"], make=make)
+    lib._build.cache_clear()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--train", default="synthetic:train")
     ap.add_argument("--heldout", default="synthetic:heldout")
     ap.add_argument("--every", type=int, default=5, help="use every n-th frame of the held-out clips")
+    ap.add_argument("--free-motion-s", type=float, default=None,
+                    help="what if the training free-motion clips were this long (s; the library: 240)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
-    emit({"bench": "pose_coverage", **coverage(args.train, args.heldout, args.every)}, args.out)
+    if args.free_motion_s is not None:
+        if not args.free_motion_s >= 10.0:
+            print(f"error: --free-motion-s {args.free_motion_s}: must be at least 10 s", file=sys.stderr)
+            return 2
+        lengthen_free_motion(args.free_motion_s)
+    emit({"bench": "pose_coverage", "free_motion_s": args.free_motion_s,
+          **coverage(args.train, args.heldout, args.every)}, args.out)
     return 0
 
 
