@@ -6,13 +6,13 @@ visits is one the policy must extrapolate to. JSON to stdout / --out.
     python bench/pose_coverage.py --train synthetic:train --heldout synthetic:heldout
 
 ``--free-motion-s S`` asks what if: the library's free-motion clips after the first (free_motion_01.., all in the
-training split; free_motion_00, held out, keeps its 300 s and its poses) were S s long instead of 240 s.
+training split; free_motion_00, held out, keeps its 300 s and its poses) were S s long instead of 240 s. A longer
+clip is slowed to the speed limit over its whole length, so its first 240 s differ from the library's clip.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 
 import numpy as np
@@ -40,11 +40,8 @@ def lengthen_free_motion(seconds: float) -> None:
     """The what-if of ``--free-motion-s`` (this process only): free_motion_NN, NN >= 1, become ``seconds`` long."""
     from atp_warp.tasks.motions import library as lib
 
-    def make(rng, index: int):
-        return lib._free(rng, 300.0 if index == 0 else seconds)
-
-    lib.FAMILIES["free_motion"] = dataclasses.replace(lib.FAMILIES["free_motion"], make=make)
-    lib._build.cache_clear()
+    lib.FREE_OTHER_S = seconds
+    lib._build.cache_clear()  # the clips built so far are of the library's length
 
 
 def main(argv=None) -> int:
@@ -57,9 +54,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     if args.free_motion_s is not None:
-        if not args.free_motion_s >= 10.0:
-            print(f"error: --free-motion-s {args.free_motion_s}: must be at least 10 s", file=sys.stderr)
-            return 2
+        if not 10.0 <= args.free_motion_s <= 7200.0:
+            from atp_warp.config import BadInput
+
+            raise BadInput(f"--free-motion-s {args.free_motion_s}: must lie in [10, 7200] s")
         lengthen_free_motion(args.free_motion_s)
     emit({"bench": "pose_coverage", "free_motion_s": args.free_motion_s,
           **coverage(args.train, args.heldout, args.every)}, args.out)
@@ -67,4 +65,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from atp_warp.cli import guarded
+
+    sys.exit(guarded(main)())

@@ -6,7 +6,9 @@ the arm starts at q_h = clamp(q_h,ref(t0) + δ·e_joint, range of q_h) with the 
 activation (mujoco C, one core, as ``play.py``); δ = 0 is the on-reference baseline of the same starts. Per offset:
 ``recovered`` (share of trials whose |error| of ``--joint`` stays below ``--tol`` over the last second),
 ``t_recover_s_median`` (median time until that error first falls below ``--tol``; trials that never do count as
-infinite), ``err_end_rad_median`` and the mean-over-joints RMSE of the horizon. Training terminates an episode at
+infinite, and the median is None when they are more than half), ``err_end_rad_median``, the mean-over-joints
+RMSE of the horizon, and the offsets after clamping (``offset_rad_median``, ``clamped_share``: where the
+reference is within δ of the joint's bound, the trial starts on the bound). Training terminates an episode at
 ``terminate_err_rad`` (configs/task.yaml, 0.5 rad), so offsets beyond it are states the policy never trained in.
 JSON to stdout / --out.
 
@@ -23,26 +25,34 @@ import numpy as np
 from _common import cpu_name, emit
 
 
-def trial(tr, q_ref, qd_ref, k0: int, delta: float, j: int, n: int, range_h) -> np.ndarray:
-    """|q_h - q_ref| [n, 4] of one start at frame k0 with offset ``delta`` on coordinate ``j``."""
+def trial(tr, q_ref, qd_ref, k0: int, delta: float, j: int, n: int, range_h) -> tuple[np.ndarray, float]:
+    """(|q_h - q_ref| [n, 4] after each of n control steps, the offset on coordinate ``j`` after clamping) of one
+    start at frame k0 with offset ``delta`` on coordinate ``j``."""
     q0 = q_ref[k0].copy()
     q0[j] += delta
-    tr.reset(np.clip(q0, range_h[:, 0], range_h[:, 1]), qd_ref[k0])
+    q0 = np.clip(q0, range_h[:, 0], range_h[:, 1])
+    tr.reset(q0, qd_ref[k0])
     err = np.empty((n, 4))
     for k in range(n):
         tr.control_step(q_ref[k0 + k + 1], qd_ref[k0 + k + 1])
         err[k] = np.abs(tr.q_h - q_ref[k0 + k + 1])
-    return err
+    return err, float(q0[j] - q_ref[k0, j])
 
 
-def summarize(errs: list[np.ndarray], j: int, tol: float, tail: int, dt: float) -> dict:
-    """The per-offset numbers of the module docstring from the trials' error series."""
-    ej = np.array([e[:, j] for e in errs])  # [trials, n]
+def summarize(errs: list[np.ndarray], delta: float, starts: list[float], j: int, tol: float, tail: int,
+              dt: float) -> dict:
+    """The per-offset numbers of the module docstring from the trials' error series and their offsets after
+    clamping (``starts``); ``t_recover_s_median`` is None when more than half the trials never recover."""
+    ej = np.array([e[:, j] for e in errs])  # [trials, n]; row k: after control step k + 1
     below = ej < tol
-    first = np.where(below.any(1), below.argmax(1) * dt, np.inf)
+    first = np.where(below.any(1), (below.argmax(1) + 1) * dt, np.inf)
+    t_med = float(np.median(first))
     return {"trials": len(errs), "recovered": float(np.mean(ej[:, -tail:].max(1) < tol)),
-            "t_recover_s_median": float(np.median(first)), "err_end_rad_median": float(np.median(ej[:, -1])),
-            "rmse_mean_rad": float(np.mean([np.sqrt((e**2).mean(0)).mean() for e in errs]))}
+            "t_recover_s_median": t_med if np.isfinite(t_med) else None,
+            "err_end_rad_median": float(np.median(ej[:, -1])),
+            "rmse_mean_rad": float(np.mean([np.sqrt((e**2).mean(0)).mean() for e in errs])),
+            "offset_rad_median": float(np.median(starts)),
+            "clamped_share": float(np.mean(np.abs(np.asarray(starts) - delta) > 1e-9))}
 
 
 def run(policy: str | None, motions: str, offsets: list[float], joint: str, starts: int, horizon: float,
@@ -64,7 +74,7 @@ def run(policy: str | None, motions: str, offsets: list[float], joint: str, star
     range_h = myoarm.info().range_h
     n, tail = int(round(horizon / cfg.control_dt)), int(round(1.0 / cfg.control_dt))
     deltas = [0.0] + [d for d in offsets if d != 0.0]
-    errs = {d: [] for d in deltas}
+    errs, eff = {d: [] for d in deltas}, {d: [] for d in deltas}
     clips = resolve_motions(motions)
     for c in clips:
         r = c.resample(1.0 / cfg.control_dt)
@@ -72,14 +82,16 @@ def run(policy: str | None, motions: str, offsets: list[float], joint: str, star
             raise BadInput(f"{c.name}: shorter than --horizon {horizon} s")
         for k0 in np.linspace(0, len(r.qpos) - n - 2, starts).astype(int):
             for d in deltas:
-                errs[d].append(trial(tr, r.qpos, r.qvel, int(k0), d, j, n, range_h))
+                e, d_eff = trial(tr, r.qpos, r.qvel, int(k0), d, j, n, range_h)
+                errs[d].append(e)
+                eff[d].append(d_eff)
         print(f"{c.name:20s} recovered at δ={deltas[-1]:+.2f}: "
               f"{np.mean([e[-tail:, j].max() < tol for e in errs[deltas[-1]][-starts:]]):.2f}", file=sys.stderr,
               flush=True)
     return {"policy": str(policy or "shipped"), "motions": motions, "clips": [c.name for c in clips],
             "joint": joint, "starts_per_clip": starts, "horizon_s": horizon, "tol_rad": tol,
             "terminate_err_rad": cfg.terminate_err_rad, "cpu": cpu_name(),
-            "by_offset": {f"{d:+.2f}": summarize(errs[d], j, tol, tail, cfg.control_dt) for d in deltas}}
+            "by_offset": {f"{d:+.2f}": summarize(errs[d], d, eff[d], j, tol, tail, cfg.control_dt) for d in deltas}}
 
 
 def main(argv=None) -> int:
@@ -99,6 +111,8 @@ def main(argv=None) -> int:
         offsets = [float(s) for s in args.offsets.split(",") if s.strip()]
     except ValueError:
         raise BadInput(f"--offsets {args.offsets!r}: not comma-separated numbers") from None
+    if not all(np.isfinite(offsets)) or len(set(offsets)) != len(offsets):
+        raise BadInput(f"--offsets {args.offsets!r}: need finite numbers, each once")
     emit({"bench": "recovery", **run(args.policy, args.motions, offsets, args.joint, args.starts, args.horizon,
                                     args.tol)}, args.out)
     return 0

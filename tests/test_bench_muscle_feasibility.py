@@ -36,6 +36,12 @@ def _reduced_accel_force(cap, q, qd, a):
 ])
 def test_feasible_frame_reproduces_the_reference_acceleration(cap, q, qd, qdd):
     q, qd, qdd = map(np.array, (q, qd, qdd))
+    need = cap.need_and_box(q, qd, qdd)[0]
+    m, d, G = cap.m, cap.d, cap.G  # τ_need against mujoco's inverse dynamics at q̈ = G q̈_ref
+    mujoco.mj_resetData(m, d)
+    d.qpos[:], d.qvel[:], d.qacc[:] = G @ q, G @ qd, G @ qdd
+    mujoco.mj_inverse(m, d)
+    np.testing.assert_allclose(need, G.T @ d.qfrc_inverse, atol=1e-9)
     r, a = cap.residual(q, qd, qdd)
     assert r.sum() < 1e-6 and np.all((a >= -1e-9) & (a <= 1 + 1e-9))
     got, MG = _reduced_accel_force(cap, q, qd, a)
@@ -48,6 +54,16 @@ def test_infeasible_frame_falls_short_by_the_residual(cap):
     assert r[3] > 1.0  # the elbow cannot be accelerated that hard
     got, MG = _reduced_accel_force(cap, q, qd, a)
     np.testing.assert_allclose(np.abs(MG @ qdd - got), r, atol=1e-6)
+
+
+def test_clip_acceleration_from_its_velocities():
+    seen = []
+    fake = SimpleNamespace(residual=lambda q, qd, qdd: (seen.append(qdd.copy()) or np.zeros(4), None))
+    t = np.arange(20) / 50.0  # 50 fps, q̇ = (t, 2t, -3t, 0.5 t²): q̈ = (1, 2, -3, t)
+    clip = SimpleNamespace(qpos=np.zeros((20, 4)), qvel=np.c_[t, 2 * t, -3 * t, 0.5 * t**2], fps=50.0)
+    mf.clip_feasibility(fake, clip, every=5, tol=0.01)
+    np.testing.assert_allclose(np.array(seen)[1:-1], np.c_[np.ones(2), 2 * np.ones(2), -3 * np.ones(2), t[[5, 10]]],
+                               atol=1e-9)
 
 
 def test_clip_bookkeeping_by_hand():

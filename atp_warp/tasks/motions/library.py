@@ -261,8 +261,11 @@ def _free(rng, length: float) -> tuple[float, Trajectory]:
     return length, traj
 
 
+FREE_FIRST_S, FREE_OTHER_S = 300.0, 240.0  # s: free_motion_00 (held out, play.py's clip) and the others
+
+
 def free_motion(rng, index: int):
-    return _free(rng, 300.0 if index == 0 else 240.0)
+    return _free(rng, FREE_FIRST_S if index == 0 else FREE_OTHER_S)
 
 
 @dataclasses.dataclass(frozen=True)
