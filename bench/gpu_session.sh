@@ -26,7 +26,9 @@
 # algorithm.num_learning_epochs=1 --task-set rsi_noise_rad=0.1 --task-set rsi_clip_weight=duration --task-set
 # sigma_p_min=0.005 --task-set sigma_v_min=0.5"; on the CPU every PPO continuation of an INIT= warm start
 # degraded the deterministic tracking, session 8), repeated while device time lasts, each returned checkpoint
-# evaluated on the CPU (its export now carries the MeanActivation head of its own std); `table4` if time is left.
+# evaluated on the CPU (its export now carries the MeanActivation head of its own std): `python play.py --motion
+# synthetic:heldout --checkpoint C` and `python bench/recovery.py --policy P` (the −δ rows: the shipped policy's
+# failure, docs/design.md); `table4` if time is left.
 # Sizes of a call (H100, session 6): bundle parts p1/p2 0.3 s each; p3's install plus a cold-cache env bench at
 # 8192/1024/4096 worlds 130 s; the same bench with training columns on the warm machine 70 s.
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
