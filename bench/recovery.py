@@ -8,7 +8,8 @@ activation (mujoco C, one core, as ``play.py``); δ = 0 is the on-reference base
 ``t_recover_s_median`` (median time until that error first falls below ``--tol``; trials that never do count as
 infinite, and the median is None when they are more than half), ``err_end_rad_median``, the mean-over-joints
 RMSE of the horizon, and the offsets after clamping (``offset_rad_median``, ``clamped_share``: where the
-reference is within δ of the joint's bound, the trial starts on the bound). Training terminates an episode at
+reference is within δ of the joint's bound, the trial starts on the bound; ``recovered_clamped`` and
+``recovered_unclamped`` split ``recovered`` by that). Training terminates an episode at
 ``terminate_err_rad`` (configs/task.yaml, 0.5 rad), so offsets beyond it are states the policy never trained in.
 JSON to stdout / --out.
 
@@ -47,12 +48,16 @@ def summarize(errs: list[np.ndarray], delta: float, starts: list[float], j: int,
     below = ej < tol
     first = np.where(below.any(1), (below.argmax(1) + 1) * dt, np.inf)
     t_med = float(np.median(first))
-    return {"trials": len(errs), "recovered": float(np.mean(ej[:, -tail:].max(1) < tol)),
+    ok = ej[:, -tail:].max(1) < tol
+    clamped = np.abs(np.asarray(starts) - delta) > 1e-9
+    return {"trials": len(errs), "recovered": float(np.mean(ok)),
+            "recovered_clamped": float(np.mean(ok[clamped])) if clamped.any() else None,
+            "recovered_unclamped": float(np.mean(ok[~clamped])) if (~clamped).any() else None,
             "t_recover_s_median": t_med if np.isfinite(t_med) else None,
             "err_end_rad_median": float(np.median(ej[:, -1])),
             "rmse_mean_rad": float(np.mean([np.sqrt((e**2).mean(0)).mean() for e in errs])),
             "offset_rad_median": float(np.median(starts)),
-            "clamped_share": float(np.mean(np.abs(np.asarray(starts) - delta) > 1e-9))}
+            "clamped_share": float(np.mean(clamped))}
 
 
 def run(policy: str | None, motions: str, offsets: list[float], joint: str, starts: int, horizon: float,

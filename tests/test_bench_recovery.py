@@ -57,8 +57,10 @@ def test_summary_by_hand():
     rmse = [np.sqrt((e**2).mean(0)).mean() for e in errs]
     assert s["rmse_mean_rad"] == pytest.approx(np.mean(rmse))
     assert s["offset_rad_median"] == pytest.approx(-0.5) and s["clamped_share"] == pytest.approx(1 / 3)
+    assert s["recovered_clamped"] == 0.0 and s["recovered_unclamped"] == pytest.approx(0.5)  # e_late; e_ok, e_never
     # more than half never recover: no finite median time (and JSON gets null, not Infinity)
-    assert recovery.summarize([e_never, e_never, e_ok], 0.0, [0.0] * 3, 3, tol, tail, dt)["t_recover_s_median"] is None
+    none = recovery.summarize([e_never, e_never, e_ok], 0.0, [0.0] * 3, 3, tol, tail, dt)
+    assert none["t_recover_s_median"] is None and none["recovered_clamped"] is None
 
 
 @pytest.mark.parametrize("kw", [{"joint": "wrist"}, {"starts": 0}, {"horizon": 1.0}, {"tol": 0.0}])
