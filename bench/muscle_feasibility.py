@@ -109,6 +109,7 @@ def main(argv=None) -> int:
     policy = None
     if args.policy is not None:
         from atp_warp.control.torque_ref import NumpyPolicy
+        from atp_warp.tasks.playback import track
         from atp_warp.tasks.policy_io import load_policy
 
         policy = NumpyPolicy(load_policy(args.policy))
@@ -116,8 +117,6 @@ def main(argv=None) -> int:
     for c in clips:
         err = None
         if policy is not None:
-            from atp_warp.tasks.playback import track
-
             s = track(c, policy, task_cfg=cfg)["_series"]
             err = np.abs(s["q_h"] - s["q_ref"])
         rows[c.name] = clip_feasibility(cap, c, args.every, args.tol, err)
