@@ -27,35 +27,19 @@ class Capacity:
     """Torque needed and the least residual reachable by the muscles at one state of the 4 coordinates."""
 
     def __init__(self):
-        import mujoco
-
         from atp_warp.sim import myoarm
         from atp_warp.sim.backends import SingleBackend
+        from atp_warp.tasks.cmc import MuscleLinearisation
 
-        self.mj = mujoco
         be = SingleBackend()
         self.m, self.d, self.G = be.mjm, be.mjd, myoarm.info().G
-        self.M = np.zeros((self.m.nv, self.m.nv))
-        self.mom = np.zeros((self.m.nu, self.m.nv))
-
-    def _forces(self, qpos, qvel, act: float) -> np.ndarray:
-        mj, m, d = self.mj, self.m, self.d
-        mj.mj_resetData(m, d)
-        d.qpos[:], d.qvel[:], d.act[:] = qpos, qvel, act
-        mj.mj_forward(m, d)
-        return d.actuator_force.copy()
+        self.lin = MuscleLinearisation(self.m, self.G)
 
     def need_and_box(self, q, qd, qdd):
         """(τ_need [4], τ0 [4], A [4, 24]): reachable torques are τ0 + A·a, a ∈ [0, 1]²⁴."""
-        mj, m, d, G = self.mj, self.m, self.d, self.G
-        qpos, qvel = G @ q, G @ qd
-        f1 = self._forces(qpos, qvel, 1.0)
-        f0 = self._forces(qpos, qvel, 0.0)  # d now holds the state with a = 0 (passive muscle forces only)
-        mj.mj_fullM(m, d, self.M)
-        mj.mju_sparse2dense(self.mom, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
-        need = G.T @ (self.M @ (G @ qdd) + d.qfrc_bias - d.qfrc_passive)
-        arm = self.mom @ G  # [24, 4]: Gᵀ-torque per unit actuator force
-        return need, arm.T @ f0, arm.T * (f1 - f0)
+        G = self.G
+        bias, t0, A = self.lin(G @ q, G @ qd)
+        return G.T @ (self.lin.M @ (G @ qdd)) + bias, t0, A
 
     def residual(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray]:
         """(|τ0 + A·a* − τ_need| [4] in Nm, a* [24]) at the activation a* of least total |residual|."""

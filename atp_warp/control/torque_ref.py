@@ -81,13 +81,19 @@ class TorqueReference:
         self.t_sim, self._last = t, (t, q_h.copy())
         self.tau_h[:] = 0.0
 
-    def action(self, q_ref, qd_ref) -> np.ndarray:
-        """The policy's excitations [24] for the reference (q_ref, qd_ref) of the 4 coordinates, written to ctrl."""
+    def observation(self, q_ref, qd_ref) -> np.ndarray:
+        """The policy's observation [1, 162] (``self.obs``, overwritten) of the current state and the reference
+        (q_ref, qd_ref) of the 4 coordinates."""
         d = self.sim.mjd
         fill_observation(self.obs, self.cfg, d.qpos, d.qvel, self.G @ q_ref, self.G @ qd_ref,
                          d.ten_length[self.ten], d.ten_velocity[self.ten], d.actuator_force * self.inv_fmax)
-        np.nan_to_num(self.obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-        a = np.clip(self.cfg.action_offset + self.cfg.action_scale * self.policy(self.obs)[0], 0.0, 1.0)
+        return np.nan_to_num(self.obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+
+    def action(self, q_ref, qd_ref) -> np.ndarray:
+        """The policy's excitations [24] for the reference (q_ref, qd_ref) of the 4 coordinates, written to ctrl."""
+        d = self.sim.mjd
+        obs = self.observation(q_ref, qd_ref)
+        a = np.clip(self.cfg.action_offset + self.cfg.action_scale * self.policy(obs)[0], 0.0, 1.0)
         d.ctrl[:] = a
         return a
 

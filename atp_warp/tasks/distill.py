@@ -1,0 +1,254 @@
+"""DAgger (Ross et al. 2011): the muscle-controller policy learns from computed muscle control
+(:mod:`atp_warp.tasks.cmc`) on the CPU, where PPO's millions of samples are out of reach.
+
+Round 0 rolls CMC itself out; round r ≥ 1 rolls out the student of round r − 1 (a share ``expert_share`` of the
+episodes still CMC's); every visited state is labelled with CMC's excitation u* at that state. Episodes start as
+training's do (a clip picked by duration, a uniform frame, q_h,ref + U(±``rsi_noise_rad``), the reference's
+velocity, zero activation), run ``horizon_s`` seconds on mujoco C (``TorqueReference``'s single core: the
+observation ``play.py`` builds) and end early where the error passes ``terminate_err_rad`` (configs/task.yaml).
+After each round the student, an rsl-rl ``MLPModel`` of configs/ppo.yaml's actor shape, is fitted to every label
+so far: minimise mean (ū(obs) − u*)², ū the excitation its exported deterministic output gives (the
+:class:`~atp_warp.tasks.policy_io.MeanActivation` head of a fixed σ = ``std``). Its observation normaliser holds
+round 0's statistics. The export (``policy.pt``, ``policy.onnx``) is what ``play.py --checkpoint`` and ``train.py
+--init-policy`` take; ``history.json`` holds every round's numbers.
+
+    python -m atp_warp.tasks.distill --motions synthetic:train --rounds 4 --steps-per-round 40000 --out DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from atp_warp.config import BadInput, atomic_write
+from atp_warp.sim import myoarm
+from atp_warp.tasks.imitation import OBS_DIM, TaskConfig
+
+
+@dataclass
+class DistillArgs:
+    out: str
+    motions: str = "synthetic:train"
+    rounds: int = 4               # DAgger rounds (round 0: CMC's own rollouts)
+    steps_per_round: int = 40_000  # labelled control steps per round, over all workers
+    horizon_s: float = 3.0        # episode length, s
+    rsi_noise_rad: float = 0.1    # start offset per coordinate, rad
+    expert_share: float = 0.2     # share of CMC-driven episodes in rounds ≥ 1
+    omega: float = 20.0           # CMC error bandwidth, rad/s
+    invert_lag: int = 0           # CMC's step 3: 0 = static optimisation, smooth labels (1: the lag inverted)
+    epochs: int = 20              # passes over the aggregated labels per round
+    batch: int = 2048
+    lr: float = 1e-3
+    std: float = 0.05             # σ of the exported MeanActivation head (and of PPO's start after --init-policy)
+    workers: int = 2
+    seed: int = 0
+
+
+# ---------------------------------------------------------------------------------------------------------- rollouts
+_W: dict = {}
+
+
+def _worker_init(motions: str, omega: float, invert_lag: bool = False) -> None:
+    torch.set_num_threads(1)
+    from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
+    from atp_warp.tasks.cmc import CMC, CMCConfig
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.policy_io import load_policy
+
+    cfg = TaskConfig.from_yaml()
+    clips = [c.resample(1.0 / cfg.control_dt) for c in resolve_motions(motions)]
+    tr = TorqueReference(NumpyPolicy(load_policy()), cfg)  # its policy is replaced by each round's student
+    _W.update(cfg=cfg, clips=clips, tr=tr, cmc=CMC(CMCConfig(omega=omega, invert_lag=invert_lag), cfg, sim=tr.sim),
+              qdd=[np.gradient(c.qvel, cfg.control_dt, axis=0) for c in clips],
+              weights=np.array([len(c.qpos) - 1 for c in clips], dtype=float))
+
+
+def _load_student(blob: bytes | None):
+    from atp_warp.control.torque_ref import NumpyPolicy
+
+    return None if blob is None else NumpyPolicy(torch.jit.load(io.BytesIO(blob)))
+
+
+def collect(job: tuple) -> dict:
+    """Labelled states of one worker: job = (seed, steps, student TorchScript bytes or None, expert share,
+    horizon_s, rsi_noise_rad). Returns obs [n, 162], u* [n, 24] (float32) and the student episodes' numbers."""
+    seed, steps, blob, expert_share, horizon_s, noise = job
+    cfg, clips, tr, cmc, qdds = _W["cfg"], _W["clips"], _W["tr"], _W["cmc"], _W["qdd"]
+    student = _load_student(blob)
+    rng = np.random.default_rng(seed)
+    lo, hi = myoarm.info().range_h[:, 0], myoarm.info().range_h[:, 1]
+    horizon = max(1, int(round(horizon_s / cfg.control_dt)))
+    obs, lab = np.empty((steps, OBS_DIM), np.float32), np.empty((steps, myoarm.NU), np.float32)
+    n, ep_student, ep_terminated, sq_err, n_err = 0, 0, 0, 0.0, 0
+    p = _W["weights"] / _W["weights"].sum()
+    while n < steps:
+        ci = rng.choice(len(clips), p=p)
+        q, qd, qdd = clips[ci].qpos, clips[ci].qvel, qdds[ci]
+        k0 = int(rng.integers(0, len(q) - 1))
+        tr.reset(np.clip(q[k0] + rng.uniform(-noise, noise, 4), lo, hi), qd[k0])
+        by_student = student is not None and rng.random() >= expert_share
+        ep_student += by_student
+        for k in range(k0, min(k0 + horizon, len(q) - 1)):
+            o = tr.observation(q[k + 1], qd[k + 1])
+            u_star = cmc.excitation(q[k], qd[k], qdd[k])
+            obs[n], lab[n] = o[0], u_star
+            n += 1
+            u = np.clip(cfg.action_offset + cfg.action_scale * student(o)[0], 0, 1) if by_student else u_star
+            tr.sim.step(u[None])
+            err = tr.q_h - q[k + 1]
+            if by_student:
+                sq_err, n_err = sq_err + float((err**2).mean()), n_err + 1
+            if np.abs(err).max() > cfg.terminate_err_rad:
+                ep_terminated += by_student
+                break
+            if n == steps:
+                break
+    return {"obs": obs, "u": lab, "student_episodes": ep_student, "student_terminated": ep_terminated,
+            "student_sq_err": sq_err, "student_steps": n_err}
+
+
+# ----------------------------------------------------------------------------------------------------------- student
+def make_student(std: float):
+    """An rsl-rl actor of configs/ppo.yaml's shape with a fixed action std ``std``."""
+    from rsl_rl.models import MLPModel
+    from tensordict import TensorDict
+
+    from atp_warp.tasks.training import ppo_config
+
+    cfg = ppo_config()["actor"]
+    cfg.pop("class_name")
+    cfg["distribution_cfg"] = dict(cfg["distribution_cfg"], init_std=std, learn_std=False)
+    actor = MLPModel(TensorDict({"policy": torch.zeros(1, OBS_DIM)}, batch_size=[1]), {"actor": ["policy"]},
+                     "actor", myoarm.NU, **cfg)
+    return actor
+
+
+def student_excitation(actor, head, obs: torch.Tensor) -> torch.Tensor:
+    """ū [N, 24]: the excitation of the exported deterministic output, clip(o + s·x') with x' = head(μ)."""
+    mu = actor.distribution.deterministic_output(actor.mlp(actor.get_latent({"policy": obs})))
+    return head.offset + head.scale * head(mu)
+
+
+def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr: float, seed: int) -> list[float]:
+    """Adam on mean (ū − u*)² over ``epochs`` shuffled passes; returns each pass's mean loss."""
+    x, y = torch.from_numpy(obs), torch.from_numpy(u)
+    params = [p for p in actor.mlp.parameters()]
+    opt = torch.optim.Adam(params, lr=lr)
+    gen = torch.Generator().manual_seed(seed)
+    losses = []
+    actor.train()
+    for _ in range(epochs):
+        perm, total = torch.randperm(len(x), generator=gen), 0.0
+        for i in range(0, len(x), batch):
+            idx = perm[i : i + batch]
+            loss = ((student_excitation(actor, head, x[idx]) - y[idx]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
+            opt.step()
+            total += float(loss) * len(idx)
+        losses.append(total / len(x))
+    actor.eval()
+    return losses
+
+
+def set_normaliser(actor, obs: np.ndarray) -> None:
+    """The observation normaliser's statistics from ``obs`` (held fixed afterwards)."""
+    norm = actor.obs_normalizer
+    x = torch.from_numpy(obs).double()
+    norm._mean.copy_(x.mean(0, keepdim=True).float())
+    norm._var.copy_(x.var(0, unbiased=False, keepdim=True).float())
+    norm._std.copy_(norm._var.sqrt())
+    norm.count.fill_(len(x))
+
+
+def jit_bytes(actor) -> bytes:
+    from atp_warp.tasks.policy_io import deterministic_jit
+
+    buf = io.BytesIO()
+    torch.jit.save(deterministic_jit(actor), buf)
+    return buf.getvalue()
+
+
+# -------------------------------------------------------------------------------------------------------------- run
+def distill(args: DistillArgs, log=print) -> dict:
+    from concurrent.futures import ProcessPoolExecutor
+
+    from atp_warp.tasks.policy_io import mean_activation_head
+    from atp_warp.tasks.training import export_policy
+
+    torch.manual_seed(args.seed)
+    out = Path(args.out)
+    actor = make_student(args.std)
+    head = mean_activation_head(actor)
+    data_obs, data_u, history = [], [], []
+    t_start = time.perf_counter()
+    per_worker = -(-args.steps_per_round // args.workers)
+    with ProcessPoolExecutor(args.workers, initializer=_worker_init, initargs=(args.motions, args.omega, bool(args.invert_lag))) as pool:
+        for r in range(args.rounds):
+            t0 = time.perf_counter()
+            blob = None if r == 0 else jit_bytes(actor)
+            jobs = [(args.seed * 10_007 + 1000 * r + w, per_worker, blob, args.expert_share, args.horizon_s,
+                     args.rsi_noise_rad) for w in range(args.workers)]
+            parts = list(pool.map(collect, jobs))
+            data_obs += [p["obs"] for p in parts]
+            data_u += [p["u"] for p in parts]
+            t_collect = time.perf_counter() - t0
+            obs, u = np.concatenate(data_obs), np.concatenate(data_u)
+            if r == 0:
+                set_normaliser(actor, obs)
+            losses = fit(actor, head, obs, u, args.epochs, args.batch, args.lr, args.seed + r)
+            steps = sum(p["student_steps"] for p in parts)
+            eps = sum(p["student_episodes"] for p in parts)
+            row = {"round": r, "labels": int(len(obs)), "collect_s": t_collect,
+                   "fit_s": time.perf_counter() - t0 - t_collect, "loss_first": losses[0], "loss_last": losses[-1],
+                   "student_rmse_rad": float(np.sqrt(sum(p["student_sq_err"] for p in parts) / steps))
+                   if steps else None,
+                   "student_terminated_share": sum(p["student_terminated"] for p in parts) / eps if eps else None}
+            history.append(row)
+            log(f"round {r}: {row['labels']} labels, collect {t_collect:.0f} s, fit {row['fit_s']:.0f} s, "
+                f"loss {losses[0]:.4f} -> {losses[-1]:.4f}, rolled-out student rmse {row['student_rmse_rad']}, "
+                f"terminated {row['student_terminated_share']}")
+    paths = export_policy(actor, out)
+    summary = {"args": asdict(args), "rounds": history, "wall_s": time.perf_counter() - t_start,
+               "files": {k: str(v) for k, v in paths.items()}}
+    atomic_write(out / "history.json", json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def main(argv=None) -> int:
+    from atp_warp.cli import Parser
+
+    d = DistillArgs(out="")
+    ap = Parser(prog="python -m atp_warp.tasks.distill", description=__doc__,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True, help="folder for policy.pt, policy.onnx, history.json")
+    for name in ("motions", "rounds", "steps_per_round", "horizon_s", "rsi_noise_rad", "expert_share", "omega",
+                 "invert_lag", "epochs", "batch", "lr", "std", "workers", "seed"):
+        v = getattr(d, name)
+        ap.add_argument("--" + name.replace("_", "-"), type=type(v), default=v, help=f"default {v}")
+    a = DistillArgs(**vars(ap.parse_args(argv)))
+    if min(a.rounds, a.steps_per_round, a.epochs, a.batch, a.workers) < 1 or min(a.horizon_s, a.omega, a.lr,
+                                                                                   a.std) <= 0:
+        raise BadInput("distill: rounds, steps, epochs, batch, workers must be >= 1; horizon, omega, lr, std > 0")
+    if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < TaskConfig.from_yaml().terminate_err_rad:
+        raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, terminate_err_rad)")
+    from atp_warp.tasks.motions import resolve_motions
+
+    resolve_motions(a.motions)  # a bad spec fails here, before the workers start
+    distill(a, log=lambda s: print(s, file=sys.stderr, flush=True))
+    return 0
+
+
+if __name__ == "__main__":
+    from atp_warp.cli import guarded
+
+    sys.exit(guarded(main)())

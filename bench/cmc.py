@@ -1,0 +1,93 @@
+"""What a model-based muscle controller reaches on the clips the policy is scored on (issue 10.3): computed muscle
+control (``atp_warp.tasks.cmc``, mujoco C, one core) against the learned policy (``play.py``'s CPU rollout), same
+clips, same start (the clip's first frame, zero activation), same run.
+
+Per clip and controller: the per-coordinate RMSE and its mean (``play.py``'s numbers), the share of control steps
+whose largest coordinate error exceeds ``--lost-rad`` (``lost_share``: where the controller has lost the clip),
+and ms per control step. CMC knows the model and the clip's acceleration and the policy knows neither, so CMC's row
+is what the muscles can follow with a perfect model and no look-ahead; it uses ``--omega`` (rad/s, each value
+its own row) as its error bandwidth, in both variants of its step 3: ``cmc_*`` inverts one period's activation
+lag, ``static_*`` is static optimisation with the lag left to the feedback. JSON to stdout / --out.
+
+    python bench/cmc.py --motions synthetic:heldout --omega 8 20 --out bench/results/cmc_heldout.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from _common import cpu_name, emit
+
+
+def run_cmc(ctl, clip, seconds: float | None, dt: float) -> tuple[np.ndarray, float]:
+    """(q_h − q_ref [n, 4] after each control step, seconds per step) of CMC on ``clip`` (at the control rate)."""
+    q, qd = clip.qpos, clip.qvel
+    qdd = np.gradient(qd, dt, axis=0)
+    n = len(q) - 1 if seconds is None else min(len(q) - 1, max(1, int(round(seconds / dt))))
+    ctl.reset(q[0], qd[0])
+    err = np.empty((n, 4))
+    t = time.perf_counter()
+    for k in range(n):
+        ctl.control_step(q[k], qd[k], qdd[k])
+        err[k] = ctl.q_h - q[k + 1]
+    return err, (time.perf_counter() - t) / n
+
+
+def row(err: np.ndarray, lost_rad: float, s_per_step: float) -> dict:
+    rmse = np.sqrt((err**2).mean(0))
+    return {"rmse_rad": rmse.tolist(), "rmse_mean_rad": float(rmse.mean()),
+            "lost_share": float((np.abs(err).max(1) > lost_rad).mean()), "ms_per_step": 1e3 * s_per_step}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--motions", default="synthetic:heldout")
+    ap.add_argument("--omega", type=float, nargs="+", default=[20.0], help="CMC error bandwidths ω, rad/s")
+    ap.add_argument("--effort", type=float, default=1e-3, help="CMC effort weight ε, Nm²")
+    ap.add_argument("--policy", default=None, help="the learned policy to compare (default: the shipped one)")
+    ap.add_argument("--seconds", type=float, default=None, help="only the first S seconds of each clip")
+    ap.add_argument("--lost-rad", type=float, default=0.2, help="lost: largest coordinate error above this")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    from atp_warp.config import BadInput
+    from atp_warp.control.torque_ref import NumpyPolicy
+    from atp_warp.tasks.cmc import CMC, CMCConfig
+    from atp_warp.tasks.imitation import TaskConfig
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.playback import track
+    from atp_warp.tasks.policy_io import load_policy
+
+    if min(args.omega) <= 0.0 or args.effort < 0.0 or args.lost_rad <= 0.0 or (args.seconds or 1.0) <= 0.0:
+        raise BadInput("need --omega > 0, --effort >= 0, --lost-rad > 0 and --seconds > 0")
+    cfg = TaskConfig.from_yaml()
+    clips = [c.resample(1.0 / cfg.control_dt) for c in resolve_motions(args.motions)]
+    policy = NumpyPolicy(load_policy(args.policy))
+    ctls = {f"{name}_omega{w:g}": CMC(CMCConfig(omega=w, effort=args.effort, invert_lag=inv), cfg)
+            for w in args.omega for name, inv in (("cmc", True), ("static", False))}
+    rows = {}
+    for c in clips:
+        t = time.perf_counter()
+        r = track(c, policy, seconds=args.seconds, task_cfg=cfg)
+        s = r["_series"]
+        out = {"policy": row(s["q_h"] - s["q_ref"], args.lost_rad, (time.perf_counter() - t) / len(s["q_h"]))}
+        for name, ctl in ctls.items():
+            err, sps = run_cmc(ctl, c, args.seconds, cfg.control_dt)
+            out[name] = row(err, args.lost_rad, sps)
+        rows[c.name] = out
+        print(f"{c.name:18s} " + "  ".join(f"{k} {v['rmse_mean_rad']:.4f}" for k, v in out.items()),
+              file=sys.stderr, flush=True)
+    mean = {k: float(np.mean([r[k]["rmse_mean_rad"] for r in rows.values()])) for k in next(iter(rows.values()))}
+    emit({"bench": "cmc", "motions": args.motions, "seconds": args.seconds, "effort": args.effort,
+          "lost_rad": args.lost_rad, "policy": args.policy or "shipped", "cpu": cpu_name(),
+          "rmse_mean_over_clips_rad": mean, "clips": rows}, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    from atp_warp.cli import guarded
+
+    sys.exit(guarded(main)())

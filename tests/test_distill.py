@@ -1,0 +1,78 @@
+"""DAgger distillation (atp_warp.tasks.distill): the exported policy gives exactly the excitation the student was
+fitted with (TorchScript → play.py's numpy path), fitting learns a known mapping, round-0 rollouts are CMC's own
+closed loop and later rounds are the student's, and bad arguments are one error line."""
+
+import numpy as np
+import pytest
+import torch
+
+from atp_warp.control.torque_ref import NumpyPolicy
+from atp_warp.sim import myoarm
+from atp_warp.tasks import distill
+from atp_warp.tasks.imitation import OBS_DIM, TaskConfig
+from atp_warp.tasks.policy_io import mean_activation_head
+
+
+def _student(seed=0, std=0.05):
+    torch.manual_seed(seed)
+    actor = distill.make_student(std)
+    distill.set_normaliser(actor, np.random.default_rng(seed).normal(1.0, 2.0, (500, OBS_DIM)).astype(np.float32))
+    return actor.eval(), mean_activation_head(actor)
+
+
+def test_export_gives_the_fitted_excitation():
+    actor, head = _student()
+    obs = np.random.default_rng(1).normal(1.0, 2.0, (8, OBS_DIM)).astype(np.float32)
+    with torch.no_grad():
+        want = distill.student_excitation(actor, head, torch.from_numpy(obs)).numpy()
+    pol = NumpyPolicy(torch.jit.load(__import__("io").BytesIO(distill.jit_bytes(actor))))
+    cfg = TaskConfig.from_yaml()
+    got = np.clip(cfg.action_offset + cfg.action_scale * pol(obs), 0, 1)
+    np.testing.assert_allclose(got, want, atol=2e-5)
+    assert float(head.std.max()) == pytest.approx(0.05)  # the fixed σ, not the PPO default 1.0
+    assert 0.02 < want.std()  # not a constant output
+
+
+def test_fit_learns_a_known_mapping():
+    actor, head = _student(seed=2)
+    rng = np.random.default_rng(3)
+    obs = rng.normal(1.0, 2.0, (3000, OBS_DIM)).astype(np.float32)
+    W = rng.normal(0, 0.3, (OBS_DIM, 24)) / np.sqrt(OBS_DIM)
+    u = (1 / (1 + np.exp(-((obs - 1.0) / 2.0) @ W * 3))).astype(np.float32)  # a smooth target in (0, 1)
+    losses = distill.fit(actor, head, obs, u, epochs=25, batch=256, lr=1e-3, seed=0)
+    assert losses[-1] < 0.1 * losses[0]
+
+
+@pytest.fixture(scope="module")
+def worker():
+    distill._worker_init("synthetic/lateral_raise_00", 20.0)
+    return distill._W
+
+
+def test_round0_rollouts_are_cmc_and_later_rounds_the_students(worker):
+    nq = myoarm.NQ
+    idx = slice(4 * nq, 5 * nq)  # observation block p − p_r(next frame) of the 15 joints (fill_observation)
+    r0 = distill.collect((0, 120, None, 1.0, 0.6, 0.0))
+    assert r0["obs"].shape == (120, OBS_DIM) and r0["u"].shape == (120, 24)
+    assert np.all((r0["u"] >= 0) & (r0["u"] <= 1))
+    assert r0["student_episodes"] == 0
+    assert np.abs(r0["obs"][:, idx]).max() < 0.1   # CMC drove: the arm stayed on the reference
+    # a student whose every excitation is 0.5 (zero weights), every episode its own
+    actor, _ = _student()
+    for p in actor.mlp.parameters():
+        torch.nn.init.zeros_(p)
+    r1 = distill.collect((1, 120, distill.jit_bytes(actor), 0.0, 0.6, 0.0))
+    assert r1["student_episodes"] >= 1 and r1["student_steps"] > 0
+    assert np.sqrt(r1["student_sq_err"] / r1["student_steps"]) > 0.02  # co-contracting at 0.5 drifts off ...
+    assert np.abs(r1["obs"][:, idx]).max() > 2 * np.abs(r0["obs"][:, idx]).max()  # ... so its states differ
+    assert np.abs(r1["u"] - 0.5).max() > 0.4   # and CMC's labels there are not the student's actions
+
+
+@pytest.mark.parametrize("argv", [["--rounds", "0"], ["--expert-share", "1.5"], ["--rsi-noise-rad", "0.6"],
+                                  ["--motions", "nope:nothing"], ["--std", "0"]])
+def test_bad_arguments(tmp_path, capsys, argv):
+    from atp_warp.cli import guarded
+
+    assert guarded(distill.main)(["--out", str(tmp_path / "o"), *argv]) == 2
+    assert capsys.readouterr().err.startswith("error: ")
+    assert not (tmp_path / "o").exists()
