@@ -7,7 +7,8 @@ whose largest coordinate error exceeds ``--lost-rad`` (``lost_share``: where the
 and ms per control step. CMC knows the model and the clip's acceleration and the policy knows neither, so CMC's row
 is what the muscles can follow with a perfect model and no look-ahead; it uses ``--omega`` (rad/s, each value
 its own row) as its error bandwidth, in both variants of its step 3: ``cmc_*`` inverts one period's activation
-lag, ``static_*`` is static optimisation with the lag left to the feedback. JSON to stdout / --out.
+lag, ``static_*`` is static optimisation with the lag left to the feedback. ``--policy-only``: the policy's rows
+alone (e.g. a DAgger student's held-out numbers, ``atp_warp.tasks.distill``). JSON to stdout / --out.
 
     python bench/cmc.py --motions synthetic:heldout --omega 8 20 --out bench/results/cmc_heldout.json
 """
@@ -49,6 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--omega", type=float, nargs="+", default=[20.0], help="CMC error bandwidths ω, rad/s")
     ap.add_argument("--effort", type=float, default=1e-3, help="CMC effort weight ε, Nm²")
     ap.add_argument("--policy", default=None, help="the learned policy to compare (default: the shipped one)")
+    ap.add_argument("--policy-only", action="store_true", help="only the policy's rows (no CMC)")
     ap.add_argument("--seconds", type=float, default=None, help="only the first S seconds of each clip")
     ap.add_argument("--lost-rad", type=float, default=0.2, help="lost: largest coordinate error above this")
     ap.add_argument("--out", default=None)
@@ -66,8 +68,9 @@ def main(argv=None) -> int:
     cfg = TaskConfig.from_yaml()
     clips = [c.resample(1.0 / cfg.control_dt) for c in resolve_motions(args.motions)]
     policy = NumpyPolicy(load_policy(args.policy))
+    omegas = [] if args.policy_only else args.omega
     ctls = {f"{name}_omega{w:g}": CMC(CMCConfig(omega=w, effort=args.effort, invert_lag=inv), cfg)
-            for w in args.omega for name, inv in (("cmc", True), ("static", False))}
+            for w in omegas for name, inv in (("cmc", True), ("static", False))}
     rows = {}
     for c in clips:
         t = time.perf_counter()

@@ -102,7 +102,7 @@ def test_static_variant_excites_with_the_allocated_activation(ctl):
         q, qd, qdd = clip.qpos, clip.qvel, np.gradient(clip.qvel, c.task.control_dt, axis=0)
         c.reset(q[0], qd[0])
         us[name] = np.array([c.control_step(q[k], qd[k], qdd[k]) for k in range(100)])
-    np.testing.assert_allclose(us["static"][-1], static.abar, atol=0)
+    np.testing.assert_allclose(us["static"][-1], static.abar, atol=1e-12)
     assert np.abs(np.diff(us["static"], axis=0)).mean() < 0.2 * np.abs(np.diff(us["invert"], axis=0)).mean()
     assert np.abs(static.q_h - clip.qpos[100]).max() < 0.05  # and it still follows the clip
 
@@ -118,6 +118,9 @@ def test_bench_rows_and_bad_input(tmp_path, capsys):
         assert len(r["rmse_rad"]) == 4 and r["rmse_mean_rad"] == pytest.approx(np.mean(r["rmse_rad"]))
         assert 0.0 <= r["lost_share"] <= 1.0
     assert d["rmse_mean_over_clips_rad"]["cmc_omega20"] == clip["cmc_omega20"]["rmse_mean_rad"]
+    assert cmc_bench.main(["--motions", "synthetic/elbow_flexion_00", "--seconds", "0.3", "--policy-only",
+                           "--out", str(out)]) == 0
+    assert set(json.loads(out.read_text())["clips"]["elbow_flexion_00"]) == {"policy"}
     e = np.array([[0.0, 0.3, 0, 0], [0.1, 0, 0, 0], [0, 0, 0, 0], [0, 0, -0.25, 0]])
     r = cmc_bench.row(e, 0.2, 0.001)
     assert r["lost_share"] == 0.5 and r["ms_per_step"] == 1.0

@@ -14,7 +14,7 @@ Each control period T (configs/task.yaml's ``control_dt``, ``nsubsteps`` physics
    minimising ‖τ0 + A ā − τ*‖² + ε‖ā‖² (ε: the effort weight, Nm²), and u follows from ā (``excitation_for``);
 4. steps the physics ``nsubsteps`` times with ctrl = u.
 
-Step 3 inverts the lag of one period exactly, which makes u bang-bang (80–90 % of the excitations at 0 or 1,
+Step 3 inverts one period's lag (a deadbeat activation), which makes u bang-bang (80–90 % of the excitations at 0 or 1,
 mean |Δu| ≈ 0.5 per period on synthetic reach/circles clips). ``invert_lag=False`` is static optimisation
 instead: ā over the whole box [0, 1]²⁴ and u = ā, the lag left to the feedback; its excitations are smooth (mean
 |Δu| ≈ 0.001–0.04) and it held the shoulder shake that the inverting variant lost (docs/design.md).
@@ -121,7 +121,7 @@ class CMC:
         qdd = qdd_ref + c.omega**2 * (q_ref - q) + 2.0 * c.zeta * c.omega * (qd_ref - qd)
         if not c.invert_lag:
             self.abar = self.allocate(qdd, np.zeros(self.m.nu), np.ones(self.m.nu))
-            return self.abar.copy()
+            return np.clip(self.abar, 0.0, 1.0)  # bvls may step outside its bounds by rounding
         a0 = np.clip(d.act, 0.0, 1.0)
         lo, hi = self.mean_activation(a0, 0.0), self.mean_activation(a0, 1.0)
         self.abar = self.allocate(qdd, lo, hi)  # the allocated mean activation ā of the period

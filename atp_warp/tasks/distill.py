@@ -5,7 +5,8 @@ Round 0 rolls CMC itself out; round r ≥ 1 rolls out the student of round r −
 episodes still CMC's); every visited state is labelled with CMC's excitation u* at that state. Episodes start as
 training's do (a clip picked by duration, a uniform frame, q_h,ref + U(±``rsi_noise_rad``), the reference's
 velocity, zero activation), run ``horizon_s`` seconds on mujoco C (``TorqueReference``'s single core: the
-observation ``play.py`` builds) and end early where the error passes ``terminate_err_rad`` (configs/task.yaml).
+observation ``play.py`` builds) and end early where an error passes ``terminate_rad`` (larger than training's
+``terminate_err_rad``, so that the labels cover coming back from a lost clip).
 After each round the student, an rsl-rl ``MLPModel`` of configs/ppo.yaml's actor shape, is fitted to every label
 so far: minimise mean (ū(obs) − u*)², ū the excitation its exported deterministic output gives (the
 :class:`~atp_warp.tasks.policy_io.MeanActivation` head of a fixed σ = ``std``). Its observation normaliser holds
@@ -42,6 +43,8 @@ class DistillArgs:
     horizon_s: float = 3.0        # episode length, s
     rsi_noise_rad: float = 0.1    # start offset per coordinate, rad
     expert_share: float = 0.2     # share of CMC-driven episodes in rounds ≥ 1
+    terminate_rad: float = 1.5    # an episode ends where an error passes this (training's 0.5 rad kept the
+    #                               student from ever seeing how to come back from a lost clip)
     omega: float = 20.0           # CMC error bandwidth, rad/s
     invert_lag: int = 0           # CMC's step 3: 0 = static optimisation, smooth labels (1: the lag inverted)
     epochs: int = 20              # passes over the aggregated labels per round
@@ -79,8 +82,9 @@ def _load_student(blob: bytes | None):
 
 def collect(job: tuple) -> dict:
     """Labelled states of one worker: job = (seed, steps, student TorchScript bytes or None, expert share,
-    horizon_s, rsi_noise_rad). Returns obs [n, 162], u* [n, 24] (float32) and the student episodes' numbers."""
-    seed, steps, blob, expert_share, horizon_s, noise = job
+    horizon_s, rsi_noise_rad, terminate_rad). Returns obs [n, 162], u* [n, 24] (float32) and the student
+    episodes' numbers."""
+    seed, steps, blob, expert_share, horizon_s, noise, terminate = job
     cfg, clips, tr, cmc, qdds = _W["cfg"], _W["clips"], _W["tr"], _W["cmc"], _W["qdd"]
     student = _load_student(blob)
     rng = np.random.default_rng(seed)
@@ -106,7 +110,7 @@ def collect(job: tuple) -> dict:
             err = tr.q_h - q[k + 1]
             if by_student:
                 sq_err, n_err = sq_err + float((err**2).mean()), n_err + 1
-            if np.abs(err).max() > cfg.terminate_err_rad:
+            if np.abs(err).max() > terminate:
                 ep_terminated += by_student
                 break
             if n == steps:
@@ -154,7 +158,7 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)
             opt.step()
-            total += float(loss) * len(idx)
+            total += float(loss.detach()) * len(idx)
         losses.append(total / len(x))
     actor.eval()
     return losses
@@ -197,7 +201,7 @@ def distill(args: DistillArgs, log=print) -> dict:
             t0 = time.perf_counter()
             blob = None if r == 0 else jit_bytes(actor)
             jobs = [(args.seed * 10_007 + 1000 * r + w, per_worker, blob, args.expert_share, args.horizon_s,
-                     args.rsi_noise_rad) for w in range(args.workers)]
+                     args.rsi_noise_rad, args.terminate_rad) for w in range(args.workers)]
             parts = list(pool.map(collect, jobs))
             data_obs += [p["obs"] for p in parts]
             data_u += [p["u"] for p in parts]
@@ -231,16 +235,18 @@ def main(argv=None) -> int:
     ap = Parser(prog="python -m atp_warp.tasks.distill", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", required=True, help="folder for policy.pt, policy.onnx, history.json")
-    for name in ("motions", "rounds", "steps_per_round", "horizon_s", "rsi_noise_rad", "expert_share", "omega",
+    for name in ("motions", "rounds", "steps_per_round", "horizon_s", "rsi_noise_rad", "expert_share",
+                 "terminate_rad", "omega",
                  "invert_lag", "epochs", "batch", "lr", "std", "workers", "seed"):
         v = getattr(d, name)
         ap.add_argument("--" + name.replace("_", "-"), type=type(v), default=v, help=f"default {v}")
     a = DistillArgs(**vars(ap.parse_args(argv)))
     if min(a.rounds, a.steps_per_round, a.epochs, a.batch, a.workers) < 1 or min(a.horizon_s, a.omega, a.lr,
-                                                                                   a.std) <= 0:
-        raise BadInput("distill: rounds, steps, epochs, batch, workers must be >= 1; horizon, omega, lr, std > 0")
-    if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < TaskConfig.from_yaml().terminate_err_rad:
-        raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, terminate_err_rad)")
+                                                                                   a.std, a.terminate_rad) <= 0:
+        raise BadInput("distill: rounds, steps, epochs, batch, workers must be >= 1; horizon, omega, lr, std, "
+                       "terminate-rad > 0")
+    if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < a.terminate_rad:
+        raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, --terminate-rad)")
     from atp_warp.tasks.motions import resolve_motions
 
     resolve_motions(a.motions)  # a bad spec fails here, before the workers start
