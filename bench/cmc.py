@@ -26,8 +26,9 @@ from _common import cpu_name, emit
 
 def run_cmc(ctl, clip, seconds: float | None, dt: float) -> tuple[np.ndarray, float]:
     """(q_h − q_ref [n, 4] after each control step, seconds per step) of CMC on ``clip`` (at the control rate)."""
-    q, qd = clip.qpos, clip.qvel
-    qdd = np.gradient(qd, dt, axis=0)
+    from atp_warp.tasks.cmc import reference_acceleration
+
+    q, qd, qdd = clip.qpos, clip.qvel, reference_acceleration(clip, dt)
     n = len(q) - 1 if seconds is None else min(len(q) - 1, max(1, int(round(seconds / dt))))
     ctl.reset(q[0], qd[0])
     err = np.empty((n, 4))
@@ -63,8 +64,10 @@ def main(argv=None) -> int:
     from atp_warp.tasks.playback import track
     from atp_warp.tasks.policy_io import load_policy
 
-    if min(args.omega) <= 0.0 or args.effort < 0.0 or args.lost_rad <= 0.0 or (args.seconds or 1.0) <= 0.0:
-        raise BadInput("need --omega > 0, --effort >= 0, --lost-rad > 0 and --seconds > 0")
+    finite = np.isfinite([*args.omega, args.effort, args.lost_rad, 1.0 if args.seconds is None else args.seconds])
+    if (not finite.all() or min(args.omega) <= 0.0 or args.effort < 0.0 or args.lost_rad <= 0.0
+            or (args.seconds is not None and args.seconds <= 0.0)):
+        raise BadInput("need finite --omega > 0, --effort >= 0, --lost-rad > 0 and --seconds > 0")
     cfg = TaskConfig.from_yaml()
     clips = [c.resample(1.0 / cfg.control_dt) for c in resolve_motions(args.motions)]
     policy = NumpyPolicy(load_policy(args.policy))
@@ -73,10 +76,9 @@ def main(argv=None) -> int:
             for w in omegas for name, inv in (("cmc", True), ("static", False))}
     rows = {}
     for c in clips:
-        t = time.perf_counter()
         r = track(c, policy, seconds=args.seconds, task_cfg=cfg)
-        s = r["_series"]
-        out = {"policy": row(s["q_h"] - s["q_ref"], args.lost_rad, (time.perf_counter() - t) / len(s["q_h"]))}
+        s = r["_series"]  # per step: the control loop's own time (track's realtime factor), no set-up
+        out = {"policy": row(s["q_h"] - s["q_ref"], args.lost_rad, cfg.control_dt / r["realtime_factor"])}
         for name, ctl in ctls.items():
             err, sps = run_cmc(ctl, c, args.seconds, cfg.control_dt)
             out[name] = row(err, args.lost_rad, sps)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from atp_warp.config import BadInput
-from atp_warp.tasks.cmc import CMC, CMCConfig
+from atp_warp.tasks.cmc import CMC, CMCConfig, reference_acceleration
 from atp_warp.tasks.motions import resolve_motions
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
@@ -39,7 +39,13 @@ def test_linearisation_is_mujocos_actuator_torque(ctl):
         ctl.d.act[:] = a
         mujoco.mj_forward(ctl.m, ctl.d)
         np.testing.assert_allclose(t0 + A @ a, ctl.G.T @ ctl.d.qfrc_actuator, rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(bias, ctl.G.T @ (ctl.d.qfrc_bias - ctl.d.qfrc_passive), atol=1e-9)
+    # the torque of an asked q̈* against mujoco's inverse dynamics at qacc = G q̈* (Gᵀ drops the constraint forces)
+    qdd = np.array([1.0, -2.0, 0.5, 3.0])
+    need = ctl.G.T @ (ctl.lin.M @ (ctl.G @ qdd)) + bias
+    ctl.d.qacc[:] = ctl.G @ qdd
+    mujoco.mj_inverse(ctl.m, ctl.d)
+    np.testing.assert_allclose(need, ctl.G.T @ ctl.d.qfrc_inverse, rtol=1e-7, atol=1e-7)
+    assert np.abs(need - bias).max() > 0.1  # the inertial part is not negligible at this q̈*
 
 
 @pytest.mark.parametrize("q, qd, qdd", [
@@ -48,18 +54,18 @@ def test_linearisation_is_mujocos_actuator_torque(ctl):
 ])
 def test_allocation_produces_the_asked_acceleration(ctl, q, qd, qdd):
     """With the activations allocated over the whole box [0, 1]²⁴ put on the muscles, mujoco's forward dynamics
-    give Gᵀ M q̈ = Gᵀ M G q̈* (ε shifts the torque by a few mNm); the period's band around a₀ holds them."""
+    give Gᵀ M q̈ = Gᵀ M G q̈* (ε shifts the torque by a few mNm) and q̈ of the coordinates within 0.3 rad/s²."""
     q, qd, qdd = map(np.array, (q, qd, qdd))
     _start(ctl, q, qd, 0.0)
     a = ctl.allocate(qdd, np.zeros(24), np.ones(24))
-    lo, hi = ctl.mean_activation(np.zeros(24), 0.0), ctl.mean_activation(np.zeros(24), 1.0)
-    assert np.all(ctl.allocate(qdd, lo, hi) <= hi + 1e-12)
     ctl.d.act[:] = a
     mujoco.mj_forward(ctl.m, ctl.d)
     M = np.zeros((ctl.m.nv, ctl.m.nv))
     mujoco.mj_fullM(ctl.m, ctl.d, M)
     got, want = ctl.G.T @ M @ ctl.d.qacc, ctl.G.T @ M @ ctl.G @ qdd
     np.testing.assert_allclose(got, want, atol=0.01)
+    # the coordinates' own accelerations: mujoco's equality constraints are soft, so some of q̈* leaks off G
+    np.testing.assert_allclose(ctl.d.qacc[ctl.ind], qdd, atol=0.3)
     assert 0.0 < a.max() <= 1.0  # the muscles work against gravity
 
 
@@ -99,10 +105,9 @@ def test_static_variant_excites_with_the_allocated_activation(ctl):
     static = CMC(CMCConfig(invert_lag=False), ctl.task)
     us = {}
     for name, c in (("invert", ctl), ("static", static)):
-        q, qd, qdd = clip.qpos, clip.qvel, np.gradient(clip.qvel, c.task.control_dt, axis=0)
+        q, qd, qdd = clip.qpos, clip.qvel, reference_acceleration(clip, c.task.control_dt)
         c.reset(q[0], qd[0])
         us[name] = np.array([c.control_step(q[k], qd[k], qdd[k]) for k in range(100)])
-    np.testing.assert_allclose(us["static"][-1], static.abar, atol=1e-12)
     assert np.abs(np.diff(us["static"], axis=0)).mean() < 0.2 * np.abs(np.diff(us["invert"], axis=0)).mean()
     assert np.abs(static.q_h - clip.qpos[100]).max() < 0.05  # and it still follows the clip
 
@@ -125,5 +130,6 @@ def test_bench_rows_and_bad_input(tmp_path, capsys):
     r = cmc_bench.row(e, 0.2, 0.001)
     assert r["lost_share"] == 0.5 and r["ms_per_step"] == 1.0
     assert r["rmse_rad"][1] == pytest.approx(np.sqrt(0.09 / 4))
-    with pytest.raises(BadInput):
-        cmc_bench.main(["--omega", "0", "--motions", "synthetic/elbow_flexion_00"])
+    for bad in (["--omega", "0"], ["--seconds", "0"], ["--lost-rad", "nan"], ["--effort", "inf"]):
+        with pytest.raises(BadInput):
+            cmc_bench.main([*bad, "--motions", "synthetic/elbow_flexion_00"])

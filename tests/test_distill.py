@@ -68,11 +68,40 @@ def test_round0_rollouts_are_cmc_and_later_rounds_the_students(worker):
     assert np.abs(r1["u"] - 0.5).max() > 0.4   # and CMC's labels there are not the student's actions
 
 
+def test_student_episode_is_plays_rollout(worker):
+    """A student episode from the clip's first frame is play.py's rollout of that policy, state for state (the
+    expert's labelling reads the state and steps nothing)."""
+    from atp_warp.tasks.cmc import reference_acceleration
+    from atp_warp.tasks.playback import track
+    from atp_warp.tasks.policy_io import load_policy
+
+    clip, tr, cmc = worker["clips"][0], worker["tr"], worker["cmc"]
+    tr.policy = NumpyPolicy(load_policy())
+    q, qd = clip.qpos, clip.qvel
+    obs, lab, err, term = distill.episode(tr, cmc, True, q, qd, reference_acceleration(clip, 0.01), 0, q[0], 80,
+                                          9.0)
+    want = track(clip, tr.policy, seconds=0.8)["_series"]
+    assert not term and len(err) == 80
+    np.testing.assert_array_equal(err, want["q_h"] - want["q_ref"])
+    executed = np.clip(0.5 + 0.5 * tr.policy(obs.astype(np.float64)), 0, 1)
+    assert np.abs(lab - executed).mean() > 0.05  # the labels are CMC's, not the policy's own actions
+
+
 @pytest.mark.parametrize("argv", [["--rounds", "0"], ["--expert-share", "1.5"], ["--rsi-noise-rad", "1.6"], ["--terminate-rad", "0"],
-                                  ["--motions", "nope:nothing"], ["--std", "0"]])
+                                  ["--motions", "nope:nothing"], ["--std", "0"], ["--lr", "nan"],
+                                  ["--invert-lag", "2"], ["--horizon-s", "inf"]])
 def test_bad_arguments(tmp_path, capsys, argv):
     from atp_warp.cli import guarded
 
     assert guarded(distill.main)(["--out", str(tmp_path / "o"), *argv]) == 2
     assert capsys.readouterr().err.startswith("error: ")
     assert not (tmp_path / "o").exists()
+
+
+def test_out_must_be_a_writable_folder(tmp_path, capsys):
+    from atp_warp.cli import guarded
+
+    (tmp_path / "f").write_text("x")
+    assert guarded(distill.main)(["--out", str(tmp_path / "f" / "o")]) == 2
+    assert guarded(distill.main)(["--out", str(tmp_path / "f")]) == 2
+    assert "not a writable folder" in capsys.readouterr().err

@@ -5,7 +5,9 @@ Each control period T (configs/task.yaml's ``control_dt``, ``nsubsteps`` physics
 1. asks for the coordinate acceleration q̈* = q̈_ref + K_p (q_ref − q_h) + K_d (q̇_ref − q̇_h) of the 4
    independent coordinates (K_p = ω², K_d = 2ζω: a critically damped error for ζ = 1);
 2. turns it into the generalised force τ* = Gᵀ(M G q̈* + c(q, q̇) − τ_passive) [4] (the inverse dynamics on the
-   coupled joints; Gᵀ removes the equality constraints' forces, as in ``bench/muscle_feasibility.py``);
+   coupled joints; Gᵀ removes the equality constraints' forces, as in ``bench/muscle_feasibility.py``; mujoco's
+   constraints are soft, so its forward dynamics let ~0.1–0.2 rad/s² of the asked q̈* leak off the range of G,
+   which the feedback absorbs);
 3. allocates it to the 24 muscles: muscle i's force is linear in its activation, F_i = F0_i + a_i (F1_i − F0_i)
    (mujoco's muscle, gain(L, L̇)·a + bias(L, L̇), at the current state), and with the first-order activation
    dynamics ȧ = (u − a)/τ(u, a) (τ_act (0.5 + 1.5 a) rising, τ_deact / (0.5 + 1.5 a) falling, mujoco's Euler
@@ -33,6 +35,11 @@ import numpy as np
 from atp_warp.sim import myoarm
 from atp_warp.sim.backends import BackendConfig, SingleBackend
 from atp_warp.tasks.imitation import TaskConfig
+
+
+def reference_acceleration(clip, dt: float) -> np.ndarray:
+    """q̈_ref [frames, 4] of a clip at the control rate (central differences of its q̇)."""
+    return np.gradient(clip.qvel, dt, axis=0)
 
 
 class MuscleLinearisation:
@@ -99,6 +106,8 @@ class CMC:
         qd_h = np.zeros(4) if qd_h is None else np.asarray(qd_h, dtype=np.float64)
         self.sim.reset(qpos=self.G @ np.asarray(q_h, dtype=np.float64), qvel=self.G @ qd_h)
         self.tau_h[:] = 0.0
+        self.last_u[:] = 0.0
+        self.abar[:] = 0.0
 
     @property
     def q_h(self) -> np.ndarray:

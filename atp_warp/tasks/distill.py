@@ -3,8 +3,8 @@
 
 Round 0 rolls CMC itself out; round r ≥ 1 rolls out the student of round r − 1 (a share ``expert_share`` of the
 episodes still CMC's); every visited state is labelled with CMC's excitation u* at that state. Episodes start as
-training's do (a clip picked by duration, a uniform frame, q_h,ref + U(±``rsi_noise_rad``), the reference's
-velocity, zero activation), run ``horizon_s`` seconds on mujoco C (``TorqueReference``'s single core: the
+training's do with ``rsi_clip_weight: duration`` (a clip picked by duration, a uniform frame, q_h,ref +
+U(±``rsi_noise_rad``), the reference's velocity, zero activation), run ``horizon_s`` seconds on mujoco C (``TorqueReference``'s single core: the
 observation ``play.py`` builds) and end early where an error passes ``terminate_rad`` (larger than training's
 ``terminate_err_rad``, so that the labels cover coming back from a lost clip).
 After each round the student, an rsl-rl ``MLPModel`` of configs/ppo.yaml's actor shape, is fitted to every label
@@ -62,15 +62,15 @@ _W: dict = {}
 def _worker_init(motions: str, omega: float, invert_lag: bool = False) -> None:
     torch.set_num_threads(1)
     from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
-    from atp_warp.tasks.cmc import CMC, CMCConfig
+    from atp_warp.tasks.cmc import CMC, CMCConfig, reference_acceleration
     from atp_warp.tasks.motions import resolve_motions
     from atp_warp.tasks.policy_io import load_policy
 
     cfg = TaskConfig.from_yaml()
     clips = [c.resample(1.0 / cfg.control_dt) for c in resolve_motions(motions)]
-    tr = TorqueReference(NumpyPolicy(load_policy()), cfg)  # its policy is replaced by each round's student
+    tr = TorqueReference(NumpyPolicy(load_policy()), cfg)  # its policy is each round's student (collect)
     _W.update(cfg=cfg, clips=clips, tr=tr, cmc=CMC(CMCConfig(omega=omega, invert_lag=invert_lag), cfg, sim=tr.sim),
-              qdd=[np.gradient(c.qvel, cfg.control_dt, axis=0) for c in clips],
+              qdd=[reference_acceleration(c, cfg.control_dt) for c in clips],
               weights=np.array([len(c.qpos) - 1 for c in clips], dtype=float))
 
 
@@ -80,6 +80,28 @@ def _load_student(blob: bytes | None):
     return None if blob is None else NumpyPolicy(torch.jit.load(io.BytesIO(blob)))
 
 
+def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminate: float):
+    """One episode from frame k0 at pose q0 (the reference's velocity, zero activation), at most n control steps:
+    (obs [m, 162], u* [m, 24], q_h − q_ref [m, 4], terminated). Driven by ``tr``'s policy through
+    ``TorqueReference.control_step`` (``play.py``'s path) when ``by_student``, else by CMC's own excitations;
+    every state is labelled with CMC's u* before the step (``cmc`` drives ``tr``'s simulation)."""
+    tr.reset(q0, qd[k0])
+    m = min(n, len(q) - 1 - k0)
+    obs, lab, err = np.empty((m, OBS_DIM), np.float32), np.empty((m, myoarm.NU), np.float32), np.empty((m, 4))
+    for i, k in enumerate(range(k0, k0 + m)):
+        u_star = cmc.excitation(q[k], qd[k], qdd[k])  # reads the state, steps nothing
+        if by_student:
+            tr.control_step(q[k + 1], qd[k + 1])
+        else:
+            tr.observation(q[k + 1], qd[k + 1])
+            tr.sim.step(u_star[None])
+        lab[i] = u_star
+        obs[i], err[i] = tr.obs[0], tr.q_h - q[k + 1]
+        if np.abs(err[i]).max() > terminate:
+            return obs[: i + 1], lab[: i + 1], err[: i + 1], True
+    return obs, lab, err, False
+
+
 def collect(job: tuple) -> dict:
     """Labelled states of one worker: job = (seed, steps, student TorchScript bytes or None, expert share,
     horizon_s, rsi_noise_rad, terminate_rad). Returns obs [n, 162], u* [n, 24] (float32) and the student
@@ -87,36 +109,29 @@ def collect(job: tuple) -> dict:
     seed, steps, blob, expert_share, horizon_s, noise, terminate = job
     cfg, clips, tr, cmc, qdds = _W["cfg"], _W["clips"], _W["tr"], _W["cmc"], _W["qdd"]
     student = _load_student(blob)
+    if student is not None:
+        tr.policy = student
     rng = np.random.default_rng(seed)
     lo, hi = myoarm.info().range_h[:, 0], myoarm.info().range_h[:, 1]
     horizon = max(1, int(round(horizon_s / cfg.control_dt)))
-    obs, lab = np.empty((steps, OBS_DIM), np.float32), np.empty((steps, myoarm.NU), np.float32)
-    n, ep_student, ep_terminated, sq_err, n_err = 0, 0, 0, 0.0, 0
+    obs, lab, n = [], [], 0
+    ep_student, ep_terminated, sq_err, n_err = 0, 0, 0.0, 0
     p = _W["weights"] / _W["weights"].sum()
     while n < steps:
         ci = rng.choice(len(clips), p=p)
         q, qd, qdd = clips[ci].qpos, clips[ci].qvel, qdds[ci]
         k0 = int(rng.integers(0, len(q) - 1))
-        tr.reset(np.clip(q[k0] + rng.uniform(-noise, noise, 4), lo, hi), qd[k0])
+        q0 = np.clip(q[k0] + rng.uniform(-noise, noise, 4), lo, hi)
         by_student = student is not None and rng.random() >= expert_share
-        ep_student += by_student
-        for k in range(k0, min(k0 + horizon, len(q) - 1)):
-            o = tr.observation(q[k + 1], qd[k + 1])
-            u_star = cmc.excitation(q[k], qd[k], qdd[k])
-            obs[n], lab[n] = o[0], u_star
-            n += 1
-            u = np.clip(cfg.action_offset + cfg.action_scale * student(o)[0], 0, 1) if by_student else u_star
-            tr.sim.step(u[None])
-            err = tr.q_h - q[k + 1]
-            if by_student:
-                sq_err, n_err = sq_err + float((err**2).mean()), n_err + 1
-            if np.abs(err).max() > terminate:
-                ep_terminated += by_student
-                break
-            if n == steps:
-                break
-    return {"obs": obs, "u": lab, "student_episodes": ep_student, "student_terminated": ep_terminated,
-            "student_sq_err": sq_err, "student_steps": n_err}
+        o, u, e, term = episode(tr, cmc, by_student, q, qd, qdd, k0, q0, min(horizon, steps - n), terminate)
+        obs.append(o)
+        lab.append(u)
+        n += len(o)
+        if by_student:
+            ep_student, ep_terminated = ep_student + 1, ep_terminated + term
+            sq_err, n_err = sq_err + float((e**2).mean(1).sum()), n_err + len(e)
+    return {"obs": np.concatenate(obs), "u": np.concatenate(lab), "student_episodes": ep_student,
+            "student_terminated": ep_terminated, "student_sq_err": sq_err, "student_steps": n_err}
 
 
 # ----------------------------------------------------------------------------------------------------------- student
@@ -228,6 +243,44 @@ def distill(args: DistillArgs, log=print) -> dict:
     return summary
 
 
+HELP = {
+    "motions": "clips to learn from (a motion spec, see play.py)",
+    "rounds": "DAgger rounds; round 0 rolls out CMC itself",
+    "steps_per_round": "labelled control steps per round, over all workers",
+    "horizon_s": "episode length, s",
+    "rsi_noise_rad": "start offset per coordinate, U(±this), rad",
+    "expert_share": "share of CMC-driven episodes in rounds >= 1",
+    "terminate_rad": "an episode ends where a coordinate is this far off, rad",
+    "omega": "CMC's error bandwidth, rad/s",
+    "invert_lag": "CMC's step 3: 0 static optimisation (smooth labels), 1 the activation lag inverted",
+    "epochs": "passes over all labels per round",
+    "batch": "minibatch size",
+    "lr": "Adam learning rate",
+    "std": "sigma of the exported MeanActivation head",
+    "workers": "rollout processes",
+    "seed": "seed of the starts and of the fit",
+}
+
+
+def _check(a: DistillArgs) -> None:
+    """Bad arguments are BadInput before anything runs or is written."""
+    import math
+    import os
+
+    if min(a.rounds, a.steps_per_round, a.epochs, a.batch, a.workers) < 1:
+        raise BadInput("distill: --rounds, --steps-per-round, --epochs, --batch and --workers must be >= 1")
+    for name in ("horizon_s", "omega", "lr", "std", "terminate_rad"):
+        v = getattr(a, name)
+        if not (math.isfinite(v) and v > 0):
+            raise BadInput(f"distill: --{name.replace('_', '-')} must be a finite number > 0, got {v}")
+    if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < a.terminate_rad:
+        raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, --terminate-rad)")
+    out = Path(a.out)
+    parent = next(p for p in (out, *out.parents) if p.exists())
+    if (out.exists() and not out.is_dir()) or not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise BadInput(f"distill: --out {a.out}: not a writable folder")
+
+
 def main(argv=None) -> int:
     from atp_warp.cli import Parser
 
@@ -235,18 +288,12 @@ def main(argv=None) -> int:
     ap = Parser(prog="python -m atp_warp.tasks.distill", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", required=True, help="folder for policy.pt, policy.onnx, history.json")
-    for name in ("motions", "rounds", "steps_per_round", "horizon_s", "rsi_noise_rad", "expert_share",
-                 "terminate_rad", "omega",
-                 "invert_lag", "epochs", "batch", "lr", "std", "workers", "seed"):
+    for name, text in HELP.items():
         v = getattr(d, name)
-        ap.add_argument("--" + name.replace("_", "-"), type=type(v), default=v, help=f"default {v}")
+        kw = {"choices": (0, 1)} if name == "invert_lag" else {}
+        ap.add_argument("--" + name.replace("_", "-"), type=type(v), default=v, help=f"{text} (default {v})", **kw)
     a = DistillArgs(**vars(ap.parse_args(argv)))
-    if min(a.rounds, a.steps_per_round, a.epochs, a.batch, a.workers) < 1 or min(a.horizon_s, a.omega, a.lr,
-                                                                                   a.std, a.terminate_rad) <= 0:
-        raise BadInput("distill: rounds, steps, epochs, batch, workers must be >= 1; horizon, omega, lr, std, "
-                       "terminate-rad > 0")
-    if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < a.terminate_rad:
-        raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, --terminate-rad)")
+    _check(a)
     from atp_warp.tasks.motions import resolve_motions
 
     resolve_motions(a.motions)  # a bad spec fails here, before the workers start
