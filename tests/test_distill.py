@@ -87,7 +87,7 @@ def test_student_episode_is_plays_rollout(worker):
     assert np.abs(lab - executed).mean() > 0.05  # the labels are CMC's, not the policy's own actions
 
 
-@pytest.mark.parametrize("argv", [["--rounds", "0"], ["--expert-share", "1.5"], ["--rsi-noise-rad", "1.6"], ["--terminate-rad", "0"],
+@pytest.mark.parametrize("argv", [["--rounds", "0"], ["--expert-share", "1.5"], ["--rsi-noise-rad", "2.5"], ["--terminate-rad", "0"],
                                   ["--motions", "nope:nothing"], ["--std", "0"], ["--lr", "nan"],
                                   ["--invert-lag", "2"], ["--horizon-s", "inf"]])
 def test_bad_arguments(tmp_path, capsys, argv):

@@ -13,7 +13,7 @@ so far: minimise mean (ū(obs) − u*)², ū the excitation its exported determi
 round 0's statistics. The export (``policy.pt``, ``policy.onnx``) is what ``play.py --checkpoint`` and ``train.py
 --init-policy`` take; ``history.json`` holds every round's numbers.
 
-    python -m atp_warp.tasks.distill --motions synthetic:train --rounds 4 --steps-per-round 40000 --out DIR
+    python -m atp_warp.tasks.distill --motions synthetic:train --out DIR     # student C, ~15 min on 2 cores
 """
 
 from __future__ import annotations
@@ -38,16 +38,16 @@ from atp_warp.tasks.imitation import OBS_DIM, TaskConfig
 class DistillArgs:
     out: str
     motions: str = "synthetic:train"
-    rounds: int = 4               # DAgger rounds (round 0: CMC's own rollouts)
-    steps_per_round: int = 40_000  # labelled control steps per round, over all workers
-    horizon_s: float = 3.0        # episode length, s
-    rsi_noise_rad: float = 0.1    # start offset per coordinate, rad
+    rounds: int = 6               # DAgger rounds (round 0: CMC's own rollouts); the defaults are student C of
+    steps_per_round: int = 50_000  # docs/design.md ("Computed muscle control"), ~15 min on 2 cores
+    horizon_s: float = 8.0        # episode length, s
+    rsi_noise_rad: float = 0.2    # start offset per coordinate, rad
     expert_share: float = 0.2     # share of CMC-driven episodes in rounds ≥ 1
-    terminate_rad: float = 1.5    # an episode ends where an error passes this (training's 0.5 rad kept the
+    terminate_rad: float = 2.0    # an episode ends where an error passes this (training's 0.5 rad kept the
     #                               student from ever seeing how to come back from a lost clip)
     omega: float = 20.0           # CMC error bandwidth, rad/s
     invert_lag: int = 0           # CMC's step 3: 0 = static optimisation, smooth labels (1: the lag inverted)
-    epochs: int = 20              # passes over the aggregated labels per round
+    epochs: int = 15              # passes over the aggregated labels per round
     batch: int = 2048
     lr: float = 1e-3
     std: float = 0.05             # σ of the exported MeanActivation head (and of PPO's start after --init-policy)
