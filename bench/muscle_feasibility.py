@@ -37,9 +37,7 @@ class Capacity:
 
     def need_and_box(self, q, qd, qdd):
         """(τ_need [4], τ0 [4], A [4, 24]): reachable torques are τ0 + A·a, a ∈ [0, 1]²⁴."""
-        G = self.G
-        bias, t0, A = self.lin(G @ q, G @ qd)
-        return G.T @ (self.lin.M @ (G @ qdd)) + bias, t0, A
+        return self.lin(self.G @ q, self.G @ qd, qdd)
 
     def residual(self, q, qd, qdd) -> tuple[np.ndarray, np.ndarray]:
         """(|τ0 + A·a* − τ_need| [4] in Nm, a* [24]) at the activation a* of least total |residual|."""

@@ -33,7 +33,7 @@ def _start(ctl, q, qd, act):
 def test_linearisation_is_mujocos_actuator_torque(ctl):
     rng = np.random.default_rng(0)
     _start(ctl, [0.6, 1.0, 0.2, 1.1], [0.3, -0.4, 0.5, 1.0], 0.0)
-    bias, t0, A = ctl.lin(ctl.d.qpos, ctl.d.qvel)
+    bias, t0, A = ctl.lin(ctl.d.qpos, ctl.d.qvel, np.zeros(4))  # at q̈ = 0: τ* = Gᵀ(c − τ_passive)
     for _ in range(3):
         a = rng.uniform(0, 1, 24)
         ctl.d.act[:] = a
@@ -41,7 +41,7 @@ def test_linearisation_is_mujocos_actuator_torque(ctl):
         np.testing.assert_allclose(t0 + A @ a, ctl.G.T @ ctl.d.qfrc_actuator, rtol=1e-9, atol=1e-9)
     # the torque of an asked q̈* against mujoco's inverse dynamics at qacc = G q̈* (Gᵀ drops the constraint forces)
     qdd = np.array([1.0, -2.0, 0.5, 3.0])
-    need = ctl.G.T @ (ctl.lin.M @ (ctl.G @ qdd)) + bias
+    need = ctl.lin(ctl.d.qpos, ctl.d.qvel, qdd)[0]
     ctl.d.qacc[:] = ctl.G @ qdd
     mujoco.mj_inverse(ctl.m, ctl.d)
     np.testing.assert_allclose(need, ctl.G.T @ ctl.d.qfrc_inverse, rtol=1e-7, atol=1e-7)

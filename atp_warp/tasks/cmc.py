@@ -43,10 +43,12 @@ def reference_acceleration(clip, dt: float) -> np.ndarray:
 
 
 class MuscleLinearisation:
-    """The coordinate dynamics at one state, linear in the muscles' activations: ``lin(qpos, qvel)`` returns
-    (τ_bias [4] = Gᵀ(c − τ_passive), τ0 [4], A [4, 24]) such that the 24 muscles with activations a ∈ [0, 1]²⁴
-    put τ0 + A·a on the 4 coordinates (actuator forces at a = 0 and a = 1 mapped through the moment arms), and
-    leaves the joint-space mass matrix in ``M`` [15, 15]. A scratch MjData keeps the caller's state untouched."""
+    """The coordinate dynamics at one state, linear in the muscles' activations: ``lin(qpos, qvel, qdd)`` returns
+    (τ* [4] = Gᵀ(M G q̈ + c − τ_passive), the torque the coordinates need for the acceleration q̈ [4], and τ0 [4],
+    A [4, 24]) such that the 24 muscles with activations a ∈ [0, 1]²⁴ put τ0 + A·a on the 4 coordinates
+    (actuator forces at a = 0 and a = 1 mapped through the moment arms). One ``mj_forward`` at a = 0, then only
+    the actuation stage again at a = 1 (the rest does not depend on the activation). A scratch MjData keeps the
+    caller's state untouched."""
 
     def __init__(self, m, G: np.ndarray):
         self.m, self.G = m, G
@@ -54,18 +56,18 @@ class MuscleLinearisation:
         self.M = np.zeros((m.nv, m.nv))
         self.mom = np.zeros((m.nu, m.nv))
 
-    def __call__(self, qpos, qvel):
-        m, s = self.m, self.scratch
-        forces = []
-        for a in (0.0, 1.0):
-            mujoco.mj_resetData(m, s)
-            s.qpos[:], s.qvel[:], s.act[:] = qpos, qvel, a
-            mujoco.mj_forward(m, s)
-            forces.append(s.actuator_force.copy())
+    def __call__(self, qpos, qvel, qdd):
+        m, s, G = self.m, self.scratch, self.G
+        s.qpos[:], s.qvel[:], s.act[:] = qpos, qvel, 0.0
+        mujoco.mj_forward(m, s)
+        f0 = s.actuator_force.copy()
+        s.act[:] = 1.0
+        mujoco.mj_fwdActuation(m, s)
         mujoco.mj_fullM(m, s, self.M)
         mujoco.mju_sparse2dense(self.mom, s.actuator_moment, s.moment_rownnz, s.moment_rowadr, s.moment_colind)
-        arm = self.mom @ self.G  # [24, 4]: Gᵀ-torque per unit actuator force
-        return self.G.T @ (s.qfrc_bias - s.qfrc_passive), arm.T @ forces[0], arm.T * (forces[1] - forces[0])
+        arm = self.mom @ G  # [24, 4]: Gᵀ-torque per unit actuator force
+        need = G.T @ (self.M @ (G @ qdd) + s.qfrc_bias - s.qfrc_passive)
+        return need, arm.T @ f0, arm.T * (s.actuator_force - f0)
 
 
 @dataclass
@@ -97,16 +99,12 @@ class CMC:
         self.G, self.ind = info.G, info.independent_idx
         self.lin = MuscleLinearisation(m, self.G)
         self.tau_act, self.tau_deact = m.actuator_dynprm[:, 0].copy(), m.actuator_dynprm[:, 1].copy()
-        self.tau_h = np.zeros(4)
-        self.last_u = np.zeros(m.nu)
         self.abar = np.zeros(m.nu)
 
     def reset(self, q_h, qd_h=None) -> None:
         """Start at pose q_h [4] with velocity qd_h (zero when None), zero activation."""
         qd_h = np.zeros(4) if qd_h is None else np.asarray(qd_h, dtype=np.float64)
         self.sim.reset(qpos=self.G @ np.asarray(q_h, dtype=np.float64), qvel=self.G @ qd_h)
-        self.tau_h[:] = 0.0
-        self.last_u[:] = 0.0
         self.abar[:] = 0.0
 
     @property
@@ -139,8 +137,7 @@ class CMC:
     def allocate(self, qdd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """ā ∈ [lo, hi]²⁴ minimising ‖τ0 + A ā − τ*‖² + ε‖ā‖², τ* the torque of q̈* [4] at the current state."""
         d = self.d
-        bias, t0, A = self.lin(d.qpos, d.qvel)
-        need = self.G.T @ (self.lin.M @ (self.G @ qdd)) + bias
+        need, t0, A = self.lin(d.qpos, d.qvel, qdd)
         w = np.sqrt(self.cfg.effort)
         return self._lsq(np.r_[A, w * np.eye(A.shape[1])], np.r_[need - t0, np.zeros(A.shape[1])],
                          bounds=(lo, np.maximum(hi, lo + 1e-12)), method="bvls").x
@@ -157,6 +154,4 @@ class CMC:
         """One control period towards (q_ref, q̇_ref, q̈_ref) of the 4 coordinates; returns the excitations."""
         u = self.excitation(np.asarray(q_ref), np.asarray(qd_ref), np.asarray(qdd_ref))
         self.sim.step(u[None])
-        self.tau_h[:] = self.d.qfrc_actuator @ self.G
-        self.last_u = u
         return u
