@@ -14,8 +14,8 @@
 #                                       # NUM_ENVS with its own arguments, evaluate, then the sweep bench (its kernels
 #                                       # compiled during the training)
 #   bash bench/gpu_session.sh chunk     # one short piece of a long training (TRAIN_S, default 200 s, NUM_ENVS,
-#                                       # TRAIN_ARGS): continues /tmp/keep/model_latest.pt if an earlier chunk on
-#                                       # this machine left one, else $RESUME; keeps its checkpoint there and returns
+#                                       # TRAIN_ARGS): continues /tmp/keep/run/model_latest.pt if an earlier chunk on
+#                                       # this machine left one, else $RESUME; trains there and returns
 #                                       # it with history.json (EVAL=1: also plays synthetic:heldout). Every training
 #                                       # call of sessions 4 and 5 was taken back (4 of 4), so chunks lose at most
 #                                       # one piece: carry the last returned checkpoint into a fresh machine's bundle
@@ -135,14 +135,18 @@ PY
     ;;
   chunk)
     keep=${KEEP:-/tmp/keep}   # where the chunks of one machine hand their checkpoint on
-    mkdir -p "$keep"
-    [ ! -f "$keep/model_latest.pt" ] || RESUME=$keep/model_latest.pt
+    mkdir -p "$keep/run"
+    # the run trains in $keep/run (train.py saves model_latest.pt every save_interval iterations), so a call
+    # killed at its time limit still leaves the next chunk its last checkpoint (session 13 lost one chunk
+    # when it trained in $OUT, a fresh folder every call); the files are copied to $OUT at the end
+    [ ! -f "$keep/run/model_latest.pt" ] || RESUME=$keep/run/model_latest.pt
     echo "== chunk: resume ${RESUME:-none}, ${TRAIN_S:-200} s" >> "$log"
     # shellcheck disable=SC2086
-    train_run "$OUT/run" "${TRAIN_S:-200}" "${NUM_ENVS:-8192}" ${TRAIN_ARGS:-$ONE_EPOCH} \
+    train_run "$keep/run" "${TRAIN_S:-200}" "${NUM_ENVS:-8192}" ${TRAIN_ARGS:-$ONE_EPOCH} \
       >> "$log" 2>&1
-    rm -rf "$OUT/run/exported"
-    [ ! -f "$OUT/run/model_latest.pt" ] || cp "$OUT/run/model_latest.pt" "$keep/"
+    rm -rf "$keep/run/exported"
+    mkdir -p "$OUT/run"
+    cp "$keep/run/model_latest.pt" "$keep/run/history.json" "$OUT/run/" 2>/dev/null
     [ -z "${EVAL:-}" ] || heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
     ;;
   table4)   # Table IV at scale: joint vs per-family policies, T4_MIN minutes each (one PPO epoch); resumable:
