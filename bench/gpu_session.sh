@@ -21,16 +21,19 @@
 #                                       # one piece: carry the last returned checkpoint into a fresh machine's bundle
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_MIN minutes per policy, T4_FAMILIES,
 #                                       # NUM_ENVS); resumable: repeat until table4.json comes back
-# Order for a session (after the three bundle calls): `bench` once (the fused env step's first GPU numbers),
-# then `chunk` from scratch with the A settings of docs/design.md (TRAIN_ARGS="--set
-# algorithm.num_learning_epochs=1 --task-set rsi_noise_rad=0.1 --task-set rsi_clip_weight=duration --task-set
-# sigma_p_min=0.005 --task-set sigma_v_min=0.5"; on the CPU every PPO continuation of an INIT= warm start
-# degraded the deterministic tracking, session 8), repeated while device time lasts, each returned checkpoint
-# evaluated on the CPU (its export now carries the MeanActivation head of its own std): `python play.py --motion
-# synthetic:heldout --checkpoint C` and `python bench/recovery.py --policy P` (the −δ rows: the shipped policy's
-# failure, docs/design.md); `table4` if time is left.
-# Sizes of a call (H100, session 6): bundle parts p1/p2 0.3 s each; p3's install plus a cold-cache env bench at
-# 8192/1024/4096 worlds 130 s; the same bench with training columns on the warm machine 70 s.
+# Order for a session (after the three bundle calls; the env bench was run in session 13, H200, env / raw 0.93 at
+# 1 024 worlds, so it can be skipped): `chunk` with the A settings of docs/design.md and a fixed learning rate
+# (TRAIN_ARGS="--set algorithm.num_learning_epochs=1 --set algorithm.schedule=fixed --set
+# algorithm.learning_rate=3e-4 --task-set rsi_noise_rad=0.1 --task-set rsi_clip_weight=duration --task-set
+# sigma_p_min=0.005 --task-set sigma_v_min=0.5"; session 13's A run with the adaptive rate, 828 s from scratch:
+# held-out 0.122, its rate down to 5.9e-5), repeated back to back while device time lasts, each returned
+# checkpoint evaluated on the CPU (its export carries the MeanActivation head of its own std): `python play.py
+# --motion synthetic:heldout --checkpoint C`, `python bench/recovery.py --policy P` (the −δ rows: the shipped
+# policy's failure, docs/design.md) and free_motion_00's worst 10-s window; `table4` if time is left.
+# Sizes of a call (H100, session 6; H200, session 13): bundle parts p1/p2 0.3 s each; p3's install plus a cold-cache
+# env bench at 8192/1024/4096 worlds 126-130 s; the same bench with training columns on the warm machine 70 s;
+# train.py's start and export add ~80 s to TRAIN_S, so a call of L seconds takes TRAIN_S <= L - 100 - what ran
+# before it in the call (session 13's first chunk was stopped at the 600-s limit inside the export).
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
 # files come back): session.log and the JSON / checkpoint files named below.
 # A second INIT (untried, docs/design.md "Computed muscle control"): the DAgger student of
