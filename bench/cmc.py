@@ -27,15 +27,17 @@ from _common import cpu_name, emit
 def run_cmc(ctl, clip, seconds: float | None, dt: float) -> tuple[np.ndarray, float]:
     """(q_h − q_ref [n, 4] after each control step, seconds per step) of CMC on ``clip`` (at the control rate)."""
     from atp_warp.tasks.cmc import reference_acceleration
+    from atp_warp.tasks.playback import rollout
 
     q, qd, qdd = clip.qpos, clip.qvel, reference_acceleration(clip, dt)
     n = len(q) - 1 if seconds is None else min(len(q) - 1, max(1, int(round(seconds / dt))))
-    ctl.reset(q[0], qd[0])
     err = np.empty((n, 4))
+
+    def record(i: int, k: int):
+        err[i] = ctl.q_h - q[k + 1]
+
     t = time.perf_counter()
-    for k in range(n):
-        ctl.control_step(q[k], qd[k], qdd[k])
-        err[k] = ctl.q_h - q[k + 1]
+    rollout(ctl, q, qd, n, step=lambda k: ctl.control_step(q[k], qd[k], qdd[k]), after=record)
     return err, (time.perf_counter() - t) / n
 
 

@@ -32,11 +32,15 @@ def trial(tr, q_ref, qd_ref, k0: int, delta: float, j: int, n: int, range_h) -> 
     q0 = q_ref[k0].copy()
     q0[j] += delta
     q0 = np.clip(q0, range_h[:, 0], range_h[:, 1])
-    tr.reset(q0, qd_ref[k0])
+    from atp_warp.tasks.playback import rollout
+
     err = np.empty((n, 4))
-    for k in range(n):
-        tr.control_step(q_ref[k0 + k + 1], qd_ref[k0 + k + 1])
-        err[k] = np.abs(tr.q_h - q_ref[k0 + k + 1])
+
+    def record(i: int, k: int):
+        err[i] = np.abs(tr.q_h - q_ref[k + 1])
+
+    if rollout(tr, q_ref, qd_ref, n, k0, q0, after=record) < n:
+        raise ValueError(f"start frame {k0} + {n} steps runs past the clip ({len(q_ref)} frames)")
     return err, float(q0[j] - q_ref[k0, j])
 
 

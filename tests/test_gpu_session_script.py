@@ -31,8 +31,10 @@ def test_chunks_warm_start_then_continue(tmp_path):
         if k == 0:
             assert "== chunk: resume none" in log and "warm start from" in log
         else:
-            assert f"== chunk: resume {tmp_path / 'keep'}/model_latest.pt" in log and "warm start from" not in log
+            assert f"== chunk: resume {tmp_path / 'keep'}/run/model_latest.pt" in log and "warm start from" not in log
         ckpt = torch.load(out / "run" / "model_latest.pt", weights_only=False)
         iters.append(ckpt["iter"])
-        assert (tmp_path / "keep" / "model_latest.pt").is_file() and not (out / "run" / "exported").exists()
+        assert (out / "run" / "history.json").is_file()
+        assert (tmp_path / "keep" / "run" / "model_latest.pt").is_file()
+        assert not (out / "run" / "exported").exists() and not (tmp_path / "keep" / "run" / "exported").exists()
     assert iters[1] > iters[0]  # the second chunk continued the first one's iterations

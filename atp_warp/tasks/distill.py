@@ -32,6 +32,7 @@ import torch
 from atp_warp.config import BadInput, atomic_write
 from atp_warp.sim import myoarm
 from atp_warp.tasks.imitation import OBS_DIM, TaskConfig
+from atp_warp.tasks.playback import rollout
 
 
 @dataclass
@@ -85,21 +86,24 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
     (obs [m, 162], u* [m, 24], q_h − q_ref [m, 4], terminated). Driven by ``tr``'s policy through
     ``TorqueReference.control_step`` (``play.py``'s path) when ``by_student``, else by CMC's own excitations;
     every state is labelled with CMC's u* before the step (``cmc`` drives ``tr``'s simulation)."""
-    tr.reset(q0, qd[k0])
     m = min(n, len(q) - 1 - k0)
     obs, lab, err = np.empty((m, OBS_DIM), np.float32), np.empty((m, myoarm.NU), np.float32), np.empty((m, 4))
-    for i, k in enumerate(range(k0, k0 + m)):
-        u_star = cmc.excitation(q[k], qd[k], qdd[k])  # reads the state, steps nothing
+
+    def step(k: int):
+        lab[k - k0] = u_star = cmc.excitation(q[k], qd[k], qdd[k])  # reads the state, steps nothing
         if by_student:
             tr.control_step(q[k + 1], qd[k + 1])
         else:
             tr.observation(q[k + 1], qd[k + 1])
             tr.sim.step(u_star[None])
-        lab[i] = u_star
+
+    def record(i: int, k: int) -> bool:
         obs[i], err[i] = tr.obs[0], tr.q_h - q[k + 1]
-        if np.abs(err[i]).max() > terminate:
-            return obs[: i + 1], lab[: i + 1], err[: i + 1], True
-    return obs, lab, err, False
+        return bool(np.abs(err[i]).max() > terminate)
+
+    done = rollout(tr, q, qd, m, k0, q0, step=step, after=record)
+    terminated = bool(np.abs(err[done - 1]).max() > terminate) if done else False
+    return obs[:done], lab[:done], err[:done], terminated
 
 
 def collect(job: tuple) -> dict:

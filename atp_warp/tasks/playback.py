@@ -1,7 +1,8 @@
 """Tracking one motion with a muscle-controller policy, and the anatomical torque reference (equ:tau_ref).
 
 ``track`` runs a clip from its first frame to its last with the deterministic policy, no early termination,
-and returns the CONTRACTS §2 numbers. The CPU path (``backend="cpu"``) is one MuJoCo instance on one core
+and returns the CONTRACTS §2 numbers. ``rollout`` is its clip loop on mujoco C, shared with the benches and the
+DAgger episodes that start elsewhere, drive other controllers or stop early. The CPU path (``backend="cpu"``) is one MuJoCo instance on one core
 with the exported policy; the CUDA path is mujoco-warp with one world.
 """
 
@@ -16,6 +17,26 @@ from atp_warp.sim import myoarm
 from atp_warp.sim.backends import BackendConfig, BatchedBackend
 from atp_warp.control.torque_ref import TorqueReference
 from atp_warp.tasks.imitation import ImitationTask, TaskConfig
+
+
+def rollout(ctl, q, qd, n: int, k0: int = 0, q0=None, step=None, after=None) -> int:
+    """Drive ``ctl`` (a :class:`TorqueReference`, or anything with ``reset(q_h, qd_h)``) along the reference
+    (q, qd) [frames, 4] at the control rate: start at frame ``k0`` at pose ``q0`` (default ``q[k0]``) with the
+    reference's velocity and zero activation, then at most ``n`` control steps (fewer where the clip ends).
+    Step i (frame k = k0 + i → k + 1) calls ``step(k)``, by default ``ctl.control_step(q[k + 1], qd[k + 1])``
+    (``play.py``'s path), then ``after(i, k)``; a true return of ``after`` stops the loop. Returns the number of
+    steps taken."""
+    ctl.reset(q[k0] if q0 is None else q0, qd[k0])
+    m = min(n, len(q) - 1 - k0)
+    for i in range(m):
+        k = k0 + i
+        if step is None:
+            ctl.control_step(q[k + 1], qd[k + 1])
+        else:
+            step(k)
+        if after is not None and after(i, k):
+            return i + 1
+    return m
 
 
 def _cuda_eval_task(clip, cfg: TaskConfig) -> ImitationTask:
@@ -43,14 +64,15 @@ def track(clip, policy, backend: str = "cpu", seconds: float | None = None, logg
     q_h, tau_h = np.empty((n_steps, 4)), np.empty((n_steps, 4))
     if backend == "cpu":
         tr = TorqueReference(policy, cfg)
-        tr.reset(q_all[0], qd_all[0])
-        t0 = time.perf_counter()
-        for k in range(n_steps):
-            tr.control_step(q_all[k + 1], qd_all[k + 1])
+
+        def record(k: int, _):
             q_h[k], tau_h[k] = tr.q_h, tr.tau_h
             if logger is not None:
                 logger.frame((k + 1) * cfg.control_dt, tr.sim.mjd, q_ref=q_ref[k],
                              scalars={f"tau_h/{n}": tau_h[k, j] for j, n in enumerate(myoarm.INDEPENDENT)})
+
+        t0 = time.perf_counter()
+        rollout(tr, q_all, qd_all, n_steps, after=record)
         wall = time.perf_counter() - t0
     else:
         task = _cuda_eval_task(clip, cfg)
