@@ -167,3 +167,11 @@ def test_streaming_update_runs_whole_control_periods(jit_policy):
     assert len(steps) == 4
     np.testing.assert_allclose(steps[0][1], np.full(4, 0.01 / 0.005))  # q̇ by first-order difference
     assert tr.t_sim == pytest.approx(0.04)
+
+
+def test_without_a_policy_observes_but_refuses_to_act():
+    tr = TorqueReference(None)
+    tr.reset(np.array([0.1, 0.2, 0.0, 0.8]))
+    assert np.isfinite(tr.observation(np.zeros(4), np.zeros(4))).all()
+    with pytest.raises(RuntimeError, match="without a policy"):
+        tr.control_step(np.zeros(4), np.zeros(4))

@@ -60,9 +60,11 @@ class TorqueReference:
     """Streaming τ_h from q_h (see module docstring)."""
 
     def __init__(self, policy, task_cfg: TaskConfig | None = None):
+        """``policy``: TorchScript or :class:`NumpyPolicy`; None builds the simulation and observation alone (the
+        DAgger expert's episodes, ``atp_warp.tasks.distill``) until ``self.policy`` is set."""
         single_thread_blas()
         self.cfg = task_cfg or TaskConfig.from_yaml()
-        self.policy = policy if isinstance(policy, NumpyPolicy) else NumpyPolicy(policy)
+        self.policy = policy if policy is None or isinstance(policy, NumpyPolicy) else NumpyPolicy(policy)
         self.sim = SingleBackend(BackendConfig(nsubsteps=self.cfg.nsubsteps, timestep=self.cfg.physics_dt))
         info = myoarm.info()
         self.G = info.G
@@ -91,6 +93,8 @@ class TorqueReference:
 
     def action(self, q_ref, qd_ref) -> np.ndarray:
         """The policy's excitations [24] for the reference (q_ref, qd_ref) of the 4 coordinates, written to ctrl."""
+        if self.policy is None:
+            raise RuntimeError("TorqueReference built without a policy: set .policy before action() / control_step()")
         d = self.sim.mjd
         obs = self.observation(q_ref, qd_ref)
         a = np.clip(self.cfg.action_offset + self.cfg.action_scale * self.policy(obs)[0], 0.0, 1.0)

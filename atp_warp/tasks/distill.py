@@ -62,14 +62,13 @@ _W: dict = {}
 
 def _worker_init(motions: str, omega: float, invert_lag: bool = False) -> None:
     torch.set_num_threads(1)
-    from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
+    from atp_warp.control.torque_ref import TorqueReference
     from atp_warp.tasks.cmc import CMC, CMCConfig, reference_acceleration
     from atp_warp.tasks.motions import resolve_motions
-    from atp_warp.tasks.policy_io import load_policy
 
     cfg = TaskConfig.from_yaml()
     clips = [c.resample(1.0 / cfg.control_dt) for c in resolve_motions(motions)]
-    tr = TorqueReference(NumpyPolicy(load_policy()), cfg)  # its policy is each round's student (collect)
+    tr = TorqueReference(None, cfg)  # its policy is each round's student (collect); round 0 has none
     _W.update(cfg=cfg, clips=clips, tr=tr, cmc=CMC(CMCConfig(omega=omega, invert_lag=invert_lag), cfg, sim=tr.sim),
               qdd=[reference_acceleration(c, cfg.control_dt) for c in clips],
               weights=np.array([len(c.qpos) - 1 for c in clips], dtype=float))
