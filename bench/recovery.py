@@ -64,43 +64,66 @@ def summarize(errs: list[np.ndarray], delta: float, starts: list[float], j: int,
             "clamped_share": float(np.mean(clamped))}
 
 
-def run(policy: str | None, motions: str, offsets: list[float], joint: str, starts: int, horizon: float,
-        tol: float) -> dict:
+def check(joint: str, starts: int, horizon: float, tol: float) -> int:
+    """The index of ``joint`` among the 4 coordinates; BadInput for a bad joint, start count, horizon or tol."""
     from atp_warp.config import BadInput
-    from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
     from atp_warp.sim import myoarm
-    from atp_warp.tasks.imitation import TaskConfig
-    from atp_warp.tasks.motions import resolve_motions
-    from atp_warp.tasks.policy_io import load_policy
 
     if joint not in myoarm.INDEPENDENT:
         raise BadInput(f"--joint {joint!r}: not one of {', '.join(myoarm.INDEPENDENT)}")
     if starts < 1 or horizon <= 1.0 or tol <= 0.0:
         raise BadInput("need --starts >= 1, --horizon > 1 s (its last second is scored) and --tol > 0")
-    j = myoarm.INDEPENDENT.index(joint)
+    return myoarm.INDEPENDENT.index(joint)
+
+
+def clip_trials(tr, clip, deltas: list[float], j: int, starts: int, horizon: float) -> dict:
+    """{δ: ([error series of each start], [offset after clamping of each start])} of one clip."""
+    from atp_warp.config import BadInput
+    from atp_warp.sim import myoarm
+
+    dt = tr.cfg.control_dt
+    r = clip.resample(1.0 / dt)
+    n = int(round(horizon / dt))
+    if len(r.qpos) <= n + 1:
+        raise BadInput(f"{clip.name}: shorter than --horizon {horizon} s")
+    out = {d: ([], []) for d in deltas}
+    for k0 in np.linspace(0, len(r.qpos) - n - 2, starts).astype(int):
+        for d in deltas:
+            e, d_eff = trial(tr, r.qpos, r.qvel, int(k0), d, j, n, myoarm.info().range_h)
+            out[d][0].append(e)
+            out[d][1].append(d_eff)
+    return out
+
+
+def merge(per_clip: list[dict], deltas: list[float], j: int, tol: float, dt: float) -> dict:
+    """``by_offset`` of the module docstring over every clip's :func:`clip_trials`."""
+    tail = int(round(1.0 / dt))
+    return {f"{d:+.2f}": summarize([e for c in per_clip for e in c[d][0]], d, [x for c in per_clip for x in c[d][1]],
+                                   j, tol, tail, dt) for d in deltas}
+
+
+def run(policy: str | None, motions: str, offsets: list[float], joint: str, starts: int, horizon: float,
+        tol: float) -> dict:
+    from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
+    from atp_warp.tasks.imitation import TaskConfig
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.policy_io import load_policy
+
+    j = check(joint, starts, horizon, tol)
     cfg = TaskConfig.from_yaml()
     tr = TorqueReference(NumpyPolicy(load_policy(policy)), cfg)
-    range_h = myoarm.info().range_h
-    n, tail = int(round(horizon / cfg.control_dt)), int(round(1.0 / cfg.control_dt))
+    tail = int(round(1.0 / cfg.control_dt))
     deltas = [0.0] + [d for d in offsets if d != 0.0]
-    errs, eff = {d: [] for d in deltas}, {d: [] for d in deltas}
-    clips = resolve_motions(motions)
+    clips, per_clip = resolve_motions(motions), []
     for c in clips:
-        r = c.resample(1.0 / cfg.control_dt)
-        if len(r.qpos) <= n + 1:
-            raise BadInput(f"{c.name}: shorter than --horizon {horizon} s")
-        for k0 in np.linspace(0, len(r.qpos) - n - 2, starts).astype(int):
-            for d in deltas:
-                e, d_eff = trial(tr, r.qpos, r.qvel, int(k0), d, j, n, range_h)
-                errs[d].append(e)
-                eff[d].append(d_eff)
+        per_clip.append(clip_trials(tr, c, deltas, j, starts, horizon))
+        errs = per_clip[-1][deltas[-1]][0]
         print(f"{c.name:20s} recovered at δ={deltas[-1]:+.2f}: "
-              f"{np.mean([e[-tail:, j].max() < tol for e in errs[deltas[-1]][-starts:]]):.2f}", file=sys.stderr,
-              flush=True)
+              f"{np.mean([e[-tail:, j].max() < tol for e in errs]):.2f}", file=sys.stderr, flush=True)
     return {"policy": str(policy or "shipped"), "motions": motions, "clips": [c.name for c in clips],
             "joint": joint, "starts_per_clip": starts, "horizon_s": horizon, "tol_rad": tol,
             "terminate_err_rad": cfg.terminate_err_rad, "cpu": cpu_name(),
-            "by_offset": {f"{d:+.2f}": summarize(errs[d], d, eff[d], j, tol, tail, cfg.control_dt) for d in deltas}}
+            "by_offset": merge(per_clip, deltas, j, tol, cfg.control_dt)}
 
 
 def main(argv=None) -> int:

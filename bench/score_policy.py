@@ -1,0 +1,160 @@
+"""Score a candidate muscle-controller policy the way issue 10.3 decides what ships, against a baseline scored in
+the same run (default: the shipped policy).
+
+Per policy, every clip of ``--motions`` is played by ``play.py``'s CPU rollout (``playback.track``: mujoco C, one
+core, deterministic, the clip's first frame, no resets), the clips spread over ``--workers`` processes:
+per-clip RMSE, their mean (``heldout_mean_rad``), and on ``--long`` (the 5-minute free-motion clip) its RMSE, the
+worst ``--window`` s window (largest per-coordinate RMSE over consecutive windows, ``worst_window_rad``) and the peak
+|τ_h|. With ``--recovery``, the elbow offsets of ``bench/recovery.py`` (its defaults) too, one clip per process.
+
+``ship`` is true when the candidate beats the baseline on the held-out mean and is no worse on the long clip's RMSE
+and its worst window (a lost episode inside the long clip shows there, not in the mean). JSON to stdout / --out;
+a one-line summary per policy on stderr.
+
+    python bench/score_policy.py --policy runs/muscle/model_latest.pt --workers 16 --recovery --out F
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from _common import cpu_name, emit
+
+RECOVERY_OFFSETS = (-1.0, -0.45, 0.45, 1.0)  # bench/recovery.py's defaults, on the elbow
+RECOVERY = dict(joint="elbow_flexion", starts=6, horizon=4.0, tol=0.2)
+
+
+def worst_window(q_h: np.ndarray, q_ref: np.ndarray, n: int) -> float:
+    """Largest per-coordinate RMSE (rad) over consecutive n-step windows (the whole series if shorter)."""
+    e = (q_h - q_ref) ** 2
+    k = len(e) // n
+    w = e[: k * n].reshape(k, n, -1) if k else e[None]
+    return float(np.sqrt(w.mean(1)).max())
+
+
+def _play(job: tuple) -> dict:
+    """One clip with one policy: (policy path or None, clip, window steps, seconds or None) -> its numbers."""
+    policy_path, clip, n_window, seconds = job
+    import torch
+
+    torch.set_num_threads(1)
+    from atp_warp.control.torque_ref import NumpyPolicy
+    from atp_warp.tasks.playback import track
+    from atp_warp.tasks.policy_io import load_policy
+
+    r = track(clip, NumpyPolicy(load_policy(policy_path)), seconds=seconds)
+    s = r["_series"]
+    return {"motion": r["motion"], "rmse_rad": r["rmse_rad"], "rmse_mean_rad": r["rmse_mean_rad"],
+            "worst_window_rad": worst_window(s["q_h"], s["q_ref"], n_window),
+            "peak_tau_h_nm": float(np.abs(s["tau_h"]).max())}
+
+
+def _recover(job: tuple) -> dict:
+    """The recovery bench's trials of one clip with one policy."""
+    policy_path, clip = job
+    import torch
+
+    torch.set_num_threads(1)
+    import recovery
+    from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
+    from atp_warp.tasks.policy_io import load_policy
+
+    tr = TorqueReference(NumpyPolicy(load_policy(policy_path)))
+    j = recovery.check(RECOVERY["joint"], RECOVERY["starts"], RECOVERY["horizon"], RECOVERY["tol"])
+    return recovery.clip_trials(tr, clip, [0.0, *RECOVERY_OFFSETS], j, RECOVERY["starts"], RECOVERY["horizon"])
+
+
+def score(policies: dict, clips: list, long_name: str, window_s: float, with_recovery: bool, workers: int,
+          seconds: float | None = None) -> dict:
+    """{label: numbers} for every policy of ``policies`` ({label: path or None}) on ``clips``."""
+    import recovery
+    from atp_warp.sim import myoarm
+    from atp_warp.tasks.imitation import TaskConfig
+
+    dt = TaskConfig.from_yaml().control_dt
+    n_window = max(1, int(round(window_s / dt)))
+    plays = [(lab, (path, c, n_window, seconds)) for lab, path in policies.items() for c in clips]
+    recs = [(lab, (path, c)) for lab, path in policies.items() for c in clips] if with_recovery else []
+    with ProcessPoolExecutor(workers) as pool:
+        # the longest jobs first, so that the long clip does not start last
+        play_f = [(lab, pool.submit(_play, job)) for lab, job in sorted(plays, key=lambda x: -len(x[1][1].qpos))]
+        rec_f = [(lab, pool.submit(_recover, job)) for lab, job in recs]
+        played = [(lab, f.result()) for lab, f in play_f]
+        recovered = [(lab, f.result()) for lab, f in rec_f]
+    out = {}
+    order = [c.name for c in clips]
+    for lab, path in policies.items():
+        rows = sorted((r for l, r in played if l == lab), key=lambda r: order.index(r["motion"]))
+        long_row = next((r for r in rows if r["motion"] == long_name), None)
+        res = {"policy": str(path or "shipped"), "clips": rows,
+               "heldout_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows])),
+               "short_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows if r["motion"] != long_name])),
+               "long": long_row}
+        if with_recovery:
+            per_clip = [r for l, r in recovered if l == lab]
+            j = myoarm.INDEPENDENT.index(RECOVERY["joint"])
+            by = recovery.merge(per_clip, [0.0, *RECOVERY_OFFSETS], j, RECOVERY["tol"], dt)
+            res["recovered"] = {k: v["recovered"] for k, v in by.items()}
+        out[lab] = res
+    return out
+
+
+def verdict(cand: dict, base: dict) -> dict:
+    """``ship`` and the three comparisons it is made of (module docstring)."""
+    checks = {"heldout_mean_better": cand["heldout_mean_rad"] < base["heldout_mean_rad"]}
+    if cand["long"] is not None and base["long"] is not None:
+        checks["long_rmse_no_worse"] = cand["long"]["rmse_mean_rad"] <= base["long"]["rmse_mean_rad"]
+        checks["long_worst_window_no_worse"] = cand["long"]["worst_window_rad"] <= base["long"]["worst_window_rad"]
+    return {"ship": all(checks.values()), **checks}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--policy", required=True, help="candidate: policy.pt (TorchScript) or a train.py model_*.pt")
+    ap.add_argument("--baseline", default="shipped", help="policy to compare with ('shipped', a file, or 'none')")
+    ap.add_argument("--motions", default="synthetic:heldout")
+    ap.add_argument("--long", default="free_motion_00", help="the long clip whose worst window is scored")
+    ap.add_argument("--window", type=float, default=10.0, help="window of the worst-window score, s")
+    ap.add_argument("--recovery", action="store_true", help="also the elbow recovery rows of bench/recovery.py")
+    ap.add_argument("--seconds", type=float, default=None, help="play only the first S seconds of each clip (not the recovery trials)")
+    ap.add_argument("--workers", type=int, default=2, help="processes (one clip at a time each)")
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args(argv)
+    from atp_warp.config import BadInput
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.policy_io import load_policy
+
+    if (args.workers < 1 or not (np.isfinite(args.window) and args.window > 0)
+            or (args.seconds is not None and not (np.isfinite(args.seconds) and args.seconds > 0))):
+        raise BadInput("need --workers >= 1, a finite --window > 0 and --seconds > 0")
+    policies = {"candidate": args.policy}
+    if args.baseline != "none":
+        policies["baseline"] = None if args.baseline == "shipped" else args.baseline
+    for p in policies.values():
+        load_policy(p)  # a bad file is one line and exit 2 here, before any process starts
+    clips = resolve_motions(args.motions)
+    res = score(policies, clips, args.long, args.window, args.recovery, args.workers, args.seconds)
+    for lab, r in res.items():
+        lr = r["long"] or {}
+        print(f"{lab:10s} held-out mean {r['heldout_mean_rad']:.4f} (short {r['short_mean_rad']:.4f}) "
+              f"{args.long} {lr.get('rmse_mean_rad', float('nan')):.4f} worst {args.window:g}-s window "
+              f"{lr.get('worst_window_rad', float('nan')):.3f} peak τ_h {lr.get('peak_tau_h_nm', float('nan')):.1f} N m"
+              + (f" recovered {r['recovered']}" if "recovered" in r else ""), file=sys.stderr, flush=True)
+    result = {"bench": "score_policy", "motions": args.motions, "seconds": args.seconds, "long": args.long,
+              "window_s": args.window,
+              "cpu": cpu_name(), "workers": args.workers, **res}
+    if "baseline" in res:
+        result["verdict"] = verdict(res["candidate"], res["baseline"])
+        print(f"ship: {result['verdict']['ship']}", file=sys.stderr)
+    emit(result, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    from atp_warp.cli import guarded
+
+    sys.exit(guarded(main)())

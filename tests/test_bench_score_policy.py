@@ -1,0 +1,75 @@
+"""bench/score_policy.py: the worst-window score by hand, the ship verdict's rule, and a scored run whose numbers
+are play.py's rollout and the recovery bench's, clip by clip."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = str(ROOT / "assets" / "policy" / "policy.pt")
+sys.path.insert(0, str(ROOT / "bench"))
+import recovery  # noqa: E402
+import score_policy  # noqa: E402
+
+from atp_warp.config import BadInput
+from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
+from atp_warp.tasks.motions import resolve_motions
+from atp_warp.tasks.playback import track
+from atp_warp.tasks.policy_io import load_policy
+
+
+def test_worst_window_by_hand():
+    q_ref = np.zeros((7, 4))
+    q_h = np.zeros((7, 4))
+    q_h[2:4, 1] = 0.3  # window 1 (steps 2, 3) of coordinate 1: RMSE 0.3; step 6 is past the last whole window
+    q_h[6, 3] = 5.0
+    assert score_policy.worst_window(q_h, q_ref, 2) == pytest.approx(0.3)
+    # shorter than one window: the whole series, per coordinate: sqrt(25 / 7) on coordinate 3
+    assert score_policy.worst_window(q_h, q_ref, 10) == pytest.approx(np.sqrt(25 / 7))
+
+
+def _row(mean, long_rmse, long_window):
+    return {"heldout_mean_rad": mean, "long": {"rmse_mean_rad": long_rmse, "worst_window_rad": long_window}}
+
+
+@pytest.mark.parametrize("cand, ship", [(_row(0.09, 0.19, 0.44), True),    # better mean, long clip no worse
+                                        (_row(0.10, 0.19, 0.44), False),   # mean only equal
+                                        (_row(0.05, 0.25, 0.40), False),   # long clip's RMSE worse
+                                        (_row(0.05, 0.15, 1.37), False)])  # a lost window (DAgger student C)
+def test_verdict(cand, ship):
+    v = score_policy.verdict(cand, _row(0.10, 0.19, 0.44))
+    assert v["ship"] is ship and len(v) == 4
+
+
+def test_scored_run_is_play_and_recovery(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(score_policy, "RECOVERY", dict(joint="elbow_flexion", starts=1, horizon=1.5, tol=0.2))
+    monkeypatch.setattr(score_policy, "RECOVERY_OFFSETS", (-0.45,))
+    clip = "synthetic/elbow_flexion_00"
+    out = tmp_path / "score.json"
+    assert score_policy.main(["--policy", SHIPPED, "--motions", clip, "--long", "elbow_flexion_00", "--seconds", "2",
+                              "--window", "1", "--recovery", "--workers", "2", "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    c = resolve_motions(clip)[0]
+    want = track(c, NumpyPolicy(load_policy()), seconds=2.0)
+    for lab in ("candidate", "baseline"):  # the same policy twice: identical numbers
+        r = res[lab]
+        assert r["heldout_mean_rad"] == pytest.approx(want["rmse_mean_rad"], abs=1e-12)
+        s = want["_series"]
+        assert r["long"]["worst_window_rad"] == pytest.approx(score_policy.worst_window(s["q_h"], s["q_ref"], 100))
+        assert r["long"]["peak_tau_h_nm"] == pytest.approx(np.abs(s["tau_h"]).max())
+        tr = TorqueReference(NumpyPolicy(load_policy()))
+        trials = recovery.clip_trials(tr, c, [0.0, -0.45], 3, 1, 1.5)
+        by = recovery.merge([trials], [0.0, -0.45], 3, 0.2, tr.cfg.control_dt)
+        assert r["recovered"] == {k: v["recovered"] for k, v in by.items()}
+    assert res["verdict"]["ship"] is False  # not strictly better than itself
+    assert "ship: False" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [["--workers", "0"], ["--window", "nan"], ["--seconds", "-1"],
+                                  ["--baseline", "no_such_policy.pt"]])
+def test_bad_input(argv):
+    with pytest.raises(BadInput):
+        score_policy.main(["--policy", SHIPPED, *argv])
