@@ -16,7 +16,8 @@
 #   bash bench/gpu_session.sh chunk     # one short piece of a long training (TRAIN_S, default 200 s, NUM_ENVS,
 #                                       # TRAIN_ARGS): continues /tmp/keep/run/model_latest.pt if an earlier chunk on
 #                                       # this machine left one, else $RESUME; trains there and returns
-#                                       # it with history.json (EVAL=1: also plays synthetic:heldout). Every training
+#                                       # it with history.json (EVAL=1: also plays synthetic:heldout on the GPU; SCORE=1:
+#                                       # bench/score_policy.py on all CPU cores -> score.json, ~1-2 min). Every training
 #                                       # call of sessions 4 and 5 was taken back (4 of 4), so chunks lose at most
 #                                       # one piece: carry the last returned checkpoint into a fresh machine's bundle
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_MIN minutes per policy, T4_FAMILIES,
@@ -151,6 +152,10 @@ PY
     mkdir -p "$OUT/run"
     cp "$keep/run/model_latest.pt" "$keep/run/history.json" "$OUT/run/" 2>/dev/null
     [ -z "${EVAL:-}" ] || heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
+    # SCORE=1: bench/score_policy.py on the host's CPU cores (held-out clips, the long clip's worst window, the
+    # elbow recovery rows, against the shipped policy, with the ship verdict) -> $OUT/score.json
+    [ -z "${SCORE:-}" ] || timeout 240 python bench/score_policy.py --policy "$OUT/run/model_latest.pt" --recovery \
+      --workers "$(nproc)" --out "$OUT/score.json" 2>> "$log" > /dev/null
     ;;
   table4)   # Table IV at scale: joint vs per-family policies, T4_MIN minutes each (one PPO epoch); resumable:
     # repeat the call on the warm machine until table4.json comes back (finished policies stay in /tmp/table4)
