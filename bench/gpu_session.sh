@@ -27,10 +27,10 @@
 # (TRAIN_ARGS="--set algorithm.num_learning_epochs=1 --set algorithm.schedule=fixed --set
 # algorithm.learning_rate=3e-4 --task-set rsi_noise_rad=0.1 --task-set rsi_clip_weight=duration --task-set
 # sigma_p_min=0.005 --task-set sigma_v_min=0.5"; session 13's A run with the adaptive rate, 828 s from scratch:
-# held-out 0.122, its rate down to 5.9e-5), repeated back to back while device time lasts, each returned
-# checkpoint evaluated on the CPU (its export carries the MeanActivation head of its own std): `python play.py
-# --motion synthetic:heldout --checkpoint C`, `python bench/recovery.py --policy P` (the −δ rows: the shipped
-# policy's failure, docs/design.md) and free_motion_00's worst 10-s window; `table4` if time is left.
+# held-out 0.122, its rate down to 5.9e-5), SCORE=1, repeated back to back while device time lasts; each chunk's
+# score.json (bench/score_policy.py on the host's cores: held-out RMSE, free_motion_00's worst 10-s window, the
+# elbow recovery rows, against the shipped policy, `verdict.ship`) says whether its checkpoint would ship; the
+# dev box re-scores a candidate before it goes into assets/; `table4` if time is left.
 # Sizes of a call (H100, session 6; H200, session 13): bundle parts p1/p2 0.3 s each; p3's install plus a cold-cache
 # env bench at 8192/1024/4096 worlds 126-130 s; the same bench with training columns on the warm machine 70 s;
 # train.py's start and export add ~80 s to TRAIN_S, so a call of L seconds takes TRAIN_S <= L - 100 - what ran
