@@ -33,8 +33,9 @@
 # dev box re-scores a candidate before it goes into assets/; `table4` if time is left.
 # Sizes of a call (H100, session 6; H200, session 13): bundle parts p1/p2 0.3 s each; p3's install plus a cold-cache
 # env bench at 8192/1024/4096 worlds 126-130 s; the same bench with training columns on the warm machine 70 s;
-# train.py's start and export add ~80 s to TRAIN_S, so a call of L seconds takes TRAIN_S <= L - 100 - what ran
-# before it in the call (session 13's first chunk was stopped at the 600-s limit inside the export).
+# train.py's start and export add ~80 s to TRAIN_S (SCORE=1 up to 240 s more), so a call of L seconds takes
+# TRAIN_S <= L - 100 - what ran before it in the call (session 13's first chunk was stopped at the 600-s limit
+# inside the export).
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
 # files come back): session.log and the JSON / checkpoint files named below.
 # A second INIT (untried, docs/design.md "Computed muscle control"): the DAgger student of
@@ -139,23 +140,35 @@ PY
     ;;
   chunk)
     keep=${KEEP:-/tmp/keep}   # where the chunks of one machine hand their checkpoint on
-    mkdir -p "$keep/run"
+    mkdir -p "$keep/run" "$OUT/run"
     # the run trains in $keep/run (train.py saves model_latest.pt every save_interval iterations), so a call
     # killed at its time limit still leaves the next chunk its last checkpoint (session 13 lost one chunk
-    # when it trained in $OUT, a fresh folder every call); the files are copied to $OUT at the end
+    # when it trained in $OUT, a fresh folder every call); a background copy every 30 s puts the checkpoints
+    # this chunk wrote into $OUT too, so a killed call still returns its latest one
     [ ! -f "$keep/run/model_latest.pt" ] || RESUME=$keep/run/model_latest.pt
     echo "== chunk: resume ${RESUME:-none}, ${TRAIN_S:-200} s" >> "$log"
+    stamp=$keep/chunk_start; touch "$stamp"
+    fresh() { [ "$keep/run/model_latest.pt" -nt "$stamp" ]; }   # written by this chunk, not an earlier one
+    handout() { fresh && cp "$keep/run/model_latest.pt" "$keep/run/history.json" "$OUT/run/" 2>/dev/null; }
+    ( while sleep 30; do handout; done ) & copier=$!
     # shellcheck disable=SC2086
     train_run "$keep/run" "${TRAIN_S:-200}" "${NUM_ENVS:-8192}" ${TRAIN_ARGS:-$ONE_EPOCH} \
       >> "$log" 2>&1
+    rc=$?
+    kill "$copier" 2>/dev/null; wait "$copier" 2>/dev/null
     rm -rf "$keep/run/exported"
-    mkdir -p "$OUT/run"
-    cp "$keep/run/model_latest.pt" "$keep/run/history.json" "$OUT/run/" 2>/dev/null
-    [ -z "${EVAL:-}" ] || heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
-    # SCORE=1: bench/score_policy.py on the host's CPU cores (held-out clips, the long clip's worst window, the
-    # elbow recovery rows, against the shipped policy, with the ship verdict) -> $OUT/score.json
-    [ -z "${SCORE:-}" ] || timeout 240 python bench/score_policy.py --policy "$OUT/run/model_latest.pt" --recovery \
-      --workers "$(nproc)" --out "$OUT/score.json" 2>> "$log" > /dev/null
+    echo "== chunk: train.py exit $rc" >> "$log"
+    if [ $rc = 0 ] && fresh; then
+      handout
+      [ -z "${EVAL:-}" ] || heldout "$OUT/run" "$OUT/play_heldout.json" >> "$log" 2>&1
+      # SCORE=1: bench/score_policy.py on the host's CPU cores (held-out clips, the long clip's worst window, the
+      # elbow recovery rows, against the shipped policy, with the ship verdict) -> $OUT/score.json
+      [ -z "${SCORE:-}" ] || timeout 240 python bench/score_policy.py --policy "$OUT/run/model_latest.pt" --recovery \
+        --workers "$(nproc)" --out "$OUT/score.json" 2>> "$log" > /dev/null
+    else
+      handout || true
+      echo "== chunk: training failed or wrote no checkpoint: nothing evaluated or scored" >> "$log"
+    fi
     ;;
   table4)   # Table IV at scale: joint vs per-family policies, T4_MIN minutes each (one PPO epoch); resumable:
     # repeat the call on the warm machine until table4.json comes back (finished policies stay in /tmp/table4)

@@ -54,8 +54,8 @@ def _play(job: tuple) -> dict:
 
 
 def _recover(job: tuple) -> dict:
-    """The recovery bench's trials of one clip with one policy."""
-    policy_path, clip = job
+    """The recovery bench's trials of one clip with one policy: (policy path or None, clip, offsets, settings)."""
+    policy_path, clip, offsets, rs = job
     import torch
 
     torch.set_num_threads(1)
@@ -64,21 +64,24 @@ def _recover(job: tuple) -> dict:
     from atp_warp.tasks.policy_io import load_policy
 
     tr = TorqueReference(NumpyPolicy(load_policy(policy_path)))
-    j = recovery.check(RECOVERY["joint"], RECOVERY["starts"], RECOVERY["horizon"], RECOVERY["tol"])
-    return recovery.clip_trials(tr, clip, [0.0, *RECOVERY_OFFSETS], j, RECOVERY["starts"], RECOVERY["horizon"])
+    j = recovery.check(rs["joint"], rs["starts"], rs["horizon"], rs["tol"])
+    return recovery.clip_trials(tr, clip, [0.0, *offsets], j, rs["starts"], rs["horizon"])
 
 
 def score(policies: dict, clips: list, long_name: str, window_s: float, with_recovery: bool, workers: int,
-          seconds: float | None = None) -> dict:
-    """{label: numbers} for every policy of ``policies`` ({label: path or None}) on ``clips``."""
+          seconds: float | None = None, offsets=RECOVERY_OFFSETS, rs: dict | None = None) -> dict:
+    """{label: numbers} for every policy of ``policies`` ({label: path or None}) on ``clips``; ``offsets`` and
+    ``rs`` (joint, starts, horizon, tol) are the recovery trials' settings."""
     import recovery
     from atp_warp.sim import myoarm
     from atp_warp.tasks.imitation import TaskConfig
 
+    rs = rs or RECOVERY
     dt = TaskConfig.from_yaml().control_dt
     n_window = max(1, int(round(window_s / dt)))
     plays = [(lab, (path, c, n_window, seconds)) for lab, path in policies.items() for c in clips]
-    recs = [(lab, (path, c)) for lab, path in policies.items() for c in clips] if with_recovery else []
+    recs = ([(lab, (path, c, tuple(offsets), rs)) for lab, path in policies.items() for c in clips]
+            if with_recovery else [])
     with ProcessPoolExecutor(workers) as pool:
         # the longest jobs first, so that the long clip does not start last
         play_f = [(lab, pool.submit(_play, job)) for lab, job in sorted(plays, key=lambda x: -len(x[1][1].qpos))]
@@ -92,12 +95,13 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
         long_row = next((r for r in rows if r["motion"] == long_name), None)
         res = {"policy": str(path or "shipped"), "clips": rows,
                "heldout_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows])),
-               "short_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows if r["motion"] != long_name])),
+               "short_mean_rad": (float(np.mean(short)) if (short := [r["rmse_mean_rad"] for r in rows
+                                                                      if r["motion"] != long_name]) else None),
                "long": long_row}
         if with_recovery:
             per_clip = [r for l, r in recovered if l == lab]
-            j = myoarm.INDEPENDENT.index(RECOVERY["joint"])
-            by = recovery.merge(per_clip, [0.0, *RECOVERY_OFFSETS], j, RECOVERY["tol"], dt)
+            j = myoarm.INDEPENDENT.index(rs["joint"])
+            by = recovery.merge(per_clip, [0.0, *offsets], j, rs["tol"], dt)
             res["recovered"] = {k: v["recovered"] for k, v in by.items()}
         out[lab] = res
     return out
@@ -137,10 +141,22 @@ def main(argv=None) -> int:
     for p in policies.values():
         load_policy(p)  # a bad file is one line and exit 2 here, before any process starts
     clips = resolve_motions(args.motions)
+    if args.long not in [c.name for c in clips]:
+        raise BadInput(f"--long {args.long!r}: not a clip of --motions {args.motions!r} (its worst window decides 'ship')")
+    if args.recovery:
+        import recovery
+        from atp_warp.tasks.imitation import TaskConfig
+
+        recovery.check(**RECOVERY)
+        dt = TaskConfig.from_yaml().control_dt
+        short = [c.name for c in clips if len(c.resample(1.0 / dt).qpos) <= int(round(RECOVERY["horizon"] / dt)) + 1]
+        if short:
+            raise BadInput(f"--recovery: {', '.join(short)} shorter than the recovery horizon {RECOVERY['horizon']} s")
     res = score(policies, clips, args.long, args.window, args.recovery, args.workers, args.seconds)
     for lab, r in res.items():
         lr = r["long"] or {}
-        print(f"{lab:10s} held-out mean {r['heldout_mean_rad']:.4f} (short {r['short_mean_rad']:.4f}) "
+        short = "—" if r["short_mean_rad"] is None else f"{r['short_mean_rad']:.4f}"
+        print(f"{lab:10s} held-out mean {r['heldout_mean_rad']:.4f} (short {short}) "
               f"{args.long} {lr.get('rmse_mean_rad', float('nan')):.4f} worst {args.window:g}-s window "
               f"{lr.get('worst_window_rad', float('nan')):.3f} peak τ_h {lr.get('peak_tau_h_nm', float('nan')):.1f} N m"
               + (f" recovered {r['recovered']}" if "recovered" in r else ""), file=sys.stderr, flush=True)

@@ -44,32 +44,43 @@ def test_verdict(cand, ship):
     assert v["ship"] is ship and len(v) == 4
 
 
-def test_scored_run_is_play_and_recovery(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(score_policy, "RECOVERY", dict(joint="elbow_flexion", starts=1, horizon=1.5, tol=0.2))
-    monkeypatch.setattr(score_policy, "RECOVERY_OFFSETS", (-0.45,))
+def test_scored_run_is_play_and_recovery(tmp_path, capsys):
+    """Candidate: the shipped policy; baseline: the same network with perturbed weights. Each label's numbers are
+    its own policy's play.py rollout and bench/recovery.py's run, and the verdict follows from them."""
+    import torch
+
+    jit = torch.jit.load(SHIPPED)
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in jit.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=g))
+    other = str(tmp_path / "perturbed.pt")
+    torch.jit.save(jit, other)
     clip = "synthetic/elbow_flexion_00"
     out = tmp_path / "score.json"
-    assert score_policy.main(["--policy", SHIPPED, "--motions", clip, "--long", "elbow_flexion_00", "--seconds", "2",
-                              "--window", "1", "--recovery", "--workers", "2", "--out", str(out)]) == 0
+    assert score_policy.main(["--policy", SHIPPED, "--baseline", other, "--motions", clip, "--long",
+                              "elbow_flexion_00", "--seconds", "5", "--window", "1", "--recovery", "--workers", "2",
+                              "--out", str(out)]) == 0
     res = json.loads(out.read_text())
     c = resolve_motions(clip)[0]
-    want = track(c, NumpyPolicy(load_policy()), seconds=2.0)
-    for lab in ("candidate", "baseline"):  # the same policy twice: identical numbers
+    for lab, path in (("candidate", SHIPPED), ("baseline", other)):
         r = res[lab]
-        assert r["heldout_mean_rad"] == pytest.approx(want["rmse_mean_rad"], abs=1e-12)
+        want = track(c, NumpyPolicy(load_policy(path)), seconds=5.0)
         s = want["_series"]
+        assert r["heldout_mean_rad"] == pytest.approx(want["rmse_mean_rad"], abs=1e-12)
+        assert r["short_mean_rad"] is None  # the one clip is the long one
         assert r["long"]["worst_window_rad"] == pytest.approx(score_policy.worst_window(s["q_h"], s["q_ref"], 100))
         assert r["long"]["peak_tau_h_nm"] == pytest.approx(np.abs(s["tau_h"]).max())
-        tr = TorqueReference(NumpyPolicy(load_policy()))
-        trials = recovery.clip_trials(tr, c, [0.0, -0.45], 3, 1, 1.5)
-        by = recovery.merge([trials], [0.0, -0.45], 3, 0.2, tr.cfg.control_dt)
-        assert r["recovered"] == {k: v["recovered"] for k, v in by.items()}
-    assert res["verdict"]["ship"] is False  # not strictly better than itself
-    assert "ship: False" in capsys.readouterr().err
+        rec = recovery.run(path, clip, list(score_policy.RECOVERY_OFFSETS), **score_policy.RECOVERY)["by_offset"]
+        assert r["recovered"] == {k: v["recovered"] for k, v in rec.items()}
+    assert res["candidate"]["heldout_mean_rad"] != res["baseline"]["heldout_mean_rad"]  # the perturbation shows
+    assert res["verdict"] == score_policy.verdict(res["candidate"], res["baseline"])
+    assert f"ship: {res['verdict']['ship']}" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv", [["--workers", "0"], ["--window", "nan"], ["--seconds", "-1"],
-                                  ["--baseline", "no_such_policy.pt"]])
+                                  ["--baseline", "no_such_policy.pt"],
+                                  ["--motions", "synthetic/elbow_flexion_00"]])  # --long not among the clips
 def test_bad_input(argv):
     with pytest.raises(BadInput):
         score_policy.main(["--policy", SHIPPED, *argv])

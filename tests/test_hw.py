@@ -402,3 +402,13 @@ def test_loop_settings_are_checked(key, value, expect, tmp_path):
     (tmp_path / "hw.yaml").write_text(yaml.safe_dump(d))
     with pytest.raises(BadInput, match=re.escape(expect)):
         load_hw(tmp_path / "hw.yaml")
+
+
+def test_policy_assist_refuses_a_reference_without_a_policy():
+    from atp_warp.control.torque_ref import TorqueReference
+    from atp_warp.hw.stack import PolicyAssist
+
+    with pytest.raises(ValueError, match="needs a policy"):
+        PolicyAssist(None)
+    with pytest.raises(ValueError, match="needs a policy"):
+        PolicyAssist(TorqueReference(None))

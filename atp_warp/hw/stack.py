@@ -156,6 +156,8 @@ class PolicyAssist:
         from atp_warp.control.torque_ref import TorqueReference
 
         self.ref = policy_or_ref if isinstance(policy_or_ref, TorqueReference) else TorqueReference(policy_or_ref)
+        if self.ref.policy is None:  # TorqueReference(None) observes only: never a torque source for a motor
+            raise ValueError("PolicyAssist needs a policy (or a TorqueReference with one), not None")
         self._km = None
 
     def tau_h(self, t: float, q_h: np.ndarray) -> np.ndarray:
