@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import platform
 
+import numpy as np
+
 
 def cpu_name() -> str:
     """The CPU model from /proc/cpuinfo (or ``platform.processor()``)."""
@@ -30,3 +32,12 @@ def save(result: dict, out: str | None) -> str:
 def emit(result: dict, out: str | None) -> None:
     """Print the result as JSON and, with ``out``, write it there (:func:`save`)."""
     print(save(result, out))
+
+
+def worst_window(q_h: np.ndarray, q_ref: np.ndarray, n: int) -> float:
+    """Largest per-coordinate RMSE (rad) over consecutive n-step windows of a tracking series [steps, 4] (the
+    whole series if shorter): where a controller loses a long clip for seconds, which its mean RMSE hides."""
+    e = (np.asarray(q_h) - np.asarray(q_ref)) ** 2
+    k = len(e) // n
+    w = e[: k * n].reshape(k, n, -1) if k else e[None]
+    return float(np.sqrt(w.mean(1)).max())

@@ -4,7 +4,7 @@ clips, same start (the clip's first frame, zero activation), same run.
 
 Per clip and controller: the per-coordinate RMSE and its mean (``play.py``'s numbers), the share of control steps
 whose largest coordinate error exceeds ``--lost-rad`` (``lost_share``: where the controller has lost the clip),
-and ms per control step. CMC knows the model and the clip's acceleration and the policy knows neither, so CMC's row
+the worst 10-s window's largest coordinate RMSE, and ms per control step. CMC knows the model and the clip's acceleration and the policy knows neither, so CMC's row
 is what the muscles can follow with a perfect model and no look-ahead; it uses ``--omega`` (rad/s, each value
 its own row) as its error bandwidth, in both variants of its step 3: ``cmc_*`` inverts one period's activation
 lag, ``static_*`` is static optimisation with the lag left to the feedback. ``--policy-only``: the policy's rows
@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from _common import cpu_name, emit
+from _common import cpu_name, emit, worst_window
 
 
 def run_cmc(ctl, clip, seconds: float | None, dt: float) -> tuple[np.ndarray, float]:
@@ -41,10 +41,11 @@ def run_cmc(ctl, clip, seconds: float | None, dt: float) -> tuple[np.ndarray, fl
     return err, (time.perf_counter() - t) / n
 
 
-def row(err: np.ndarray, lost_rad: float, s_per_step: float) -> dict:
+def row(err: np.ndarray, lost_rad: float, s_per_step: float, window: int) -> dict:
     rmse = np.sqrt((err**2).mean(0))
     return {"rmse_rad": rmse.tolist(), "rmse_mean_rad": float(rmse.mean()),
-            "lost_share": float((np.abs(err).max(1) > lost_rad).mean()), "ms_per_step": 1e3 * s_per_step}
+            "lost_share": float((np.abs(err).max(1) > lost_rad).mean()),
+            "worst_window_rad": worst_window(err, np.zeros_like(err), window), "ms_per_step": 1e3 * s_per_step}
 
 
 def main(argv=None) -> int:
@@ -76,14 +77,14 @@ def main(argv=None) -> int:
     omegas = [] if args.policy_only else args.omega
     ctls = {f"{name}_omega{w:g}": CMC(CMCConfig(omega=w, effort=args.effort, invert_lag=inv), cfg)
             for w in omegas for name, inv in (("cmc", True), ("static", False))}
-    rows = {}
+    rows, window = {}, int(round(10.0 / cfg.control_dt))
     for c in clips:
         r = track(c, policy, seconds=args.seconds, task_cfg=cfg)
         s = r["_series"]  # per step: the control loop's own time (track's realtime factor), no set-up
-        out = {"policy": row(s["q_h"] - s["q_ref"], args.lost_rad, cfg.control_dt / r["realtime_factor"])}
+        out = {"policy": row(s["q_h"] - s["q_ref"], args.lost_rad, cfg.control_dt / r["realtime_factor"], window)}
         for name, ctl in ctls.items():
             err, sps = run_cmc(ctl, c, args.seconds, cfg.control_dt)
-            out[name] = row(err, args.lost_rad, sps)
+            out[name] = row(err, args.lost_rad, sps, window)
         rows[c.name] = out
         print(f"{c.name:18s} " + "  ".join(f"{k} {v['rmse_mean_rad']:.4f}" for k, v in out.items()),
               file=sys.stderr, flush=True)

@@ -22,18 +22,10 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from _common import cpu_name, emit
+from _common import cpu_name, emit, worst_window
 
 RECOVERY_OFFSETS = (-1.0, -0.45, 0.45, 1.0)  # bench/recovery.py's defaults, on the elbow
 RECOVERY = dict(joint="elbow_flexion", starts=6, horizon=4.0, tol=0.2)
-
-
-def worst_window(q_h: np.ndarray, q_ref: np.ndarray, n: int) -> float:
-    """Largest per-coordinate RMSE (rad) over consecutive n-step windows (the whole series if shorter)."""
-    e = (q_h - q_ref) ** 2
-    k = len(e) // n
-    w = e[: k * n].reshape(k, n, -1) if k else e[None]
-    return float(np.sqrt(w.mean(1)).max())
 
 
 def _play(job: tuple) -> dict:

@@ -127,8 +127,9 @@ def test_bench_rows_and_bad_input(tmp_path, capsys):
                            "--out", str(out)]) == 0
     assert set(json.loads(out.read_text())["clips"]["elbow_flexion_00"]) == {"policy"}
     e = np.array([[0.0, 0.3, 0, 0], [0.1, 0, 0, 0], [0, 0, 0, 0], [0, 0, -0.25, 0]])
-    r = cmc_bench.row(e, 0.2, 0.001)
+    r = cmc_bench.row(e, 0.2, 0.001, 2)
     assert r["lost_share"] == 0.5 and r["ms_per_step"] == 1.0
+    assert r["worst_window_rad"] == pytest.approx(np.sqrt(0.09 / 2))  # steps 0-1, coordinate 1
     assert r["rmse_rad"][1] == pytest.approx(np.sqrt(0.09 / 4))
     for bad in (["--omega", "0"], ["--seconds", "0"], ["--lost-rad", "nan"], ["--effort", "inf"]):
         with pytest.raises(BadInput):
