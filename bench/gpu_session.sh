@@ -38,9 +38,9 @@
 # inside the export).
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
 # files come back): session.log and the JSON / checkpoint files named below.
-# A second INIT (untried, docs/design.md "Computed muscle control"): the DAgger student of
-# `python -m atp_warp.tasks.distill --out D` (its defaults are student C, ~15 min on the 2-core dev box): held-out
-# 0.056 rad, but lost episodes inside free_motion_00 (up to 48 N m; seed 1 lost the clip); its σ is 0.05.
+# A second INIT (untried, docs/design.md "Computed muscle control"): DAgger student E, in the repo as
+# `INIT=assets/init/dagger_e_policy.pt` (assets/init/README.md): held-out 0.056 rad, free_motion_00 0.147, elbow
+# −1 rad recovered 87 %, but lost windows inside free_motion_00 (worst 10-s window 0.83 rad, 55 N m); its σ is 0.05.
 # INIT: the training checkpoint of the shipped policy (iteration 849) was lost with session 6's machine; its
 # exported actor is in the repo, so `INIT=assets/policy/policy.pt` plus TRAIN_ARGS with
 # "--set actor.distribution_cfg.init_std=0.5 --task-set sigma_p0=0.005 --task-set sigma_v0=0.5" (its std and a
