@@ -290,7 +290,7 @@ def train(args: TrainArgs, log=print) -> dict:
             "steps_per_s": n_steps * env.num_envs / (t2 - t0), "collect_s": t1 - t0, "learn_s": t2 - t1,
             "sigma_p": float(env.task.sigma_p), "sigma_v": float(env.task.sigma_v),
             "terminated": float(env.terminations), "nan_resets": int(env.task.nan_resets),
-            "lr": alg.learning_rate, "std": float(alg.get_policy().output_std.mean()),
+            "lr": alg.learning_rate, "std": float(alg.get_policy().output_std.detach().mean()),
             "critic_warmup": warmup, "wall_s": time.perf_counter() - t_train,
             "losses": {k: float(v) for k, v in losses.items()},
         }
