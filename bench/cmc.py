@@ -53,6 +53,8 @@ def main(argv=None) -> int:
     ap.add_argument("--motions", default="synthetic:heldout")
     ap.add_argument("--omega", type=float, nargs="+", default=[20.0], help="CMC error bandwidths ω, rad/s")
     ap.add_argument("--effort", type=float, default=1e-3, help="CMC effort weight ε, Nm²")
+    ap.add_argument("--weight", choices=("torque", "energy"), default="torque",
+                    help="CMC's residual metric: N m, or the coordinates' kinetic-energy metric rᵀ M_r⁻¹ r")
     ap.add_argument("--policy", default=None, help="the learned policy to compare (default: the shipped one)")
     ap.add_argument("--policy-only", action="store_true", help="only the policy's rows (no CMC)")
     ap.add_argument("--seconds", type=float, default=None, help="only the first S seconds of each clip")
@@ -75,7 +77,8 @@ def main(argv=None) -> int:
     clips = [c.resample(1.0 / cfg.control_dt) for c in resolve_motions(args.motions)]
     policy = NumpyPolicy(load_policy(args.policy))
     omegas = [] if args.policy_only else args.omega
-    ctls = {f"{name}_omega{w:g}": CMC(CMCConfig(omega=w, effort=args.effort, invert_lag=inv), cfg)
+    ctls = {f"{name}_omega{w:g}": CMC(CMCConfig(omega=w, effort=args.effort, invert_lag=inv,
+                                                            weight=args.weight), cfg)
             for w in omegas for name, inv in (("cmc", True), ("static", False))}
     rows, window = {}, int(round(10.0 / cfg.control_dt))
     for c in clips:
@@ -89,7 +92,7 @@ def main(argv=None) -> int:
         print(f"{c.name:18s} " + "  ".join(f"{k} {v['rmse_mean_rad']:.4f}" for k, v in out.items()),
               file=sys.stderr, flush=True)
     mean = {k: float(np.mean([r[k]["rmse_mean_rad"] for r in rows.values()])) for k in next(iter(rows.values()))}
-    emit({"bench": "cmc", "motions": args.motions, "seconds": args.seconds, "effort": args.effort,
+    emit({"bench": "cmc", "motions": args.motions, "seconds": args.seconds, "effort": args.effort, "weight": args.weight,
           "lost_rad": args.lost_rad, "policy": args.policy or "shipped", "cpu": cpu_name(),
           "rmse_mean_over_clips_rad": mean, "clips": rows}, args.out)
     return 0

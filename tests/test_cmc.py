@@ -134,3 +134,30 @@ def test_bench_rows_and_bad_input(tmp_path, capsys):
     for bad in (["--omega", "0"], ["--seconds", "0"], ["--lost-rad", "nan"], ["--effort", "inf"]):
         with pytest.raises(BadInput):
             cmc_bench.main([*bad, "--motions", "synthetic/elbow_flexion_00"])
+
+
+def test_energy_weight_is_optimal_in_the_inertia_metric():
+    """Where the muscles fall short of τ*, each weighting's allocation is the least-squares optimum of its own
+    metric (‖r‖² in N m, rᵀ M_r⁻¹ r with M_r = GᵀMG, computed here with an explicit inverse), each beats the other's
+    allocation there, and the energy metric gives up less acceleration on the light coordinates."""
+    q, qd = np.array([0.3, 0.6, 0.2, 1.0]), np.array([0.2, -0.3, 0.5, 0.4])
+    qdd = np.array([40.0, -60.0, 300.0, -250.0])  # beyond what the muscles can give
+    alloc = {}
+    for weight in ("torque", "energy"):
+        c = CMC(CMCConfig(invert_lag=False, effort=1e-3, weight=weight))
+        _start(c, q, qd, np.zeros(c.m.nu))
+        alloc[weight] = c.allocate(qdd, np.zeros(c.m.nu), np.ones(c.m.nu))
+    need, t0, A = c.lin(c.d.qpos, c.d.qvel, qdd)  # the same state for both
+    Mr_inv = np.linalg.inv(c.G.T @ c.lin.M @ c.G)
+
+    def cost(a, metric):
+        r = t0 + A @ a - need
+        return (r @ r if metric == "torque" else r @ Mr_inv @ r) + 1e-3 * a @ a
+
+    assert cost(alloc["torque"], "torque") < cost(alloc["energy"], "torque")
+    assert cost(alloc["energy"], "energy") < cost(alloc["torque"], "energy")
+    # the acceleration shortfall M_r⁻¹ r on the two light coordinates (shoulder rotation, elbow) is smaller
+    short = {w: np.abs(Mr_inv @ (t0 + A @ a - need))[2:] for w, a in alloc.items()}
+    assert short["energy"].sum() < short["torque"].sum()
+    with pytest.raises(ValueError, match="weight"):
+        CMC(CMCConfig(weight="newton"))

@@ -13,7 +13,8 @@ Each control period T (configs/task.yaml's ``control_dt``, ``nsubsteps`` physics
    dynamics ȧ = (u − a)/τ(u, a) (τ_act (0.5 + 1.5 a) rising, τ_deact / (0.5 + 1.5 a) falling, mujoco's Euler
    steps) an excitation u ∈ [0, 1] held over the period gives a mean activation ā between ā(u = 0) and
    ā(u = 1) (``mean_activation``). A bounded least-squares problem (scipy ``lsq_linear``) finds ā in that band
-   minimising ‖τ0 + A ā − τ*‖² + ε‖ā‖² (ε: the effort weight, Nm²), and u follows from ā (``excitation_for``);
+   minimising ‖τ0 + A ā − τ*‖² + ε‖ā‖² (ε: the effort weight, Nm²; ``weight="energy"``: the residual in the
+   coordinates' kinetic-energy metric instead, (τ0 + A ā − τ*)ᵀ M_r⁻¹ (·)), and u follows from ā (``excitation_for``);
 4. steps the physics ``nsubsteps`` times with ctrl = u.
 
 Step 3 inverts one period's lag (a deadbeat activation), which makes u bang-bang (80–90 % of the excitations at 0 or 1,
@@ -77,6 +78,10 @@ class CMCConfig:
     effort: float = 1e-3    # ε, Nm² per unit activation² (prefers the least activation among equal torques)
     invert_lag: bool = True  # step 3 as above (True), or ā over the whole box [0, 1] and u = ā: static
     #                          optimisation, the activation lag left to the feedback (smooth excitations)
+    weight: str = "torque"   # step 3's residual: "torque" ‖r‖² in N m², or "energy" rᵀ M_r⁻¹ r (M_r = GᵀMG, the
+    #                          coordinates' inertia; r in the kinetic-energy metric, so a shortfall costs by the
+    #                          acceleration error it makes, not by its N m: shoulder rotation and elbow, ~20× lighter
+    #                          than shoulder elevation, are no longer the ones given up where the muscles fall short)
 
 
 class CMC:
@@ -97,6 +102,8 @@ class CMC:
         self.d = self.sim.mjd
         info = myoarm.info()
         self.G, self.ind = info.G, info.independent_idx
+        if self.cfg.weight not in ("torque", "energy"):
+            raise ValueError(f"CMCConfig.weight {self.cfg.weight!r}: 'torque' or 'energy'")
         self.lin = MuscleLinearisation(m, self.G)
         self.tau_act, self.tau_deact = m.actuator_dynprm[:, 0].copy(), m.actuator_dynprm[:, 1].copy()
         self.abar = np.zeros(m.nu)
@@ -138,6 +145,9 @@ class CMC:
         """ā ∈ [lo, hi]²⁴ minimising ‖τ0 + A ā − τ*‖² + ε‖ā‖², τ* the torque of q̈* [4] at the current state."""
         d = self.d
         need, t0, A = self.lin(d.qpos, d.qvel, qdd)
+        if self.cfg.weight == "energy":  # ‖L⁻¹ r‖² = rᵀ M_r⁻¹ r with M_r = L Lᵀ
+            L = np.linalg.cholesky(self.G.T @ self.lin.M @ self.G)
+            A, need, t0 = (np.linalg.solve(L, x) for x in (A, need, t0))
         w = np.sqrt(self.cfg.effort)
         return self._lsq(np.r_[A, w * np.eye(A.shape[1])], np.r_[need - t0, np.zeros(A.shape[1])],
                          bounds=(lo, np.maximum(hi, lo + 1e-12)), method="bvls").x

@@ -48,6 +48,7 @@ class DistillArgs:
     #                               student from ever seeing how to come back from a lost clip)
     omega: float = 20.0           # CMC error bandwidth, rad/s
     invert_lag: int = 0           # CMC's step 3: 0 = static optimisation, smooth labels (1: the lag inverted)
+    weight: str = "torque"        # CMC's residual: "torque" (N m) or "energy" (the coordinates' inertia metric)
     epochs: int = 15              # passes over the aggregated labels per round
     batch: int = 2048
     lr: float = 1e-3
@@ -60,7 +61,7 @@ class DistillArgs:
 _W: dict = {}
 
 
-def _worker_init(motions: str, omega: float, invert_lag: bool = False) -> None:
+def _worker_init(motions: str, omega: float, invert_lag: bool = False, weight: str = "torque") -> None:
     torch.set_num_threads(1)
     from atp_warp.control.torque_ref import TorqueReference
     from atp_warp.tasks.cmc import CMC, CMCConfig, reference_acceleration
@@ -69,7 +70,8 @@ def _worker_init(motions: str, omega: float, invert_lag: bool = False) -> None:
     cfg = TaskConfig.from_yaml()
     clips = [c.resample(1.0 / cfg.control_dt) for c in resolve_motions(motions)]
     tr = TorqueReference(None, cfg)  # its policy is each round's student (collect); round 0 has none
-    _W.update(cfg=cfg, clips=clips, tr=tr, cmc=CMC(CMCConfig(omega=omega, invert_lag=invert_lag), cfg, sim=tr.sim),
+    _W.update(cfg=cfg, clips=clips, tr=tr, cmc=CMC(CMCConfig(omega=omega, invert_lag=invert_lag, weight=weight), cfg,
+                                                             sim=tr.sim),
               qdd=[reference_acceleration(c, cfg.control_dt) for c in clips],
               weights=np.array([len(c.qpos) - 1 for c in clips], dtype=float))
 
@@ -214,7 +216,7 @@ def distill(args: DistillArgs, log=print) -> dict:
     data_obs, data_u, history = [], [], []
     t_start = time.perf_counter()
     per_worker = -(-args.steps_per_round // args.workers)
-    with ProcessPoolExecutor(args.workers, initializer=_worker_init, initargs=(args.motions, args.omega, bool(args.invert_lag))) as pool:
+    with ProcessPoolExecutor(args.workers, initializer=_worker_init, initargs=(args.motions, args.omega, bool(args.invert_lag), args.weight)) as pool:
         for r in range(args.rounds):
             t0 = time.perf_counter()
             blob = None if r == 0 else jit_bytes(actor)
@@ -256,6 +258,7 @@ HELP = {
     "terminate_rad": "an episode ends where a coordinate is this far off, rad",
     "omega": "CMC's error bandwidth, rad/s",
     "invert_lag": "CMC's step 3: 0 static optimisation (smooth labels), 1 the activation lag inverted",
+    "weight": "CMC's residual: torque (N m) or energy (rᵀ M_r⁻¹ r, the coordinates' inertia metric)",
     "epochs": "passes over all labels per round",
     "batch": "minibatch size",
     "lr": "Adam learning rate",
@@ -293,7 +296,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, help="folder for policy.pt, policy.onnx, history.json")
     for name, text in HELP.items():
         v = getattr(d, name)
-        kw = {"choices": (0, 1)} if name == "invert_lag" else {}
+        kw = {"invert_lag": {"choices": (0, 1)}, "weight": {"choices": ("torque", "energy")}}.get(name, {})
         ap.add_argument("--" + name.replace("_", "-"), type=type(v), default=v, help=f"{text} (default {v})", **kw)
     a = DistillArgs(**vars(ap.parse_args(argv)))
     _check(a)
