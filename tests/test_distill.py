@@ -89,13 +89,18 @@ def test_student_episode_is_plays_rollout(worker):
 
 @pytest.mark.parametrize("argv", [["--rounds", "0"], ["--expert-share", "1.5"], ["--rsi-noise-rad", "2.5"], ["--terminate-rad", "0"],
                                   ["--motions", "nope:nothing"], ["--std", "0"], ["--lr", "nan"],
-                                  ["--invert-lag", "2"], ["--horizon-s", "inf"]])
+                                  ["--invert-lag", "2"], ["--horizon-s", "inf"], ["--weight", "newton"]])
 def test_bad_arguments(tmp_path, capsys, argv):
     from atp_warp.cli import guarded
 
     assert guarded(distill.main)(["--out", str(tmp_path / "o"), *argv]) == 2
     assert capsys.readouterr().err.startswith("error: ")
     assert not (tmp_path / "o").exists()
+
+
+def test_args_checked_without_the_cli(tmp_path):
+    with pytest.raises(distill.BadInput, match="weight"):
+        distill._check(distill.DistillArgs(out=str(tmp_path / "o"), weight="newton"))
 
 
 def test_out_must_be_a_writable_folder(tmp_path, capsys):

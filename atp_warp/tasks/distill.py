@@ -279,6 +279,8 @@ def _check(a: DistillArgs) -> None:
         v = getattr(a, name)
         if not (math.isfinite(v) and v > 0):
             raise BadInput(f"distill: --{name.replace('_', '-')} must be a finite number > 0, got {v}")
+    if a.weight not in ("torque", "energy") or a.invert_lag not in (0, 1):
+        raise BadInput(f"distill: --weight torque|energy and --invert-lag 0|1, got {a.weight!r} / {a.invert_lag!r}")
     if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < a.terminate_rad:
         raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, --terminate-rad)")
     out = Path(a.out)
