@@ -154,6 +154,14 @@ def test_energy_weight_is_optimal_in_the_inertia_metric():
         r = t0 + A @ a - need
         return (r @ r if metric == "torque" else r @ Mr_inv @ r) + 1e-3 * a @ a
 
+    # each is the optimum of its own metric, solved here independently with W = (M_r⁻¹)^½ (not the code's L⁻¹)
+    from scipy.linalg import sqrtm
+    from scipy.optimize import lsq_linear
+
+    for weight, W in (("torque", np.eye(4)), ("energy", np.real(sqrtm(Mr_inv)))):
+        ref = lsq_linear(np.r_[W @ A, np.sqrt(1e-3) * np.eye(A.shape[1])],
+                         np.r_[W @ (need - t0), np.zeros(A.shape[1])], bounds=(0.0, 1.0), method="bvls").x
+        np.testing.assert_allclose(alloc[weight], ref, atol=1e-6)
     assert cost(alloc["torque"], "torque") < cost(alloc["energy"], "torque")
     assert cost(alloc["energy"], "energy") < cost(alloc["torque"], "energy")
     # the acceleration shortfall M_r⁻¹ r on the two light coordinates (shoulder rotation, elbow) is smaller

@@ -98,6 +98,11 @@ def test_bad_arguments(tmp_path, capsys, argv):
     assert not (tmp_path / "o").exists()
 
 
+def test_weight_reaches_the_workers_expert():
+    distill._worker_init("synthetic/lateral_raise_00", 20.0, False, "energy")
+    assert distill._W["cmc"].cfg.weight == "energy" and not distill._W["cmc"].cfg.invert_lag
+
+
 def test_args_checked_without_the_cli(tmp_path):
     with pytest.raises(distill.BadInput, match="weight"):
         distill._check(distill.DistillArgs(out=str(tmp_path / "o"), weight="newton"))

@@ -81,7 +81,9 @@ class CMCConfig:
     weight: str = "torque"   # step 3's residual: "torque" ‖r‖² in N m², or "energy" rᵀ M_r⁻¹ r (M_r = GᵀMG, the
     #                          coordinates' inertia; r in the kinetic-energy metric, so a shortfall costs by the
     #                          acceleration error it makes, not by its N m: shoulder rotation and elbow, ~20× lighter
-    #                          than shoulder elevation, are no longer the ones given up where the muscles fall short)
+    #                          than shoulder elevation, are no longer the ones given up where the muscles fall short;
+    #                          ε then weighs activation² against r's energy units, M_r⁻¹'s eigenvalues 0.7–22 /kg m²
+    #                          at a mid-range pose, so the same ε is effectively 1–20 times weaker)
 
 
 class CMC:
@@ -142,7 +144,8 @@ class CMC:
         return self.excitation_for(a0, self.abar, lo, hi)
 
     def allocate(self, qdd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """ā ∈ [lo, hi]²⁴ minimising ‖τ0 + A ā − τ*‖² + ε‖ā‖², τ* the torque of q̈* [4] at the current state."""
+        """ā ∈ [lo, hi]²⁴ minimising ‖τ0 + A ā − τ*‖² + ε‖ā‖² (``weight="energy"``: ‖L⁻¹(τ0 + A ā − τ*)‖² with
+        L Lᵀ = M_r = GᵀMG, i.e. rᵀ M_r⁻¹ r), τ* the torque of q̈* [4] at the current state."""
         d = self.d
         need, t0, A = self.lin(d.qpos, d.qvel, qdd)
         if self.cfg.weight == "energy":  # ‖L⁻¹ r‖² = rᵀ M_r⁻¹ r with M_r = L Lᵀ
