@@ -38,9 +38,9 @@
 # inside the export).
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
 # files come back): session.log and the JSON / checkpoint files named below.
-# A second INIT (untried, docs/design.md "Computed muscle control"): DAgger student E, in the repo as
-# `INIT=assets/init/dagger_e_policy.pt` (assets/init/README.md): held-out 0.056 rad, free_motion_00 0.147, elbow
-# −1 rad recovered 87 %, but lost windows inside free_motion_00 (worst 10-s window 0.83 rad, 55 N m); its σ is 0.05.
+# A second INIT (untried, docs/design.md "Computed muscle control"): DAgger student F, in the repo as
+# `INIT=assets/init/dagger_energy_h20_policy.pt` (assets/init/README.md): held-out 0.048 rad, free_motion_00 0.123,
+# but its worst 10-s window there 0.58 rad (shipped 0.44) and 33 N m peak; its σ is 0.05 (student E beside it).
 # INIT: the training checkpoint of the shipped policy (iteration 849) was lost with session 6's machine; its
 # exported actor is in the repo, so `INIT=assets/policy/policy.pt` plus TRAIN_ARGS with
 # "--set actor.distribution_cfg.init_std=0.5 --task-set sigma_p0=0.005 --task-set sigma_v0=0.5" (its std and a
