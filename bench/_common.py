@@ -34,10 +34,11 @@ def emit(result: dict, out: str | None) -> None:
     print(save(result, out))
 
 
-def worst_window(q_h: np.ndarray, q_ref: np.ndarray, n: int) -> float:
-    """Largest per-coordinate RMSE (rad) over consecutive n-step windows of a tracking series [steps, 4] (the
-    whole series if shorter): where a controller loses a long clip for seconds, which its mean RMSE hides."""
-    e = (np.asarray(q_h) - np.asarray(q_ref)) ** 2
+def worst_window(err: np.ndarray, n: int, mean_over_coordinates: bool = False) -> float:
+    """Largest per-coordinate RMSE (rad) over consecutive n-step windows of a tracking error series [steps, 4]
+    (the whole series if shorter): where a controller loses a long clip for seconds, which its mean RMSE hides.
+    ``mean_over_coordinates``: each window's RMSE averaged over the coordinates instead (bench/mean_activation)."""
+    e = np.asarray(err) ** 2
     k = len(e) // n
-    w = e[: k * n].reshape(k, n, -1) if k else e[None]
-    return float(np.sqrt(w.mean(1)).max())
+    w = np.sqrt((e[: k * n].reshape(k, n, -1) if k else e[None]).mean(1))  # [windows, coordinates]
+    return float((w.mean(1) if mean_over_coordinates else w).max())

@@ -45,7 +45,7 @@ def row(err: np.ndarray, lost_rad: float, s_per_step: float, window: int) -> dic
     rmse = np.sqrt((err**2).mean(0))
     return {"rmse_rad": rmse.tolist(), "rmse_mean_rad": float(rmse.mean()),
             "lost_share": float((np.abs(err).max(1) > lost_rad).mean()),
-            "worst_window_rad": worst_window(err, np.zeros_like(err), window), "ms_per_step": 1e3 * s_per_step}
+            "worst_window_rad": worst_window(err, window), "ms_per_step": 1e3 * s_per_step}
 
 
 def main(argv=None) -> int:

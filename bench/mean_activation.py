@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from _common import cpu_name, emit
+from _common import cpu_name, emit, worst_window
 
 
 def _pair(policy_path: str | None, std: float | None):
@@ -68,14 +68,6 @@ def _recording(pol, noise_std=None, seed: int = 0):
     return Recording()
 
 
-def _worst_window(series: dict, n: int) -> float:
-    """Largest mean-over-joints RMSE (rad) of consecutive n-step windows (the whole clip if shorter)."""
-    e = (series["q_h"] - series["q_ref"]) ** 2
-    k = len(e) // n
-    windows = e[: k * n].reshape(k, n, -1) if k else e[None]
-    return float(np.sqrt(windows.mean(1)).mean(1).max())
-
-
 def _call_us(pols: dict, calls: int = 2000, rounds: int = 5) -> dict:
     """Median µs per call of each NumpyPolicy on one observation (the 200-Hz lane's batch of 1), the policies
     interleaved round by round so that load on the machine hits both alike."""
@@ -115,7 +107,8 @@ def compare(policy_path: str | None, std: float | None, motions: str, seconds: f
             x = np.array(rec.x)
             u = o + sc * x
             row[name] = {"rmse_mean_rad": r["rmse_mean_rad"], "rmse_rad": r["rmse_rad"],
-                         "worst_10s_window_rad": _worst_window(r["_series"], window),
+                         "worst_10s_window_rad": worst_window(r["_series"]["q_h"] - r["_series"]["q_ref"], window,
+                                                               mean_over_coordinates=True),
                          "u_at_0": float(np.mean(u <= 0.0)), "u_at_1": float(np.mean(u >= 1.0)),
                          "median_abs_x": float(np.median(np.abs(x)))}
         row["seconds"] = r["seconds"]

@@ -76,6 +76,11 @@ def check(joint: str, starts: int, horizon: float, tol: float) -> int:
     return myoarm.INDEPENDENT.index(joint)
 
 
+def too_short(clip, horizon: float, dt: float) -> bool:
+    """Whether ``clip`` at the control rate has no start frame with ``horizon`` seconds after it."""
+    return len(clip.resample(1.0 / dt).qpos) <= int(round(horizon / dt)) + 1
+
+
 def clip_trials(tr, clip, deltas: list[float], j: int, starts: int, horizon: float) -> dict:
     """{δ: ([error series of each start], [offset after clamping of each start])} of one clip."""
     from atp_warp.config import BadInput
@@ -84,7 +89,7 @@ def clip_trials(tr, clip, deltas: list[float], j: int, starts: int, horizon: flo
     dt = tr.cfg.control_dt
     r = clip.resample(1.0 / dt)
     n = int(round(horizon / dt))
-    if len(r.qpos) <= n + 1:
+    if too_short(clip, horizon, dt):
         raise BadInput(f"{clip.name}: shorter than --horizon {horizon} s")
     out = {d: ([], []) for d in deltas}
     for k0 in np.linspace(0, len(r.qpos) - n - 2, starts).astype(int):

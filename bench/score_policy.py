@@ -41,7 +41,7 @@ def _play(job: tuple) -> dict:
     r = track(clip, NumpyPolicy(load_policy(policy_path)), seconds=seconds)
     s = r["_series"]
     return {"motion": r["motion"], "rmse_rad": r["rmse_rad"], "rmse_mean_rad": r["rmse_mean_rad"],
-            "worst_window_rad": worst_window(s["q_h"], s["q_ref"], n_window),
+            "worst_window_rad": worst_window(s["q_h"] - s["q_ref"], n_window),
             "peak_tau_h_nm": float(np.abs(s["tau_h"]).max())}
 
 
@@ -141,7 +141,7 @@ def main(argv=None) -> int:
 
         recovery.check(**RECOVERY)
         dt = TaskConfig.from_yaml().control_dt
-        short = [c.name for c in clips if len(c.resample(1.0 / dt).qpos) <= int(round(RECOVERY["horizon"] / dt)) + 1]
+        short = [c.name for c in clips if recovery.too_short(c, RECOVERY["horizon"], dt)]
         if short:
             raise BadInput(f"--recovery: {', '.join(short)} shorter than the recovery horizon {RECOVERY['horizon']} s")
     res = score(policies, clips, args.long, args.window, args.recovery, args.workers, args.seconds)

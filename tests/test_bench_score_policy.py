@@ -27,9 +27,11 @@ def test_worst_window_by_hand():
     q_h = np.zeros((7, 4))
     q_h[2:4, 1] = 0.3  # window 1 (steps 2, 3) of coordinate 1: RMSE 0.3; step 6 is past the last whole window
     q_h[6, 3] = 5.0
-    assert worst_window(q_h, q_ref, 2) == pytest.approx(0.3)
+    assert worst_window(q_h - q_ref, 2) == pytest.approx(0.3)
     # shorter than one window: the whole series, per coordinate: sqrt(25 / 7) on coordinate 3
-    assert worst_window(q_h, q_ref, 10) == pytest.approx(np.sqrt(25 / 7))
+    assert worst_window(q_h - q_ref, 10) == pytest.approx(np.sqrt(25 / 7))
+    # the mean over the coordinates of each window (bench/mean_activation's figure): window 1 gives 0.3 / 4
+    assert worst_window(q_h - q_ref, 2, mean_over_coordinates=True) == pytest.approx(0.3 / 4)
 
 
 def _row(mean, long_rmse, long_window):
@@ -70,7 +72,7 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
         s = want["_series"]
         assert r["heldout_mean_rad"] == pytest.approx(want["rmse_mean_rad"], abs=1e-12)
         assert r["short_mean_rad"] is None  # the one clip is the long one
-        assert r["long"]["worst_window_rad"] == pytest.approx(worst_window(s["q_h"], s["q_ref"], 100))
+        assert r["long"]["worst_window_rad"] == pytest.approx(worst_window(s["q_h"] - s["q_ref"], 100))
         assert r["long"]["peak_tau_h_nm"] == pytest.approx(np.abs(s["tau_h"]).max())
         rec = recovery.run(path, clip, list(score_policy.RECOVERY_OFFSETS), **score_policy.RECOVERY)["by_offset"]
         assert r["recovered"] == {k: v["recovered"] for k, v in rec.items()}

@@ -94,9 +94,10 @@ class CMC:
                  sim: SingleBackend | None = None):
         """``sim``: drive this MyoArm-24 (e.g. a :class:`~atp_warp.control.torque_ref.TorqueReference`'s, to label
         the states a policy visits) instead of a new one."""
+        from scipy.linalg import solve_triangular
         from scipy.optimize import lsq_linear
 
-        self._lsq = lsq_linear
+        self._lsq, self._solve_tri = lsq_linear, solve_triangular
         self.cfg = cfg or CMCConfig()
         self.task = task_cfg or TaskConfig.from_yaml()
         self.sim = sim or SingleBackend(BackendConfig(nsubsteps=self.task.nsubsteps, timestep=self.task.physics_dt))
@@ -150,7 +151,8 @@ class CMC:
         need, t0, A = self.lin(d.qpos, d.qvel, qdd)
         if self.cfg.weight == "energy":  # ‖L⁻¹ r‖² = rᵀ M_r⁻¹ r with M_r = L Lᵀ
             L = np.linalg.cholesky(self.G.T @ self.lin.M @ self.G)
-            A, need, t0 = (np.linalg.solve(L, x) for x in (A, need, t0))
+            x = self._solve_tri(L, np.c_[A, need, t0], lower=True)  # one triangular solve for all three
+            A, need, t0 = x[:, :-2], x[:, -2], x[:, -1]
         w = np.sqrt(self.cfg.effort)
         return self._lsq(np.r_[A, w * np.eye(A.shape[1])], np.r_[need - t0, np.zeros(A.shape[1])],
                          bounds=(lo, np.maximum(hi, lo + 1e-12)), method="bvls").x
