@@ -173,7 +173,7 @@ PY
   table4)   # Table IV at scale: joint vs per-family policies, T4_MIN minutes each (one PPO epoch); resumable:
     # repeat the call on the warm machine until table4.json comes back (finished policies stay in /tmp/table4)
     timeout 560 python -m atp_warp.tasks.table4 --device cuda --num-envs ${NUM_ENVS:-8192} --iterations 100000 \
-      --minutes-per-policy ${T4_MIN:-1.5} $ONE_EPOCH --eval-seconds 60 --out /tmp/table4 \
+      --minutes-per-policy ${T4_MIN:-1.5} $ONE_EPOCH --eval-seconds 60 --workers "$(nproc)" --out /tmp/table4 \
       ${T4_FAMILIES:+--families $T4_FAMILIES} >> "$log" 2>&1
     cp /tmp/table4/table4.json /tmp/table4/table4.txt "$OUT/" 2>/dev/null
     ;;

@@ -3,11 +3,15 @@ and one policy per family, each evaluated on the family's clips; table4.json / t
 
 import json
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from atp_warp.tasks import table4
+
+POLICY = Path(__file__).resolve().parents[1] / "assets" / "policy" / "policy.pt"
 
 
 ARGS = ["--families", "elbow_flexion", "static_hold", "--iterations", "1", "--num-envs", "2", "--eval-seconds",
@@ -54,10 +58,23 @@ def test_table4_trains_joint_and_separate_policies_and_writes_the_table(tmp_path
     assert "kept from an earlier run" not in capsys.readouterr().out
 
 
+def test_parallel_evaluation_equals_the_serial_one():
+    """The evaluations in spawned worker processes give the rows that one process gives (same order)."""
+    from atp_warp.tasks.motions import resolve_motions
+
+    clips = resolve_motions("synthetic/elbow_flexion")[:2]
+    jobs = [(pt, c, 0.2) for pt in (POLICY, POLICY) for c in clips]
+    serial, parallel = table4.evaluate(jobs, 1), table4.evaluate(jobs, 2)
+    assert len(serial) == 4 and all(r.shape == (4,) and np.isfinite(r).all() for r in serial)
+    assert all(np.array_equal(a, b) for a, b in zip(serial, parallel))
+    assert not np.array_equal(serial[0], serial[1])  # two different clips: a mixed-up order would show
+
+
 @pytest.mark.parametrize("argv, expect", [(["--families", "juggling"], "unknown family"),
                                           (["--iterations", "0"], "must be positive"),
                                           (["--eval-seconds", "-1"], "must be positive"),
                                           (["--minutes-per-policy", "0"], "must be positive"),
+                                          (["--workers", "0"], "must be positive"),
                                           (["--set", "algorithm.nope=1"], "no such key")])
 def test_table4_bad_input_is_exit_2(argv, expect, tmp_path, capsys):
     assert table4.main([*argv, "--out", str(tmp_path / "x")]) == 2

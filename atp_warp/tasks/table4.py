@@ -20,7 +20,9 @@ import argparse
 import hashlib
 import json
 import sys
+import multiprocessing as mp
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -34,10 +36,21 @@ from atp_warp.tasks.playback import track
 from atp_warp.tasks.training import TrainArgs, ppo_config, train
 
 
-def evaluate(policy, clips, seconds: float, backend: str) -> np.ndarray:
-    """RMSE [n_clips, 4] of the deterministic policy on each clip."""
-    return np.array([[track(c, policy, backend, seconds=seconds)["rmse_rad"][n] for n in myoarm.INDEPENDENT]
-                     for c in clips])
+def _rmse(job: tuple) -> list[float]:
+    """RMSE [4] of one exported policy on one clip: (policy path, clip, seconds); a worker process's job."""
+    path, clip, seconds = job
+    torch.set_num_threads(1)
+    policy = torch.jit.load(str(path), map_location="cpu")
+    return [track(clip, policy, "cpu", seconds=seconds)["rmse_rad"][n] for n in myoarm.INDEPENDENT]
+
+
+def evaluate(jobs: list[tuple], workers: int) -> list[np.ndarray]:
+    """The RMSE [4] of every (policy path, clip, seconds) job: the deterministic policy from the clip's first
+    frame on the single-core CPU path, in ``workers`` processes (spawned: the parent may hold a CUDA context)."""
+    if workers <= 1:
+        return [np.array(_rmse(j)) for j in jobs]
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        return [np.array(r) for r in pool.map(_rmse, jobs)]
 
 
 DONE = "table4_done.json"  # in a policy's folder: its settings, the training summary and (separate) its row
@@ -57,7 +70,7 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _trained(folder: Path, clips, settings: dict, common: dict, log) -> tuple[torch.nn.Module, dict]:
+def _trained(folder: Path, clips, settings: dict, common: dict, log) -> dict:
     """The policy of ``folder``: kept from an earlier run with the same settings, else trained now (its record
     is written after the export, so an interrupted training is redone)."""
     rec = _done(folder, settings)
@@ -73,35 +86,46 @@ def _trained(folder: Path, clips, settings: dict, common: dict, log) -> tuple[to
             f"{rec['dataset_rmse_rad']:.3f} rad")
     else:
         log(f"  kept from an earlier run ({rec['iterations']} iterations)")
-    return torch.jit.load(str(folder / "exported" / "policy.pt"), map_location="cpu"), rec
+    return rec
 
 
 def run(families, iterations: int, num_envs: int, device: str, eval_seconds: float, out: Path, seed: int,
-        ppo_overrides: dict | None = None, minutes_per_policy: float | None = None, log=print) -> dict:
+        ppo_overrides: dict | None = None, minutes_per_policy: float | None = None, workers: int = 1,
+        log=print) -> dict:
     fam_clips = {f: resolve_motions(f"synthetic/{f}") for f in families}
     all_clips = [c for cs in fam_clips.values() for c in cs]
     common = dict(num_envs=num_envs, device=device, max_iterations=iterations, seed=seed, quiet=True,
                   ppo_overrides=dict(ppo_overrides or {}), max_minutes=minutes_per_policy)
     settings = {k: common[k] for k in ("max_iterations", "num_envs", "seed", "ppo_overrides", "max_minutes")}
     log(f"joint policy on {len(all_clips)} clips ...")
-    joint, joint_rec = _trained(out / "joint", all_clips, {**settings, "families": list(families)}, common, log)
-    rows, policies = {}, {"joint": joint_rec}
-    joint_sha = _sha256(out / "joint" / "exported" / "policy.pt")
-    for f, clips in fam_clips.items():
+    joint_rec = _trained(out / "joint", all_clips, {**settings, "families": list(families)}, common, log)
+    recs = {}
+    for f, clips in fam_clips.items():  # every training first (GPU), then every evaluation at once (CPU cores)
         log(f"separate policy on {f} ({len(clips)} clips) ...")
-        sep, rec = _trained(out / f"sep_{f}", clips, settings, common, log)
+        recs[f] = _trained(out / f"sep_{f}", clips, settings, common, log)
+    joint_pt = out / "joint" / "exported" / "policy.pt"
+    joint_sha, todo = _sha256(joint_pt), []
+    for f, rec in recs.items():
+        sep_pt = out / f"sep_{f}" / "exported" / "policy.pt"
         # what the row depends on: both policies' weights (any retraining changes them) and the evaluation
-        row_settings = {"eval_seconds": eval_seconds,
-                        "weights": [joint_sha, _sha256(out / f"sep_{f}" / "exported" / "policy.pt")]}
-        if rec.get("row_settings") != row_settings:  # evaluate (CPU, one core per clip in turn)
-            rj, rs = evaluate(joint, clips, eval_seconds, "cpu"), evaluate(sep, clips, eval_seconds, "cpu")
-            rec["row"] = {"minutes": sum(c.duration for c in clips) / 60, "joint_mean": rj.mean(0).tolist(),
-                          "joint_std": rj.std(0).tolist(), "separate_mean": rs.mean(0).tolist(),
-                          "separate_std": rs.std(0).tolist(), "ratio": float(rj.mean() / rs.mean())}
-            rec["row_settings"] = row_settings
-            atomic_write(out / f"sep_{f}" / DONE, json.dumps(rec, indent=2) + "\n")
-        rows[f] = rec["row"]
-        policies[f"sep_{f}"] = {k: v for k, v in rec.items() if k not in ("row", "row_settings")}
+        row_settings = {"eval_seconds": eval_seconds, "weights": [joint_sha, _sha256(sep_pt)]}
+        if rec.get("row_settings") != row_settings:
+            todo.append((f, row_settings, [(pt, c, eval_seconds) for pt in (joint_pt, sep_pt) for c in fam_clips[f]]))
+    if todo:
+        log(f"evaluating {sum(len(j) for *_, j in todo)} policy-clip pairs in {workers} process(es) ...")
+    results = iter(evaluate([job for *_, jobs in todo for job in jobs], workers))
+    for f, row_settings, jobs in todo:
+        r = np.array([next(results) for _ in jobs])
+        rj, rs = r[: len(jobs) // 2], r[len(jobs) // 2 :]
+        rec = recs[f]
+        rec["row"] = {"minutes": sum(c.duration for c in fam_clips[f]) / 60, "joint_mean": rj.mean(0).tolist(),
+                      "joint_std": rj.std(0).tolist(), "separate_mean": rs.mean(0).tolist(),
+                      "separate_std": rs.std(0).tolist(), "ratio": float(rj.mean() / rs.mean())}
+        rec["row_settings"] = row_settings
+        atomic_write(out / f"sep_{f}" / DONE, json.dumps(rec, indent=2) + "\n")
+    rows = {f: rec["row"] for f, rec in recs.items()}
+    policies = {"joint": joint_rec, **{f"sep_{f}": {k: v for k, v in rec.items() if k not in ("row", "row_settings")}
+                                       for f, rec in recs.items()}}
     return {"iterations": iterations, "num_envs": num_envs, "device": device, "eval_seconds": eval_seconds,
             "ppo_overrides": common["ppo_overrides"], "minutes_per_policy": minutes_per_policy,
             "policies": policies, "families": rows}
@@ -131,6 +155,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--minutes-per-policy", type=float, default=None,
                     help="stop each training after this wall time (checkpoint + export), iterations permitting")
+    ap.add_argument("--workers", type=int, default=1, help="CPU processes for the evaluations (one clip each)")
     ap.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override configs/ppo.yaml for every policy, e.g. --set algorithm.num_learning_epochs=1")
     ap.add_argument("--out", required=True, help="folder for the policies, table4.json and table4.txt")
@@ -139,14 +164,14 @@ def main(argv=None) -> int:
     if unknown:
         raise BadInput(f"unknown family {unknown[0]!r} (known: {', '.join(FAMILIES)})")
     if (args.iterations < 1 or args.num_envs < 1 or args.eval_seconds <= 0
-            or (args.minutes_per_policy is not None and args.minutes_per_policy <= 0)):
-        raise BadInput("--iterations, --num-envs, --eval-seconds and --minutes-per-policy must be positive")
+            or args.workers < 1 or (args.minutes_per_policy is not None and args.minutes_per_policy <= 0)):
+        raise BadInput("--iterations, --num-envs, --eval-seconds, --workers and --minutes-per-policy must be positive")
     overrides = parse_key_values(args.set, "--set")
     ppo_config(overrides)  # a wrong key is bad input before any training
     torch.set_num_threads(1)
     out = Path(args.out)
     res = run(args.families, args.iterations, args.num_envs, args.device, args.eval_seconds, out, args.seed,
-              overrides, args.minutes_per_policy)
+              overrides, args.minutes_per_policy, args.workers)
     table = format_table(res)
     print(table)
     atomic_write(out / "table4.json", json.dumps(res, indent=2) + "\n")
