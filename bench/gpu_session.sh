@@ -21,7 +21,8 @@
 #                                       # call of sessions 4 and 5 was taken back (4 of 4), so chunks lose at most
 #                                       # one piece: carry the last returned checkpoint into a fresh machine's bundle
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_MIN minutes per policy, T4_FAMILIES,
-#                                       # NUM_ENVS); resumable: repeat until table4.json comes back
+#                                       # NUM_ENVS, T4_JOINT: the shipped policy unless "train", T4_TIMEOUT);
+#                                       # resumable on the warm machine: repeat until table4.json comes back
 # Order for a session (after the three bundle calls; the env bench was run in session 13, H200, env / raw 0.93 at
 # 1 024 worlds, so it can be skipped): `chunk` with the A settings of docs/design.md and a fixed learning rate
 # (TRAIN_ARGS="--set algorithm.num_learning_epochs=1 --set algorithm.schedule=fixed --set
@@ -172,7 +173,9 @@ PY
     ;;
   table4)   # Table IV at scale: joint vs per-family policies, T4_MIN minutes each (one PPO epoch); resumable:
     # repeat the call on the warm machine until table4.json comes back (finished policies stay in /tmp/table4)
-    timeout 560 python -m atp_warp.tasks.table4 --device cuda --num-envs ${NUM_ENVS:-8192} --iterations 100000 \
+    # T4_JOINT: the jointly trained policy (default the shipped one; T4_JOINT=train trains one for T4_MIN too)
+    joint=${T4_JOINT:-assets/policy/policy.pt}; [ "$joint" = train ] && joint_arg=() || joint_arg=(--joint "$joint")
+    timeout ${T4_TIMEOUT:-560} python -m atp_warp.tasks.table4 --device cuda "${joint_arg[@]}" --num-envs ${NUM_ENVS:-8192} --iterations 100000 \
       --minutes-per-policy ${T4_MIN:-1.5} $ONE_EPOCH --eval-seconds 60 --workers "$(nproc)" --out /tmp/table4 \
       ${T4_FAMILIES:+--families $T4_FAMILIES} >> "$log" 2>&1
     cp /tmp/table4/table4.json /tmp/table4/table4.txt "$OUT/" 2>/dev/null

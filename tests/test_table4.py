@@ -58,6 +58,24 @@ def test_table4_trains_joint_and_separate_policies_and_writes_the_table(tmp_path
     assert "kept from an earlier run" not in capsys.readouterr().out
 
 
+def test_table4_takes_a_given_policy_as_the_joint_one(tmp_path, capsys):
+    out = tmp_path / "t4"
+    argv = [*ARGS[:2], *ARGS[3:], "--joint", str(POLICY), "--out", str(out)]  # elbow_flexion only
+    assert table4.main(argv) == 0
+    res = json.loads((out / "table4.json").read_text())
+    assert list(res["families"]) == ["elbow_flexion"] and res["policies"]["joint"] == {"policy": str(POLICY)}
+    assert not (out / "joint").exists() and "joint policy: " in capsys.readouterr().out
+    # its row is the shipped policy's own numbers on the family's clips
+    from atp_warp.tasks.motions import resolve_motions
+
+    clips = resolve_motions("synthetic/elbow_flexion")
+    mine = table4.evaluate([(POLICY, c, 0.3) for c in clips], 1)
+    assert res["families"]["elbow_flexion"]["joint_mean"] == pytest.approx(np.mean(mine, 0).tolist(), rel=1e-12)
+    assert table4.main([*ARGS, "--joint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "y")]) == 2
+    assert "not an exported TorchScript policy" in capsys.readouterr().err
+    assert not (tmp_path / "y").exists()
+
+
 def test_parallel_evaluation_equals_the_serial_one():
     """The evaluations in spawned worker processes give the rows that one process gives (same order)."""
     from atp_warp.tasks.motions import resolve_motions

@@ -7,7 +7,9 @@ trained separately per clip family; RMSE per joint per family and their ratio.
 
 Each family is evaluated on its own clips (deterministic policy, first ``--eval-seconds`` of every clip); the
 table shows mean(std over clips) per joint; Ratio = mean RMSE of the joint policy / mean RMSE of the separate
-policies (lower is better, as in the paper), with the retention 1/ratio in percent.
+policies (lower is better, as in the paper), with the retention 1/ratio in percent. ``--joint POLICY_PT`` takes an
+exported policy (e.g. the shipped ``assets/policy/policy.pt``, trained on synthetic:train, so some of each
+family's clips are unseen by it) as the jointly trained one instead of training it here.
 
 Resumable: every finished policy (``DIR/<name>/table4_done.json``) and every finished family row is kept, and a
 second run with the same settings continues where the first stopped (e.g. after a GPU call's time limit);
@@ -91,19 +93,25 @@ def _trained(folder: Path, clips, settings: dict, common: dict, log) -> dict:
 
 def run(families, iterations: int, num_envs: int, device: str, eval_seconds: float, out: Path, seed: int,
         ppo_overrides: dict | None = None, minutes_per_policy: float | None = None, workers: int = 1,
-        log=print) -> dict:
+        joint: Path | None = None, log=print) -> dict:
+    """Train (or keep) the policies and evaluate the rows; ``joint``: an exported policy (e.g. the shipped one)
+    taken as the jointly trained policy instead of training one here."""
     fam_clips = {f: resolve_motions(f"synthetic/{f}") for f in families}
     all_clips = [c for cs in fam_clips.values() for c in cs]
     common = dict(num_envs=num_envs, device=device, max_iterations=iterations, seed=seed, quiet=True,
                   ppo_overrides=dict(ppo_overrides or {}), max_minutes=minutes_per_policy)
     settings = {k: common[k] for k in ("max_iterations", "num_envs", "seed", "ppo_overrides", "max_minutes")}
-    log(f"joint policy on {len(all_clips)} clips ...")
-    joint_rec = _trained(out / "joint", all_clips, {**settings, "families": list(families)}, common, log)
+    if joint is None:
+        log(f"joint policy on {len(all_clips)} clips ...")
+        joint_rec = _trained(out / "joint", all_clips, {**settings, "families": list(families)}, common, log)
+        joint_pt = out / "joint" / "exported" / "policy.pt"
+    else:
+        joint_pt, joint_rec = Path(joint), {"policy": str(joint)}
+        log(f"joint policy: {joint}")
     recs = {}
     for f, clips in fam_clips.items():  # every training first (GPU), then every evaluation at once (CPU cores)
         log(f"separate policy on {f} ({len(clips)} clips) ...")
         recs[f] = _trained(out / f"sep_{f}", clips, settings, common, log)
-    joint_pt = out / "joint" / "exported" / "policy.pt"
     joint_sha, todo = _sha256(joint_pt), []
     for f, rec in recs.items():
         sep_pt = out / f"sep_{f}" / "exported" / "policy.pt"
@@ -155,6 +163,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--minutes-per-policy", type=float, default=None,
                     help="stop each training after this wall time (checkpoint + export), iterations permitting")
+    ap.add_argument("--joint", metavar="POLICY_PT", help="an exported policy (e.g. assets/policy/policy.pt) as the "
+                    "jointly trained one, instead of training one on all the families' clips")
     ap.add_argument("--workers", type=int, default=1, help="CPU processes for the evaluations (one clip each)")
     ap.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override configs/ppo.yaml for every policy, e.g. --set algorithm.num_learning_epochs=1")
@@ -166,12 +176,17 @@ def main(argv=None) -> int:
     if (args.iterations < 1 or args.num_envs < 1 or args.eval_seconds <= 0
             or args.workers < 1 or (args.minutes_per_policy is not None and args.minutes_per_policy <= 0)):
         raise BadInput("--iterations, --num-envs, --eval-seconds, --workers and --minutes-per-policy must be positive")
+    if args.joint is not None:
+        try:
+            torch.jit.load(args.joint, map_location="cpu")
+        except Exception as e:  # noqa: BLE001 - any unreadable file is bad input, before any training
+            raise BadInput(f"--joint {args.joint}: not an exported TorchScript policy ({type(e).__name__})") from None
     overrides = parse_key_values(args.set, "--set")
     ppo_config(overrides)  # a wrong key is bad input before any training
     torch.set_num_threads(1)
     out = Path(args.out)
     res = run(args.families, args.iterations, args.num_envs, args.device, args.eval_seconds, out, args.seed,
-              overrides, args.minutes_per_policy, args.workers)
+              overrides, args.minutes_per_policy, args.workers, args.joint)
     table = format_table(res)
     print(table)
     atomic_write(out / "table4.json", json.dumps(res, indent=2) + "\n")
