@@ -4,12 +4,16 @@ the same run (default: the shipped policy).
 Per policy, every clip of ``--motions`` is played by ``play.py``'s CPU rollout (``playback.track``: mujoco C, one
 core, deterministic, the clip's first frame, no resets), the clips spread over ``--workers`` processes:
 per-clip RMSE, their mean (``heldout_mean_rad``), and on ``--long`` (the 5-minute free-motion clip) its RMSE, the
-worst ``--window`` s window (largest per-coordinate RMSE over consecutive windows, ``worst_window_rad``) and the peak
-|τ_h|. With ``--recovery``, the elbow offsets of ``bench/recovery.py`` (its defaults) too, one clip per process.
+worst ``--window`` s window (largest per-coordinate RMSE over consecutive windows, ``worst_window_rad``), the peak
+|τ_h| and its 99.9th percentile (of the largest coordinate's |τ_h| per step). With ``--recovery``, the elbow offsets
+of ``bench/recovery.py`` (its defaults) too, one clip per process.
 
-``ship`` is true when the candidate beats the baseline on the held-out mean and is no worse on the long clip's RMSE
-and its worst window (a lost episode inside the long clip shows there, not in the mean). JSON to stdout / --out;
-a one-line summary per policy on stderr.
+``ship`` is true when the candidate beats the baseline on the held-out mean, is no worse on the long clip's RMSE
+and its worst window (a lost episode inside the long clip shows there, not in the mean), and its torque reference
+on the long clip stays within TAU_BOUNDS of the baseline's: peak |τ_h| at most 2 ×, the 99.9th percentile at most
+1.5 × (a torque reference that much larger on the same motion is a different distribution from the one the
+anomaly model and the intention predictor were calibrated on; the refiner's τ bounds would clip it, not follow
+it). JSON to stdout / --out; a one-line summary per policy on stderr.
 
     python bench/score_policy.py --policy runs/muscle/model_latest.pt --workers 16 --recovery --out F
 """
@@ -26,6 +30,7 @@ from _common import cpu_name, emit, worst_window
 
 RECOVERY_OFFSETS = (-1.0, -0.45, 0.45, 1.0)  # bench/recovery.py's defaults, on the elbow
 RECOVERY = dict(joint="elbow_flexion", starts=6, horizon=4.0, tol=0.2)
+TAU_BOUNDS = {"peak_tau_h_nm": 2.0, "p999_tau_h_nm": 1.5}  # the long clip's candidate / baseline torque ratios for `ship`
 
 
 def _play(job: tuple) -> dict:
@@ -40,9 +45,10 @@ def _play(job: tuple) -> dict:
 
     r = track(clip, NumpyPolicy(load_policy(policy_path)), seconds=seconds)
     s = r["_series"]
+    tau = np.abs(s["tau_h"]).max(axis=1)  # the largest coordinate's |τ_h| per step
     return {"motion": r["motion"], "rmse_rad": r["rmse_rad"], "rmse_mean_rad": r["rmse_mean_rad"],
             "worst_window_rad": worst_window(s["q_h"] - s["q_ref"], n_window),
-            "peak_tau_h_nm": float(np.abs(s["tau_h"]).max())}
+            "peak_tau_h_nm": float(tau.max()), "p999_tau_h_nm": float(np.percentile(tau, 99.9))}
 
 
 def _recover(job: tuple) -> dict:
@@ -100,11 +106,14 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
 
 
 def verdict(cand: dict, base: dict) -> dict:
-    """``ship`` and the three comparisons it is made of (module docstring)."""
+    """``ship`` and the comparisons it is made of (module docstring)."""
     checks = {"heldout_mean_better": cand["heldout_mean_rad"] < base["heldout_mean_rad"]}
-    if cand["long"] is not None and base["long"] is not None:
-        checks["long_rmse_no_worse"] = cand["long"]["rmse_mean_rad"] <= base["long"]["rmse_mean_rad"]
-        checks["long_worst_window_no_worse"] = cand["long"]["worst_window_rad"] <= base["long"]["worst_window_rad"]
+    c, b = cand["long"], base["long"]
+    if c is not None and b is not None:
+        checks["long_rmse_no_worse"] = c["rmse_mean_rad"] <= b["rmse_mean_rad"]
+        checks["long_worst_window_no_worse"] = c["worst_window_rad"] <= b["worst_window_rad"]
+        for key, ratio in TAU_BOUNDS.items():
+            checks[f"long_{key.removesuffix('_nm')}_within_{ratio:g}x"] = c[key] <= ratio * b[key]
     return {"ship": all(checks.values()), **checks}
 
 
@@ -150,7 +159,8 @@ def main(argv=None) -> int:
         short = "—" if r["short_mean_rad"] is None else f"{r['short_mean_rad']:.4f}"
         print(f"{lab:10s} held-out mean {r['heldout_mean_rad']:.4f} (short {short}) "
               f"{args.long} {lr.get('rmse_mean_rad', float('nan')):.4f} worst {args.window:g}-s window "
-              f"{lr.get('worst_window_rad', float('nan')):.3f} peak τ_h {lr.get('peak_tau_h_nm', float('nan')):.1f} N m"
+              f"{lr.get('worst_window_rad', float('nan')):.3f} peak τ_h {lr.get('peak_tau_h_nm', float('nan')):.1f} N m "
+              f"(99.9 % {lr.get('p999_tau_h_nm', float('nan')):.1f})"
               + (f" recovered {r['recovered']}" if "recovered" in r else ""), file=sys.stderr, flush=True)
     result = {"bench": "score_policy", "motions": args.motions, "seconds": args.seconds, "long": args.long,
               "window_s": args.window,

@@ -34,17 +34,22 @@ def test_worst_window_by_hand():
     assert worst_window(q_h - q_ref, 2, mean_over_coordinates=True) == pytest.approx(0.3 / 4)
 
 
-def _row(mean, long_rmse, long_window):
-    return {"heldout_mean_rad": mean, "long": {"rmse_mean_rad": long_rmse, "worst_window_rad": long_window}}
+def _row(mean, long_rmse, long_window, peak=20.8, p999=17.9):
+    return {"heldout_mean_rad": mean, "long": {"rmse_mean_rad": long_rmse, "worst_window_rad": long_window,
+                                               "peak_tau_h_nm": peak, "p999_tau_h_nm": p999}}
 
 
 @pytest.mark.parametrize("cand, ship", [(_row(0.09, 0.19, 0.44), True),    # better mean, long clip no worse
                                         (_row(0.10, 0.19, 0.44), False),   # mean only equal
                                         (_row(0.05, 0.25, 0.40), False),   # long clip's RMSE worse
-                                        (_row(0.05, 0.15, 1.37), False)])  # a lost window (DAgger student C)
+                                        (_row(0.05, 0.15, 1.37), False),   # a lost window (DAgger student C)
+                                        (_row(0.09, 0.19, 0.44, 41.6, 26.8), True),   # torques just within 2x / 1.5x
+                                        (_row(0.07, 0.11, 0.37, 49.9, 25.2), False),  # peak 2.4x (student G)
+                                        (_row(0.09, 0.19, 0.44, 30.0, 27.0), False)])  # 99.9 % 1.51x
 def test_verdict(cand, ship):
     v = score_policy.verdict(cand, _row(0.10, 0.19, 0.44))
-    assert v["ship"] is ship and len(v) == 4
+    assert v["ship"] is ship and len(v) == 6
+    assert v["long_peak_tau_h_within_2x"] is (cand["long"]["peak_tau_h_nm"] <= 41.6)
 
 
 def test_scored_run_is_play_and_recovery(tmp_path, capsys):
@@ -74,6 +79,11 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
         assert r["short_mean_rad"] is None  # the one clip is the long one
         assert r["long"]["worst_window_rad"] == pytest.approx(worst_window(s["q_h"] - s["q_ref"], 100))
         assert r["long"]["peak_tau_h_nm"] == pytest.approx(np.abs(s["tau_h"]).max())
+        per_step = np.sort(np.abs(s["tau_h"]).max(axis=1))  # the 99.9th percentile by hand (linear interpolation)
+        k = 0.999 * (len(per_step) - 1)
+        lo = int(np.floor(k))
+        want_p999 = per_step[lo] + (k - lo) * (per_step[min(lo + 1, len(per_step) - 1)] - per_step[lo])
+        assert r["long"]["p999_tau_h_nm"] == pytest.approx(want_p999)
         rec = recovery.run(path, clip, list(score_policy.RECOVERY_OFFSETS), **score_policy.RECOVERY)["by_offset"]
         assert r["recovered"] == {k: v["recovered"] for k, v in rec.items()}
     assert res["candidate"]["heldout_mean_rad"] != res["baseline"]["heldout_mean_rad"]  # the perturbation shows
