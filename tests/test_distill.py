@@ -87,9 +87,44 @@ def test_student_episode_is_plays_rollout(worker):
     assert np.abs(lab - executed).mean() > 0.05  # the labels are CMC's, not the policy's own actions
 
 
+def test_action_noise_perturbs_the_executed_excitations_not_the_labels(worker):
+    """DART: with σ > 0 the states drift from the noiseless episode's, the first label (before any noise acted)
+    is the same, every label is CMC's u* at its state (relabelled here), and a seed reproduces the episode."""
+    from atp_warp.tasks.cmc import reference_acceleration
+
+    clip, tr, cmc = worker["clips"][0], worker["tr"], worker["cmc"]
+    actor, _ = _student()
+    for p in actor.mlp.parameters():
+        torch.nn.init.zeros_(p)  # every excitation 0.5
+    tr.policy = NumpyPolicy(torch.jit.load(__import__("io").BytesIO(distill.jit_bytes(actor))))
+    q, qd, qdd = clip.qpos, clip.qvel, reference_acceleration(clip, 0.01)
+    args = (tr, cmc, True, q, qd, qdd, 0, q[0], 40, 9.0)
+    clean = distill.episode(*args)
+    noisy = distill.episode(*args, 0.2, np.random.default_rng(5))
+    again = distill.episode(*args, 0.2, np.random.default_rng(5))
+    np.testing.assert_array_equal(noisy[0], again[0])
+    np.testing.assert_array_equal(noisy[1][0], clean[1][0])
+    assert np.abs(noisy[2] - clean[2]).max() > 1e-3 and np.abs(noisy[1] - clean[1]).max() > 1e-3
+    for by_student in (True, False):  # CMC's own episodes are perturbed too
+        e = distill.episode(tr, cmc, by_student, q, qd, qdd, 0, q[0], 40, 9.0, 0.2, np.random.default_rng(6))
+        assert np.abs(e[2] - distill.episode(tr, cmc, by_student, q, qd, qdd, 0, q[0], 40, 9.0)[2]).max() > 1e-3
+    # the labels are CMC's clean excitations at the visited states: replay the noisy run's executed excitations
+    rng, lab = np.random.default_rng(5), []
+    from atp_warp.tasks.playback import rollout
+
+    def step(k):
+        lab.append(cmc.excitation(q[k], qd[k], qdd[k]))
+        u = np.clip(tr.action(q[k + 1], qd[k + 1]) + rng.normal(0.0, 0.2, 24), 0.0, 1.0)
+        tr.sim.step(u[None])
+
+    rollout(tr, q, qd, 40, 0, q[0], step=step)
+    np.testing.assert_allclose(noisy[1], np.array(lab, np.float32), atol=1e-6)
+
+
 @pytest.mark.parametrize("argv", [["--rounds", "0"], ["--expert-share", "1.5"], ["--rsi-noise-rad", "2.5"], ["--terminate-rad", "0"],
                                   ["--motions", "nope:nothing"], ["--std", "0"], ["--lr", "nan"],
-                                  ["--invert-lag", "2"], ["--horizon-s", "inf"], ["--weight", "newton"]])
+                                  ["--invert-lag", "2"], ["--horizon-s", "inf"], ["--weight", "newton"],
+                                  ["--action-noise", "-0.1"], ["--action-noise", "nan"]])
 def test_bad_arguments(tmp_path, capsys, argv):
     from atp_warp.cli import guarded
 

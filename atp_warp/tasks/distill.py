@@ -6,7 +6,10 @@ episodes still CMC's); every visited state is labelled with CMC's excitation u* 
 training's do with ``rsi_clip_weight: duration`` (a clip picked by duration, a uniform frame, q_h,ref +
 U(±``rsi_noise_rad``), the reference's velocity, zero activation), run ``horizon_s`` seconds on mujoco C (``TorqueReference``'s single core: the
 observation ``play.py`` builds) and end early where an error passes ``terminate_rad`` (larger than training's
-``terminate_err_rad``, so that the labels cover coming back from a lost clip).
+``terminate_err_rad``, so that the labels cover coming back from a lost clip). With ``action_noise`` σ > 0 the
+executed excitations (student's and CMC's) get N(0, σ²) added, clipped to [0, 1], while the labels stay CMC's
+clean u* (DART, Laskey et al. 2017): the states visited include the drift of a perturbed policy, and the labels
+say how to come back from it.
 After each round the student, an rsl-rl ``MLPModel`` of configs/ppo.yaml's actor shape, is fitted to every label
 so far: minimise mean (ū(obs) − u*)², ū the excitation its exported deterministic output gives (the
 :class:`~atp_warp.tasks.policy_io.MeanActivation` head of a fixed σ = ``std``). Its observation normaliser holds
@@ -49,6 +52,7 @@ class DistillArgs:
     omega: float = 20.0           # CMC error bandwidth, rad/s
     invert_lag: int = 0           # CMC's step 3: 0 = static optimisation, smooth labels (1: the lag inverted)
     weight: str = "torque"        # CMC's residual: "torque" (N m) or "energy" (the coordinates' inertia metric)
+    action_noise: float = 0.0     # σ of the Gaussian noise on the executed excitations (DART); labels stay clean
     epochs: int = 15              # passes over the aggregated labels per round
     batch: int = 2048
     lr: float = 1e-3
@@ -82,21 +86,29 @@ def _load_student(blob: bytes | None):
     return None if blob is None else NumpyPolicy(torch.jit.load(io.BytesIO(blob)))
 
 
-def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminate: float):
+def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminate: float,
+            action_noise: float = 0.0, rng: np.random.Generator | None = None):
     """One episode from frame k0 at pose q0 (the reference's velocity, zero activation), at most n control steps:
     (obs [m, 162], u* [m, 24], q_h − q_ref [m, 4], terminated). Driven by ``tr``'s policy through
     ``TorqueReference.control_step`` (``play.py``'s path) when ``by_student``, else by CMC's own excitations;
-    every state is labelled with CMC's u* before the step (``cmc`` drives ``tr``'s simulation)."""
+    every state is labelled with CMC's u* before the step (``cmc`` drives ``tr``'s simulation). ``action_noise``
+    σ > 0: the executed excitations get N(0, σ²) from ``rng`` added (clipped to [0, 1]), the labels do not."""
     m = min(n, len(q) - 1 - k0)
     obs, lab, err = np.empty((m, OBS_DIM), np.float32), np.empty((m, myoarm.NU), np.float32), np.empty((m, 4))
 
     def step(k: int):
         lab[k - k0] = u_star = cmc.excitation(q[k], qd[k], qdd[k])  # reads the state, steps nothing
-        if by_student:
+        if by_student and not action_noise:
             tr.control_step(q[k + 1], qd[k + 1])
+            return
+        if by_student:
+            u = tr.action(q[k + 1], qd[k + 1])  # the observation, the student's excitations
         else:
             tr.observation(q[k + 1], qd[k + 1])
-            tr.sim.step(u_star[None])
+            u = u_star
+        if action_noise:
+            u = np.clip(u + rng.normal(0.0, action_noise, u.shape), 0.0, 1.0)
+        tr.sim.step(u[None])
 
     def record(i: int, k: int) -> bool:
         obs[i], err[i] = tr.obs[0], tr.q_h - q[k + 1]
@@ -109,9 +121,10 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
 
 def collect(job: tuple) -> dict:
     """Labelled states of one worker: job = (seed, steps, student TorchScript bytes or None, expert share,
-    horizon_s, rsi_noise_rad, terminate_rad). Returns obs [n, 162], u* [n, 24] (float32) and the student
-    episodes' numbers."""
-    seed, steps, blob, expert_share, horizon_s, noise, terminate = job
+    horizon_s, rsi_noise_rad, terminate_rad[, action_noise]). Returns obs [n, 162], u* [n, 24] (float32) and the
+    student episodes' numbers."""
+    seed, steps, blob, expert_share, horizon_s, noise, terminate, *rest = job
+    action_noise = rest[0] if rest else 0.0
     cfg, clips, tr, cmc, qdds = _W["cfg"], _W["clips"], _W["tr"], _W["cmc"], _W["qdd"]
     student = _load_student(blob)
     if student is not None:
@@ -128,7 +141,8 @@ def collect(job: tuple) -> dict:
         k0 = int(rng.integers(0, len(q) - 1))
         q0 = np.clip(q[k0] + rng.uniform(-noise, noise, 4), lo, hi)
         by_student = student is not None and rng.random() >= expert_share
-        o, u, e, term = episode(tr, cmc, by_student, q, qd, qdd, k0, q0, min(horizon, steps - n), terminate)
+        o, u, e, term = episode(tr, cmc, by_student, q, qd, qdd, k0, q0, min(horizon, steps - n), terminate,
+                                action_noise, rng)
         obs.append(o)
         lab.append(u)
         n += len(o)
@@ -221,7 +235,7 @@ def distill(args: DistillArgs, log=print) -> dict:
             t0 = time.perf_counter()
             blob = None if r == 0 else jit_bytes(actor)
             jobs = [(args.seed * 10_007 + 1000 * r + w, per_worker, blob, args.expert_share, args.horizon_s,
-                     args.rsi_noise_rad, args.terminate_rad) for w in range(args.workers)]
+                     args.rsi_noise_rad, args.terminate_rad, args.action_noise) for w in range(args.workers)]
             parts = list(pool.map(collect, jobs))
             data_obs += [p["obs"] for p in parts]
             data_u += [p["u"] for p in parts]
@@ -259,6 +273,7 @@ HELP = {
     "omega": "CMC's error bandwidth, rad/s",
     "invert_lag": "CMC's step 3: 0 static optimisation (smooth labels), 1 the activation lag inverted",
     "weight": "CMC's residual: torque (N m) or energy (rᵀ M_r⁻¹ r, the coordinates' inertia metric)",
+    "action_noise": "sigma of the Gaussian noise on the executed excitations (DART; the labels stay CMC's)",
     "epochs": "passes over all labels per round",
     "batch": "minibatch size",
     "lr": "Adam learning rate",
@@ -283,6 +298,8 @@ def _check(a: DistillArgs) -> None:
         raise BadInput(f"distill: --weight torque|energy and --invert-lag 0|1, got {a.weight!r} / {a.invert_lag!r}")
     if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < a.terminate_rad:
         raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, --terminate-rad)")
+    if not 0.0 <= a.action_noise <= 1.0:  # also refuses nan
+        raise BadInput(f"distill: --action-noise must be in [0, 1], got {a.action_noise}")
     out = Path(a.out)
     parent = next(p for p in (out, *out.parents) if p.exists())
     if (out.exists() and not out.is_dir()) or not parent.is_dir() or not os.access(parent, os.W_OK):
