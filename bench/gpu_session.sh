@@ -39,9 +39,12 @@
 # inside the export).
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
 # files come back): session.log and the JSON / checkpoint files named below.
-# A second INIT (untried, docs/design.md "Computed muscle control"): DAgger student F, in the repo as
-# `INIT=assets/init/dagger_energy_h20_policy.pt` (assets/init/README.md): held-out 0.048 rad, free_motion_00 0.123,
-# but its worst 10-s window there 0.58 rad (shipped 0.44) and 33 N m peak; its σ is 0.05 (student E beside it).
+# A second INIT, tried in session 14 (docs/design.md "Table IV at scale, and PPO from DAgger student F"):
+# `INIT=assets/init/dagger_energy_h20_policy.pt WARMUP=200`, 430 s: held-out 0.048 -> 0.103, worst window 0.58 ->
+# 0.62, 57.6 N m: F is brittle under PPO's action noise (stochastic training RMSE 0.125 with its actor frozen) and
+# 200 critic iterations left the value loss at 57; the adaptive rate fell to 1e-5 after two updates. Before trying
+# it again: a student distilled with `--action-noise` (DART), WARMUP >= 1000, a fixed small rate.
+# Table IV was run in session 14 (`T4_MIN=1`, two calls); an equal-budget one needs T4_MIN >= 5.3 per family.
 # INIT: the training checkpoint of the shipped policy (iteration 849) was lost with session 6's machine; its
 # exported actor is in the repo, so `INIT=assets/policy/policy.pt` plus TRAIN_ARGS with
 # "--set actor.distribution_cfg.init_std=0.5 --task-set sigma_p0=0.005 --task-set sigma_v0=0.5" (its std and a
