@@ -83,6 +83,9 @@ def test_student_episode_is_plays_rollout(worker):
     want = track(clip, tr.policy, seconds=0.8)["_series"]
     assert not term and len(err) == 80
     np.testing.assert_array_equal(err, want["q_h"] - want["q_ref"])
+    # an error past ``terminate`` ends the episode at that step, and says so
+    _, _, e1, term1 = distill.episode(tr, cmc, True, q, qd, reference_acceleration(clip, 0.01), 0, q[0], 80, 1e-9)
+    assert term1 and len(e1) == 1
     executed = np.clip(0.5 + 0.5 * tr.policy(obs.astype(np.float64)), 0, 1)
     assert np.abs(lab - executed).mean() > 0.05  # the labels are CMC's, not the policy's own actions
 

@@ -110,13 +110,16 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
             u = np.clip(u + rng.normal(0.0, action_noise, u.shape), 0.0, 1.0)
         tr.sim.step(u[None])
 
+    ended = []  # the step whose error passed ``terminate`` (the rollout stops after it)
+
     def record(i: int, k: int) -> bool:
         obs[i], err[i] = tr.obs[0], tr.q_h - q[k + 1]
-        return bool(np.abs(err[i]).max() > terminate)
+        if np.abs(err[i]).max() > terminate:
+            ended.append(i)
+        return bool(ended)
 
     done = rollout(tr, q, qd, m, k0, q0, step=step, after=record)
-    terminated = bool(np.abs(err[done - 1]).max() > terminate) if done else False
-    return obs[:done], lab[:done], err[:done], terminated
+    return obs[:done], lab[:done], err[:done], bool(ended)
 
 
 def collect(job: tuple) -> dict:
