@@ -13,7 +13,9 @@ and its worst window (a lost episode inside the long clip shows there, not in th
 on the long clip stays within TAU_BOUNDS of the baseline's: peak |τ_h| at most 2 ×, the 99.9th percentile at most
 1.5 × (a torque reference that much larger on the same motion is a different distribution from the one the
 anomaly model and the intention predictor were calibrated on; the refiner's τ bounds would clip it, not follow
-it). JSON to stdout / --out; a one-line summary per policy on stderr.
+it), and the EMG study's premise holds for it (``atp_warp.studies.emg.support_premise``: carrying 30 % of the
+arm's weight lowers the summed activation of every static task's hold by >= 2 %, which tests/test_emg.py asks of
+the shipped policy). JSON to stdout / --out; a one-line summary per policy on stderr.
 
     python bench/score_policy.py --policy runs/muscle/model_latest.pt --workers 16 --recovery --out F
 """
@@ -51,6 +53,16 @@ def _play(job: tuple) -> dict:
             "peak_tau_h_nm": float(tau.max()), "p999_tau_h_nm": float(np.percentile(tau, 99.9))}
 
 
+def _premise(policy_path) -> dict:
+    """The EMG study's support premise for one policy (per static task: summed activation without / with)."""
+    import torch
+
+    torch.set_num_threads(1)
+    from atp_warp.studies.emg import support_premise
+
+    return support_premise(policy_path)
+
+
 def _recover(job: tuple) -> dict:
     """The recovery bench's trials of one clip with one policy: (policy path or None, clip, offsets, settings)."""
     policy_path, clip, offsets, rs = job
@@ -84,8 +96,10 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
         # the longest jobs first, so that the long clip does not start last
         play_f = [(lab, pool.submit(_play, job)) for lab, job in sorted(plays, key=lambda x: -len(x[1][1].qpos))]
         rec_f = [(lab, pool.submit(_recover, job)) for lab, job in recs]
+        prem_f = {lab: pool.submit(_premise, path) for lab, path in policies.items()}
         played = [(lab, f.result()) for lab, f in play_f]
         recovered = [(lab, f.result()) for lab, f in rec_f]
+        premise = {lab: f.result() for lab, f in prem_f.items()}
     out = {}
     order = [c.name for c in clips]
     for lab, path in policies.items():
@@ -95,7 +109,7 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
                "heldout_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows])),
                "short_mean_rad": (float(np.mean(short)) if (short := [r["rmse_mean_rad"] for r in rows
                                                                       if r["motion"] != long_name]) else None),
-               "long": long_row}
+               "long": long_row, "emg_support": premise[lab]}
         if with_recovery:
             per_clip = [r for l, r in recovered if l == lab]
             j = myoarm.INDEPENDENT.index(rs["joint"])
@@ -114,6 +128,11 @@ def verdict(cand: dict, base: dict) -> dict:
         checks["long_worst_window_no_worse"] = c["worst_window_rad"] <= b["worst_window_rad"]
         for key, ratio in TAU_BOUNDS.items():
             checks[f"long_{key.removesuffix('_nm')}_within_{ratio:g}x"] = c[key] <= ratio * b[key]
+    if "emg_support" in cand:
+        from atp_warp.studies.emg import SUPPORT_MIN_DROP
+
+        checks["emg_support_lowers_activation"] = all(r["change"] <= -SUPPORT_MIN_DROP
+                                                      for r in cand["emg_support"].values())
     return {"ship": all(checks.values()), **checks}
 
 
@@ -161,6 +180,7 @@ def main(argv=None) -> int:
               f"{args.long} {lr.get('rmse_mean_rad', float('nan')):.4f} worst {args.window:g}-s window "
               f"{lr.get('worst_window_rad', float('nan')):.3f} peak τ_h {lr.get('peak_tau_h_nm', float('nan')):.1f} N m "
               f"(99.9 % {lr.get('p999_tau_h_nm', float('nan')):.1f})"
+              + " EMG support " + ", ".join(f"{t} {v['change']:+.1%}" for t, v in r["emg_support"].items())
               + (f" recovered {r['recovered']}" if "recovered" in r else ""), file=sys.stderr, flush=True)
     result = {"bench": "score_policy", "motions": args.motions, "seconds": args.seconds, "long": args.long,
               "window_s": args.window,

@@ -17,6 +17,7 @@ import score_policy  # noqa: E402
 
 from atp_warp.config import BadInput
 from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
+from atp_warp.studies.emg import support_premise
 from atp_warp.tasks.motions import resolve_motions
 from atp_warp.tasks.playback import track
 from atp_warp.tasks.policy_io import load_policy
@@ -52,6 +53,15 @@ def test_verdict(cand, ship):
     assert v["long_peak_tau_h_within_2x"] is (cand["long"]["peak_tau_h_nm"] <= 41.6)
 
 
+@pytest.mark.parametrize("changes, ship", [((-0.37, -0.04, -0.24), True),     # the shipped H100 policy
+                                           ((-0.005, -0.05, -0.30), False),   # task 1 kept its activation (student H)
+                                           ((-0.02, -0.02, -0.02), True)])    # exactly the 2 % drop
+def test_verdict_asks_the_emg_premise(changes, ship):
+    cand = {**_row(0.09, 0.19, 0.44), "emg_support": {f"task{i + 1}": {"change": c} for i, c in enumerate(changes)}}
+    v = score_policy.verdict(cand, _row(0.10, 0.19, 0.44))
+    assert v["emg_support_lowers_activation"] is ship and v["ship"] is ship
+
+
 def test_scored_run_is_play_and_recovery(tmp_path, capsys):
     """Candidate: the shipped policy; baseline: the same network with perturbed weights. Each label's numbers are
     its own policy's play.py rollout and bench/recovery.py's run, and the verdict follows from them."""
@@ -84,6 +94,7 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
         lo = int(np.floor(k))
         want_p999 = per_step[lo] + (k - lo) * (per_step[min(lo + 1, len(per_step) - 1)] - per_step[lo])
         assert r["long"]["p999_tau_h_nm"] == pytest.approx(want_p999)
+        assert r["emg_support"] == support_premise(path)  # the study's premise, in a worker process
         rec = recovery.run(path, clip, list(score_policy.RECOVERY_OFFSETS), **score_policy.RECOVERY)["by_offset"]
         assert r["recovered"] == {k: v["recovered"] for k, v in rec.items()}
     assert res["candidate"]["heldout_mean_rad"] != res["baseline"]["heldout_mean_rad"]  # the perturbation shows

@@ -147,42 +147,23 @@ def test_tasks_are_deterministic_repetitions_inside_the_ranges():
             assert np.abs(a.clip.qpos[t_clip <= lead_s + 0.1] - a.clip.qpos[0]).max() > 1e-4
 
 
-def _static_sum_activation(task: str, alpha: float, seconds: float = 3.0, skip_s: float = 1.0) -> float:
-    """Mean summed activation (24 muscles) of the shipped policy holding a task pose, with a fraction alpha of the
-    MyoArm gravity load carried through the cuff-force map (ideal delivery: no exoskeleton dynamics)."""
-    from atp_warp.control.torque_ref import NumpyPolicy
-    from atp_warp.sim.exo.gravity import MyoArmGravity
-    from atp_warp.studies.wearer import Wearer
-    from atp_warp.tasks.policy_io import load_policy
-
-    w = Wearer(NumpyPolicy(load_policy()))
-    grav = MyoArmGravity()
-    pose = np.asarray(load_config("emg")["tasks"][task]["pose"], float)
-    w.reset(pose)
-    n = round(seconds / w.cfg.control_dt)
-    k0 = round(skip_s / w.cfg.control_dt)
-    total = []
-    for k in range(n):
-        w.act(pose, np.zeros(4))
-        for _ in range(w.cfg.nsubsteps):
-            w.physics_step(alpha * grav.torque_h(w.q_h) if alpha else None)
-        if k >= k0:
-            total.append(w.d.act.sum())
-    return float(np.mean(total))
-
-
 @pytest.mark.parametrize("task", ["task1", "task2", "task3"])
 def test_gravity_support_lowers_activation(task):
     """The study's premise at the static holds, with whatever policy is shipped: carrying the study's fraction
     (30 %) of the arm's weight lowers the muscle controller's summed activation by at least 2 % against no
-    support. H100 policy (2026-12-13): −37 %, −4 %, −24 % on tasks 1–3; the CPU stop-gap policy before it
-    failed task 1 (−0.2 %: it kept its activation and let the support move the arm instead)."""
-    from atp_warp.studies.emg import assistance_fraction
+    support. H100 policy (2026-12-13): −37 %, −4 %, −24 % on tasks 1–3 then, −26 %, −4 %, −25 % in session 14;
+    the CPU stop-gap policy before it failed task 1 (−0.2 %: it kept its activation and let the support move the
+    arm instead), and so do the DAgger students of sessions 13–14 (H: task 1 −0.5 %; F: task 3 −0.6 %; G: task 1
+    +68 %), which is why ``bench/score_policy.py``'s ``ship`` asks this premise too."""
+    from atp_warp.studies.emg import SUPPORT_MIN_DROP, assistance_fraction, static_sum_activation, support_premise
 
     alpha = assistance_fraction(load_config("emg"))
     assert alpha == pytest.approx(0.3)
-    none, supported = _static_sum_activation(task, 0.0), _static_sum_activation(task, alpha)
-    assert supported < 0.98 * none, f"{task}: summed activation {none:.3f} -> {supported:.3f} with support"
+    none, supported = static_sum_activation(task, 0.0), static_sum_activation(task, alpha)
+    assert supported < (1 - SUPPORT_MIN_DROP) * none, f"{task}: summed activation {none:.3f} -> {supported:.3f} with support"
+    if task == "task1":  # support_premise is these numbers, for the static tasks of configs/emg.yaml
+        prem = support_premise(tasks=[task])
+        assert prem[task] == {"none": none, "supported": supported, "change": supported / none - 1.0}
 
 
 class _StepSpy:

@@ -162,7 +162,7 @@ def test_warm_start_from_the_shipped_policy_with_a_critic_warmup(tmp_path):
     actor's weights stay exactly the export's and the adaptive schedule's lr stays put (a frozen actor's KL is 0,
     which would raise it); afterwards PPO moves the actor."""
     from atp_warp.tasks.motions import resolve_motions
-    from atp_warp.tasks.policy_io import SHIPPED_POLICY
+    from atp_warp.tasks.policy_io import SHIPPED_POLICY, deterministic_jit
     from atp_warp.tasks.training import TrainArgs, train as run_train
 
     shipped = torch.jit.load(str(SHIPPED_POLICY))
@@ -175,13 +175,19 @@ def test_warm_start_from_the_shipped_policy_with_a_critic_warmup(tmp_path):
     res = run_train(args)
     alg = res["runner"].alg
     (rec,) = res["history"]
-    assert rec["critic_warmup"] and rec["lr"] == pytest.approx(3e-4) and rec["std"] == pytest.approx(0.3)
+    head = getattr(shipped, "deterministic_output", None)  # an export's MeanActivation head: its σ wins over init_std
+    has_head = head is not None and hasattr(head, "std")
+    want_std = float(head.std.max()) if has_head else 0.3
+    assert rec["critic_warmup"] and rec["lr"] == pytest.approx(3e-4) and rec["std"] == pytest.approx(want_std)
     assert alg.use_clipped_value_loss and all(g["lr"] == pytest.approx(3e-4) for g in alg.optimizer.param_groups)
     actor = alg.actor.state_dict()
     assert all(torch.equal(actor[k].cpu(), v) for k, v in ref.items())
     obs = torch.randn(16, OBS_DIM)
-    with torch.inference_mode():  # the normaliser saw 8 more samples on top of the export's ~1e8: same outputs
-        assert torch.allclose(torch.jit.script(alg.get_policy().as_jit())(obs), shipped(obs), atol=1e-4)
+    with torch.inference_mode():  # the normaliser saw 8 more samples on top of the export's count (4e4 for the
+        # shipped DAgger student: its round-0 labels): the outputs move by ~8 / 4e4 of their scale, not more
+        mine = deterministic_jit(alg.get_policy()) if has_head else torch.jit.script(alg.get_policy().as_jit())
+        count = float(shipped.obs_normalizer.count)
+        assert torch.allclose(mine(obs), shipped(obs), atol=max(1e-4, 20 * 8 / count))
     crit = alg.critic.obs_normalizer.state_dict()
     assert torch.allclose(crit["_mean"], actor["obs_normalizer._mean"])  # the critic's normaliser was seeded
 

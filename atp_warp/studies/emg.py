@@ -56,6 +56,50 @@ def assistance_fraction(cfg: dict) -> float:
     return body_weight_gain(frac, mass, model_constants()["ref_mass_kg"])
 
 
+# ------------------------------------------------------------------------------------------ the study's premise
+SUPPORT_MIN_DROP = 0.02  # carrying α of the arm's weight must lower the static holds' summed activation by >= 2 %
+
+
+def static_sum_activation(task: str, alpha: float, policy_path=None, seconds: float = 3.0,
+                          skip_s: float = 1.0) -> float:
+    """Mean summed activation (24 muscles) of a policy (default: the shipped one) holding ``task``'s pose
+    (configs/emg.yaml), with a fraction ``alpha`` of the MyoArm gravity load carried through the cuff-force map
+    (ideal delivery: no exoskeleton dynamics), after ``skip_s`` of ``seconds``."""
+    from atp_warp.control.torque_ref import NumpyPolicy
+    from atp_warp.sim.exo.gravity import MyoArmGravity
+    from atp_warp.tasks.policy_io import load_policy
+
+    from .wearer import Wearer
+
+    w = Wearer(NumpyPolicy(load_policy(policy_path)))
+    grav = MyoArmGravity()
+    pose = np.asarray(load_config("emg")["tasks"][task]["pose"], float)
+    w.reset(pose)
+    n, k0 = round(seconds / w.cfg.control_dt), round(skip_s / w.cfg.control_dt)
+    total = []
+    for k in range(n):
+        w.act(pose, np.zeros(4))
+        for _ in range(w.cfg.nsubsteps):
+            w.physics_step(alpha * grav.torque_h(w.q_h) if alpha else None)
+        if k >= k0:
+            total.append(w.d.act.sum())
+    return float(np.mean(total))
+
+
+def support_premise(policy_path=None, tasks=None) -> dict:
+    """The study's premise for a policy: per static task {none, supported, change} of the summed activation
+    without and with the study's assistance fraction of the weight carried; it holds where every change is
+    <= -SUPPORT_MIN_DROP."""
+    cfg = load_config("emg")
+    alpha = assistance_fraction(cfg)
+    tasks = tasks or [t for t, v in cfg["tasks"].items() if v.get("kind", "static") == "static"]
+    out = {}
+    for t in tasks:
+        none, sup = static_sum_activation(t, 0.0, policy_path), static_sum_activation(t, alpha, policy_path)
+        out[t] = {"none": none, "supported": sup, "change": sup / none - 1.0}
+    return out
+
+
 def _csv(s: str | None, kind=str) -> list | None:
     if s is None:
         return None
