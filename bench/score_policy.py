@@ -14,7 +14,7 @@ on the long clip stays within TAU_BOUNDS of the baseline's: peak |τ_h| at most 
 1.5 × (a torque reference that much larger on the same motion is a different distribution from the one the
 anomaly model and the intention predictor were calibrated on; the refiner's τ bounds would clip it, not follow
 it), and the EMG study's premise holds for it (``atp_warp.studies.emg.support_premise``: carrying 30 % of the
-arm's weight lowers the summed activation of every static task's hold by >= 2 %, which tests/test_emg.py asks of
+arm's weight lowers the summed activation of every static task's hold by more than 2 %, which tests/test_emg.py asks of
 the shipped policy). JSON to stdout / --out; a one-line summary per policy on stderr.
 
     python bench/score_policy.py --policy runs/muscle/model_latest.pt --workers 16 --recovery --out F
@@ -120,20 +120,22 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
 
 
 def verdict(cand: dict, base: dict) -> dict:
-    """``ship`` and the comparisons it is made of (module docstring)."""
-    checks = {"heldout_mean_better": cand["heldout_mean_rad"] < base["heldout_mean_rad"]}
-    c, b = cand["long"], base["long"]
-    if c is not None and b is not None:
-        checks["long_rmse_no_worse"] = c["rmse_mean_rad"] <= b["rmse_mean_rad"]
-        checks["long_worst_window_no_worse"] = c["worst_window_rad"] <= b["worst_window_rad"]
-        for key, ratio in TAU_BOUNDS.items():
-            checks[f"long_{key.removesuffix('_nm')}_within_{ratio:g}x"] = c[key] <= ratio * b[key]
-    if "emg_support" in cand:
-        from atp_warp.studies.emg import SUPPORT_MIN_DROP
+    """``ship`` and the comparisons it is made of (module docstring). A comparison whose numbers are missing (e.g.
+    a row written before that number existed) is None, and ``ship`` is true only where every one is true."""
+    from atp_warp.studies.emg import premise_holds
 
-        checks["emg_support_lowers_activation"] = all(r["change"] <= -SUPPORT_MIN_DROP
-                                                      for r in cand["emg_support"].values())
-    return {"ship": all(checks.values()), **checks}
+    checks = {"heldout_mean_better": cand["heldout_mean_rad"] < base["heldout_mean_rad"]}
+    c, b = cand.get("long") or {}, base.get("long") or {}
+
+    def compare(key: str, ratio: float = 1.0):
+        return None if c.get(key) is None or b.get(key) is None else bool(c[key] <= ratio * b[key])
+
+    checks["long_rmse_no_worse"] = compare("rmse_mean_rad")
+    checks["long_worst_window_no_worse"] = compare("worst_window_rad")
+    for key, ratio in TAU_BOUNDS.items():
+        checks[f"long_{key.removesuffix('_nm')}_within_{ratio:g}x"] = compare(key, ratio)
+    checks["emg_support_lowers_activation"] = premise_holds(cand["emg_support"]) if cand.get("emg_support") else None
+    return {"ship": all(v is True for v in checks.values()), **checks}
 
 
 def main(argv=None) -> int:

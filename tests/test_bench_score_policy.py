@@ -35,31 +35,47 @@ def test_worst_window_by_hand():
     assert worst_window(q_h - q_ref, 2, mean_over_coordinates=True) == pytest.approx(0.3 / 4)
 
 
-def _row(mean, long_rmse, long_window, peak=20.8, p999=17.9):
-    return {"heldout_mean_rad": mean, "long": {"rmse_mean_rad": long_rmse, "worst_window_rad": long_window,
-                                               "peak_tau_h_nm": peak, "p999_tau_h_nm": p999}}
+PREMISE_OK = {"task1": {"change": -0.26}, "task2": {"change": -0.04}, "task3": {"change": -0.25}}
+
+
+def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, premise=PREMISE_OK):
+    return {"heldout_mean_rad": mean, "emg_support": premise,
+            "long": {"rmse_mean_rad": long_rmse, "worst_window_rad": long_window, "peak_tau_h_nm": peak,
+                     "p999_tau_h_nm": p999}}
 
 
 @pytest.mark.parametrize("cand, ship", [(_row(0.09, 0.19, 0.44), True),    # better mean, long clip no worse
                                         (_row(0.10, 0.19, 0.44), False),   # mean only equal
                                         (_row(0.05, 0.25, 0.40), False),   # long clip's RMSE worse
                                         (_row(0.05, 0.15, 1.37), False),   # a lost window (DAgger student C)
-                                        (_row(0.09, 0.19, 0.44, 41.6, 26.8), True),   # torques just within 2x / 1.5x
-                                        (_row(0.07, 0.11, 0.37, 49.9, 25.2), False),  # peak 2.4x (student G)
-                                        (_row(0.09, 0.19, 0.44, 30.0, 27.0), False)])  # 99.9 % 1.51x
+                                        (_row(0.09, 0.19, 0.44, 41.6, 27.1), True),   # torques at 2x / just within 1.5x
+                                        (_row(0.07, 0.11, 0.37, 49.9, 27.2), False),  # peak 2.4x (student G)
+                                        (_row(0.09, 0.19, 0.44, 30.0, 27.4), False)])  # 99.9 % 1.51x
 def test_verdict(cand, ship):
     v = score_policy.verdict(cand, _row(0.10, 0.19, 0.44))
-    assert v["ship"] is ship and len(v) == 6
+    assert v["ship"] is ship and len(v) == 7
     assert v["long_peak_tau_h_within_2x"] is (cand["long"]["peak_tau_h_nm"] <= 41.6)
 
 
 @pytest.mark.parametrize("changes, ship", [((-0.37, -0.04, -0.24), True),     # the shipped H100 policy
                                            ((-0.005, -0.05, -0.30), False),   # task 1 kept its activation (student H)
-                                           ((-0.02, -0.02, -0.02), True)])    # exactly the 2 % drop
+                                           ((-0.02, -0.05, -0.05), False)])   # exactly 2 %: not more
 def test_verdict_asks_the_emg_premise(changes, ship):
-    cand = {**_row(0.09, 0.19, 0.44), "emg_support": {f"task{i + 1}": {"change": c} for i, c in enumerate(changes)}}
+    cand = _row(0.09, 0.19, 0.44, premise={f"task{i + 1}": {"change": c} for i, c in enumerate(changes)})
     v = score_policy.verdict(cand, _row(0.10, 0.19, 0.44))
     assert v["emg_support_lowers_activation"] is ship and v["ship"] is ship
+
+
+def test_verdict_of_rows_from_before_a_check_existed_does_not_ship():
+    """A row written before the 99.9th percentile or the EMG premise existed (session 13's JSON) leaves that
+    comparison None, and ``ship`` false, instead of raising or skipping it."""
+    old = json.loads((ROOT / "bench" / "results" / "score_h200_a13.json").read_text())
+    v = score_policy.verdict(_row(0.09, 0.19, 0.44), old["baseline"])
+    assert v["long_p999_tau_h_within_1.5x"] is None and v["long_peak_tau_h_within_2x"] is True
+    assert v["ship"] is False
+    cand = {k: val for k, val in _row(0.09, 0.19, 0.44).items() if k != "emg_support"}
+    v = score_policy.verdict(cand, _row(0.10, 0.19, 0.44))
+    assert v["emg_support_lowers_activation"] is None and v["ship"] is False
 
 
 def test_scored_run_is_play_and_recovery(tmp_path, capsys):

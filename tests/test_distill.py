@@ -122,6 +122,11 @@ def test_action_noise_perturbs_the_executed_excitations_not_the_labels(worker):
 
     rollout(tr, q, qd, 40, 0, q[0], step=step)
     np.testing.assert_allclose(noisy[1], np.array(lab, np.float32), atol=1e-6)
+    # collect draws the noise from its own stream: the same seed starts the same episodes with or without it
+    tr.policy = None
+    a, b = (distill.collect((3, 30, None, 1.0, 0.1, 0.05, 9.0, sigma)) for sigma in (0.0, 0.2))
+    np.testing.assert_array_equal(a["obs"][0], b["obs"][0])
+    assert np.abs(a["obs"][-1] - b["obs"][-1]).max() > 1e-3
 
 
 @pytest.mark.parametrize("argv", [["--rounds", "0"], ["--expert-share", "1.5"], ["--rsi-noise-rad", "2.5"], ["--terminate-rad", "0"],

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from atp_warp.config import load_config
+from atp_warp.config import BadInput, load_config
 from atp_warp.sim import myoarm
 
 
@@ -147,23 +147,40 @@ def test_tasks_are_deterministic_repetitions_inside_the_ranges():
             assert np.abs(a.clip.qpos[t_clip <= lead_s + 0.1] - a.clip.qpos[0]).max() > 1e-4
 
 
-@pytest.mark.parametrize("task", ["task1", "task2", "task3"])
+STATIC_TASKS = ["task1", "task2", "task3"]
+
+
+def test_the_premise_covers_every_static_task():
+    from atp_warp.studies.emg import premise_holds, static_tasks, support_premise
+
+    assert [t.key for t in static_tasks(load_config("emg"))] == STATIC_TASKS  # the parametrisation below
+    with pytest.raises(BadInput, match="no static task 'task4'"):
+        support_premise(tasks=["task4"])  # a dynamic one
+    with pytest.raises(BadInput, match="no static task"):
+        support_premise(tasks=[])
+    assert not premise_holds({}) and premise_holds({"a": {"change": -0.021}})
+    assert not premise_holds({"a": {"change": -0.3}, "b": {"change": -0.02}})  # exactly 2 %: not lower by more
+
+
+@pytest.mark.parametrize("task", STATIC_TASKS)
 def test_gravity_support_lowers_activation(task):
     """The study's premise at the static holds, with whatever policy is shipped: carrying the study's fraction
-    (30 %) of the arm's weight lowers the muscle controller's summed activation by at least 2 % against no
+    (30 %) of the arm's weight lowers the muscle controller's summed activation by more than 2 % against no
     support. H100 policy (2026-12-13): −37 %, −4 %, −24 % on tasks 1–3 then, −26 %, −4 %, −25 % in session 14;
     the CPU stop-gap policy before it failed task 1 (−0.2 %: it kept its activation and let the support move the
     arm instead), and so do the DAgger students of sessions 13–14 (H: task 1 −0.5 %; F: task 3 −0.6 %; G: task 1
     +68 %), which is why ``bench/score_policy.py``'s ``ship`` asks this premise too."""
     from atp_warp.studies.emg import SUPPORT_MIN_DROP, assistance_fraction, static_sum_activation, support_premise
 
-    alpha = assistance_fraction(load_config("emg"))
+    cfg = load_config("emg")
+    alpha = assistance_fraction(cfg)
     assert alpha == pytest.approx(0.3)
-    none, supported = static_sum_activation(task, 0.0), static_sum_activation(task, alpha)
+    pose = cfg["tasks"][task]["pose"]
+    none, supported = static_sum_activation(pose, 0.0), static_sum_activation(pose, alpha)
     assert supported < (1 - SUPPORT_MIN_DROP) * none, f"{task}: summed activation {none:.3f} -> {supported:.3f} with support"
-    if task == "task1":  # support_premise is these numbers, for the static tasks of configs/emg.yaml
-        prem = support_premise(tasks=[task])
-        assert prem[task] == {"none": none, "supported": supported, "change": supported / none - 1.0}
+    if task == "task1":  # support_premise gives these numbers
+        assert support_premise(tasks=[task])[task] == {"none": none, "supported": supported,
+                                                       "change": supported / none - 1.0}
 
 
 class _StepSpy:

@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from atp_warp.tasks import table4
+from atp_warp.tasks.imitation import OBS_DIM
 
 POLICY = Path(__file__).resolve().parents[1] / "assets" / "policy" / "policy.pt"
 
@@ -36,7 +37,8 @@ def test_table4_trains_joint_and_separate_policies_and_writes_the_table(tmp_path
 
     # a second run with the same settings keeps every policy and row; a changed setting retrains
     assert table4.main([*ARGS, "--out", str(out)]) == 0
-    assert capsys.readouterr().out.count("kept from an earlier run") == 3
+    second = capsys.readouterr().out
+    assert second.count("kept from an earlier run") == 3 and "evaluating" not in second  # rows kept too
     assert json.loads((out / "table4.json").read_text())["families"] == res["families"]
     assert table4.main([*ARGS, "--eval-seconds", "0.2", "--out", str(out)]) == 0  # rows only: policies kept
     assert capsys.readouterr().out.count("kept from an earlier run") == 3
@@ -63,7 +65,8 @@ def test_table4_takes_a_given_policy_as_the_joint_one(tmp_path, capsys):
     argv = [*ARGS[:2], *ARGS[3:], "--joint", str(POLICY), "--out", str(out)]  # elbow_flexion only
     assert table4.main(argv) == 0
     res = json.loads((out / "table4.json").read_text())
-    assert list(res["families"]) == ["elbow_flexion"] and res["policies"]["joint"] == {"policy": str(POLICY)}
+    assert list(res["families"]) == ["elbow_flexion"] and res["policies"]["joint"]["policy"] == str(POLICY)
+    assert res["policies"]["joint"]["sha256"] == table4._sha256(POLICY)
     assert not (out / "joint").exists() and "joint policy: " in capsys.readouterr().out
     # its row is the shipped policy's own numbers on the family's clips
     from atp_warp.tasks.motions import resolve_motions
@@ -73,6 +76,10 @@ def test_table4_takes_a_given_policy_as_the_joint_one(tmp_path, capsys):
     assert res["families"]["elbow_flexion"]["joint_mean"] == pytest.approx(np.mean(mine, 0).tolist(), rel=1e-12)
     assert table4.main([*ARGS, "--joint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "y")]) == 2
     assert "not an exported TorchScript policy" in capsys.readouterr().err
+    small = tmp_path / "small.pt"  # TorchScript, but not of this observation / action size
+    torch.jit.script(torch.nn.Linear(OBS_DIM, 3)).save(str(small))
+    assert table4.main([*ARGS, "--joint", str(small), "--out", str(tmp_path / "y")]) == 2
+    assert "not [1, 24]" in capsys.readouterr().err
     assert not (tmp_path / "y").exists()
 
 

@@ -57,14 +57,18 @@ def assistance_fraction(cfg: dict) -> float:
 
 
 # ------------------------------------------------------------------------------------------ the study's premise
-SUPPORT_MIN_DROP = 0.02  # carrying α of the arm's weight must lower the static holds' summed activation by >= 2 %
+SUPPORT_MIN_DROP = 0.02  # carrying α of the arm's weight must lower the static holds' summed activation by > 2 %
 
 
-def static_sum_activation(task: str, alpha: float, policy_path=None, seconds: float = 3.0,
-                          skip_s: float = 1.0) -> float:
-    """Mean summed activation (24 muscles) of a policy (default: the shipped one) holding ``task``'s pose
-    (configs/emg.yaml), with a fraction ``alpha`` of the MyoArm gravity load carried through the cuff-force map
-    (ideal delivery: no exoskeleton dynamics), after ``skip_s`` of ``seconds``."""
+def static_tasks(cfg: dict) -> list:
+    """The static tasks (TaskSpec, with their poses) of an EMG config, parsed as the study parses them."""
+    return [t for t in parse_tasks(cfg, (cfg.get("emg", {}) or {}).get("groups", {})) if t.kind == "static"]
+
+
+def static_sum_activation(pose, alpha: float, policy_path=None, seconds: float = 3.0, skip_s: float = 1.0) -> float:
+    """Mean summed activation (24 muscles) of a policy (default: the shipped one) holding ``pose`` [4], with a
+    fraction ``alpha`` of the MyoArm gravity load carried through the cuff-force map (ideal delivery: no
+    exoskeleton dynamics), after ``skip_s`` of ``seconds``."""
     from atp_warp.control.torque_ref import NumpyPolicy
     from atp_warp.sim.exo.gravity import MyoArmGravity
     from atp_warp.tasks.policy_io import load_policy
@@ -73,7 +77,7 @@ def static_sum_activation(task: str, alpha: float, policy_path=None, seconds: fl
 
     w = Wearer(NumpyPolicy(load_policy(policy_path)))
     grav = MyoArmGravity()
-    pose = np.asarray(load_config("emg")["tasks"][task]["pose"], float)
+    pose = np.asarray(pose, float)
     w.reset(pose)
     n, k0 = round(seconds / w.cfg.control_dt), round(skip_s / w.cfg.control_dt)
     total = []
@@ -86,18 +90,28 @@ def static_sum_activation(task: str, alpha: float, policy_path=None, seconds: fl
     return float(np.mean(total))
 
 
-def support_premise(policy_path=None, tasks=None) -> dict:
-    """The study's premise for a policy: per static task {none, supported, change} of the summed activation
-    without and with the study's assistance fraction of the weight carried; it holds where every change is
-    <= -SUPPORT_MIN_DROP."""
-    cfg = load_config("emg")
+def support_premise(policy_path=None, tasks: list[str] | None = None, cfg: dict | None = None) -> dict:
+    """The study's premise for a policy: per static task of ``cfg`` (default configs/emg.yaml; ``tasks``: a subset
+    of their keys) {none, supported, change} of the summed activation without and with the study's assistance
+    fraction of the weight carried. It holds where every change < -SUPPORT_MIN_DROP."""
+    cfg = cfg or load_config("emg")
     alpha = assistance_fraction(cfg)
-    tasks = tasks or [t for t, v in cfg["tasks"].items() if v.get("kind", "static") == "static"]
+    static = {t.key: t for t in static_tasks(cfg)}
+    keys = list(static) if tasks is None else list(tasks)
+    unknown = [k for k in keys if k not in static]
+    if not keys or unknown:
+        raise BadInput(f"support premise: no static task {unknown[0]!r}" if unknown else "support premise: no static task")
     out = {}
-    for t in tasks:
-        none, sup = static_sum_activation(t, 0.0, policy_path), static_sum_activation(t, alpha, policy_path)
-        out[t] = {"none": none, "supported": sup, "change": sup / none - 1.0}
+    for k in keys:
+        pose = static[k].pose
+        none, sup = static_sum_activation(pose, 0.0, policy_path), static_sum_activation(pose, alpha, policy_path)
+        out[k] = {"none": none, "supported": sup, "change": sup / none - 1.0}
     return out
+
+
+def premise_holds(premise: dict) -> bool:
+    """True where carrying the weight lowered every static task's summed activation by more than SUPPORT_MIN_DROP."""
+    return bool(premise) and all(r["change"] < -SUPPORT_MIN_DROP for r in premise.values())
 
 
 def _csv(s: str | None, kind=str) -> list | None:

@@ -133,6 +133,7 @@ def collect(job: tuple) -> dict:
     if student is not None:
         tr.policy = student
     rng = np.random.default_rng(seed)
+    noise_rng = np.random.default_rng([seed, 1])  # DART's own stream: σ > 0 leaves the starts as they are
     lo, hi = myoarm.info().range_h[:, 0], myoarm.info().range_h[:, 1]
     horizon = max(1, int(round(horizon_s / cfg.control_dt)))
     obs, lab, n = [], [], 0
@@ -145,7 +146,7 @@ def collect(job: tuple) -> dict:
         q0 = np.clip(q[k0] + rng.uniform(-noise, noise, 4), lo, hi)
         by_student = student is not None and rng.random() >= expert_share
         o, u, e, term = episode(tr, cmc, by_student, q, qd, qdd, k0, q0, min(horizon, steps - n), terminate,
-                                action_noise, rng)
+                                action_noise, noise_rng)
         obs.append(o)
         lab.append(u)
         n += len(o)

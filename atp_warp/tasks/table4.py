@@ -33,6 +33,7 @@ import torch
 from atp_warp.cli import Parser, guarded, parse_key_values
 from atp_warp.config import BadInput, atomic_write
 from atp_warp.sim import myoarm
+from atp_warp.tasks.imitation import OBS_DIM
 from atp_warp.tasks.motions import FAMILIES, resolve_motions
 from atp_warp.tasks.playback import track
 from atp_warp.tasks.training import TrainArgs, ppo_config, train
@@ -46,13 +47,22 @@ def _rmse(job: tuple) -> list[float]:
     return [track(clip, policy, "cpu", seconds=seconds)["rmse_rad"][n] for n in myoarm.INDEPENDENT]
 
 
-def evaluate(jobs: list[tuple], workers: int) -> list[np.ndarray]:
-    """The RMSE [4] of every (policy path, clip, seconds) job: the deterministic policy from the clip's first
-    frame on the single-core CPU path, in ``workers`` processes (spawned: the parent may hold a CUDA context)."""
+def evaluate_iter(jobs: list[tuple], workers: int):
+    """The RMSE [4] of every (policy path, clip, seconds) job, yielded in job order as they finish: the
+    deterministic policy from the clip's first frame on the single-core CPU path, in ``workers`` processes
+    (spawned: the parent may hold a CUDA context)."""
     if workers <= 1:
-        return [np.array(_rmse(j)) for j in jobs]
+        for j in jobs:
+            yield np.array(_rmse(j))
+        return
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-        return [np.array(r) for r in pool.map(_rmse, jobs)]
+        for r in pool.map(_rmse, jobs):
+            yield np.array(r)
+
+
+def evaluate(jobs: list[tuple], workers: int) -> list[np.ndarray]:
+    """:func:`evaluate_iter`, all at once."""
+    return list(evaluate_iter(jobs, workers))
 
 
 DONE = "table4_done.json"  # in a policy's folder: its settings, the training summary and (separate) its row
@@ -106,7 +116,7 @@ def run(families, iterations: int, num_envs: int, device: str, eval_seconds: flo
         joint_rec = _trained(out / "joint", all_clips, {**settings, "families": list(families)}, common, log)
         joint_pt = out / "joint" / "exported" / "policy.pt"
     else:
-        joint_pt, joint_rec = Path(joint), {"policy": str(joint)}
+        joint_pt, joint_rec = Path(joint), {"policy": str(joint), "sha256": _sha256(Path(joint))}
         log(f"joint policy: {joint}")
     recs = {}
     for f, clips in fam_clips.items():  # every training first (GPU), then every evaluation at once (CPU cores)
@@ -121,7 +131,9 @@ def run(families, iterations: int, num_envs: int, device: str, eval_seconds: flo
             todo.append((f, row_settings, [(pt, c, eval_seconds) for pt in (joint_pt, sep_pt) for c in fam_clips[f]]))
     if todo:
         log(f"evaluating {sum(len(j) for *_, j in todo)} policy-clip pairs in {workers} process(es) ...")
-    results = iter(evaluate([job for *_, jobs in todo for job in jobs], workers))
+    # every job at once over the workers; each family's row is written as soon as its jobs are in (a run stopped
+    # during the evaluations keeps the finished rows)
+    results = evaluate_iter([job for *_, jobs in todo for job in jobs], workers)
     for f, row_settings, jobs in todo:
         r = np.array([next(results) for _ in jobs])
         rj, rs = r[: len(jobs) // 2], r[len(jobs) // 2 :]
@@ -178,9 +190,12 @@ def main(argv=None) -> int:
         raise BadInput("--iterations, --num-envs, --eval-seconds, --workers and --minutes-per-policy must be positive")
     if args.joint is not None:
         try:
-            torch.jit.load(args.joint, map_location="cpu")
+            with torch.no_grad():
+                shape = tuple(torch.jit.load(args.joint, map_location="cpu")(torch.zeros(1, OBS_DIM)).shape)
         except Exception as e:  # noqa: BLE001 - any unreadable file is bad input, before any training
             raise BadInput(f"--joint {args.joint}: not an exported TorchScript policy ({type(e).__name__})") from None
+        if shape != (1, myoarm.NU):
+            raise BadInput(f"--joint {args.joint}: maps [1, {OBS_DIM}] observations to {list(shape)}, not [1, {myoarm.NU}]")
     overrides = parse_key_values(args.set, "--set")
     ppo_config(overrides)  # a wrong key is bad input before any training
     torch.set_num_threads(1)
