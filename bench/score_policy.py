@@ -124,7 +124,8 @@ def verdict(cand: dict, base: dict) -> dict:
     a row written before that number existed) is None, and ``ship`` is true only where every one is true."""
     from atp_warp.studies.emg import premise_holds
 
-    checks = {"heldout_mean_better": cand["heldout_mean_rad"] < base["heldout_mean_rad"]}
+    hc, hb = cand.get("heldout_mean_rad"), base.get("heldout_mean_rad")
+    checks = {"heldout_mean_better": None if hc is None or hb is None else bool(hc < hb)}
     c, b = cand.get("long") or {}, base.get("long") or {}
 
     def compare(key: str, ratio: float = 1.0):

@@ -49,7 +49,7 @@ def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, premise=PREMISE_OK)
                                         (_row(0.05, 0.25, 0.40), False),   # long clip's RMSE worse
                                         (_row(0.05, 0.15, 1.37), False),   # a lost window (DAgger student C)
                                         (_row(0.09, 0.19, 0.44, 41.6, 27.1), True),   # torques at 2x / just within 1.5x
-                                        (_row(0.07, 0.11, 0.37, 49.9, 27.2), False),  # peak 2.4x (student G)
+                                        (_row(0.07, 0.11, 0.37, 49.9, 27.1), False),  # peak 2.4x (student G)
                                         (_row(0.09, 0.19, 0.44, 30.0, 27.4), False)])  # 99.9 % 1.51x
 def test_verdict(cand, ship):
     v = score_policy.verdict(cand, _row(0.10, 0.19, 0.44))

@@ -126,7 +126,9 @@ def test_action_noise_perturbs_the_executed_excitations_not_the_labels(worker):
     tr.policy = None
     a, b = (distill.collect((3, 30, None, 1.0, 0.1, 0.05, 9.0, sigma)) for sigma in (0.0, 0.2))
     np.testing.assert_array_equal(a["obs"][0], b["obs"][0])
-    assert np.abs(a["obs"][-1] - b["obs"][-1]).max() > 1e-3
+    for k in (10, 20):  # the 0.1-s episodes' later starts: drawn after the noisy steps of the earlier ones
+        np.testing.assert_array_equal(a["obs"][k], b["obs"][k])
+    assert np.abs(a["obs"][9] - b["obs"][9]).max() > 1e-3
 
 
 @pytest.mark.parametrize("argv", [["--rounds", "0"], ["--expert-share", "1.5"], ["--rsi-noise-rad", "2.5"], ["--terminate-rad", "0"],

@@ -156,8 +156,10 @@ def test_the_premise_covers_every_static_task():
     assert [t.key for t in static_tasks(load_config("emg"))] == STATIC_TASKS  # the parametrisation below
     with pytest.raises(BadInput, match="no static task 'task4'"):
         support_premise(tasks=["task4"])  # a dynamic one
-    with pytest.raises(BadInput, match="no static task"):
+    with pytest.raises(BadInput, match="no tasks given"):
         support_premise(tasks=[])
+    with pytest.raises(BadInput, match="not the string"):
+        support_premise(tasks="task1")
     assert not premise_holds({}) and premise_holds({"a": {"change": -0.021}})
     assert not premise_holds({"a": {"change": -0.3}, "b": {"change": -0.02}})  # exactly 2 %: not lower by more
 

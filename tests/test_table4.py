@@ -80,6 +80,9 @@ def test_table4_takes_a_given_policy_as_the_joint_one(tmp_path, capsys):
     torch.jit.script(torch.nn.Linear(OBS_DIM, 3)).save(str(small))
     assert table4.main([*ARGS, "--joint", str(small), "--out", str(tmp_path / "y")]) == 2
     assert "not [1, 24]" in capsys.readouterr().err
+    torch.jit.script(torch.nn.Linear(5, 24)).save(str(small))  # another input size
+    assert table4.main([*ARGS, "--joint", str(small), "--out", str(tmp_path / "y")]) == 2
+    assert "does not take [1, 162] observations" in capsys.readouterr().err
     assert not (tmp_path / "y").exists()
 
 

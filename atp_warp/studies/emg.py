@@ -94,13 +94,17 @@ def support_premise(policy_path=None, tasks: list[str] | None = None, cfg: dict 
     """The study's premise for a policy: per static task of ``cfg`` (default configs/emg.yaml; ``tasks``: a subset
     of their keys) {none, supported, change} of the summed activation without and with the study's assistance
     fraction of the weight carried. It holds where every change < -SUPPORT_MIN_DROP."""
-    cfg = cfg or load_config("emg")
+    cfg = load_config("emg") if cfg is None else cfg
     alpha = assistance_fraction(cfg)
     static = {t.key: t for t in static_tasks(cfg)}
+    if isinstance(tasks, str):
+        raise BadInput(f"support premise: tasks is a list of task keys, not the string {tasks!r}")
     keys = list(static) if tasks is None else list(tasks)
+    if not keys:
+        raise BadInput("support premise: no tasks given" if tasks is not None else "support premise: no static task in the config")
     unknown = [k for k in keys if k not in static]
-    if not keys or unknown:
-        raise BadInput(f"support premise: no static task {unknown[0]!r}" if unknown else "support premise: no static task")
+    if unknown:
+        raise BadInput(f"support premise: no static task {unknown[0]!r}")
     out = {}
     for k in keys:
         pose = static[k].pose

@@ -190,10 +190,14 @@ def main(argv=None) -> int:
         raise BadInput("--iterations, --num-envs, --eval-seconds, --workers and --minutes-per-policy must be positive")
     if args.joint is not None:
         try:
-            with torch.no_grad():
-                shape = tuple(torch.jit.load(args.joint, map_location="cpu")(torch.zeros(1, OBS_DIM)).shape)
+            jm = torch.jit.load(args.joint, map_location="cpu")
         except Exception as e:  # noqa: BLE001 - any unreadable file is bad input, before any training
             raise BadInput(f"--joint {args.joint}: not an exported TorchScript policy ({type(e).__name__})") from None
+        try:
+            with torch.no_grad():
+                shape = tuple(jm(torch.zeros(1, OBS_DIM)).shape)
+        except Exception as e:  # noqa: BLE001 - e.g. a network of another input size
+            raise BadInput(f"--joint {args.joint}: does not take [1, {OBS_DIM}] observations ({type(e).__name__})") from None
         if shape != (1, myoarm.NU):
             raise BadInput(f"--joint {args.joint}: maps [1, {OBS_DIM}] observations to {list(shape)}, not [1, {myoarm.NU}]")
     overrides = parse_key_values(args.set, "--set")
