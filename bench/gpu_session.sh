@@ -42,7 +42,7 @@
 # A second INIT, tried in session 14 (docs/design.md "Table IV at scale, and PPO from DAgger student F"):
 # `INIT=assets/init/dagger_energy_h20_policy.pt WARMUP=200`, 430 s: held-out 0.048 -> 0.103, worst window 0.58 ->
 # 0.62, 57.6 N m: F is brittle under PPO's action noise (stochastic training RMSE 0.125 with its actor frozen) and
-# 200 critic iterations left the value loss at 57; the adaptive rate fell to 1e-5 after two updates. Before trying
+# 200 critic iterations left the value loss at ~62; the adaptive rate fell to 1e-5 after two updates. Before trying
 # it again: a student distilled with `--action-noise` (DART), WARMUP >= 1000, a fixed small rate.
 # Table IV was run in session 14 (`T4_MIN=1`, two calls); an equal-budget one needs T4_MIN >= 5.3 per family.
 # INIT: the training checkpoint of the shipped policy (iteration 849) was lost with session 6's machine; its

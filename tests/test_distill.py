@@ -52,7 +52,7 @@ def worker():
 def test_round0_rollouts_are_cmc_and_later_rounds_the_students(worker):
     nq = myoarm.NQ
     idx = slice(4 * nq, 5 * nq)  # observation block p − p_r(next frame) of the 15 joints (fill_observation)
-    r0 = distill.collect((0, 120, None, 1.0, 0.6, 0.0, 0.5))
+    r0 = distill.collect((0, 120, None, 1.0, 0.6, 0.0, 0.5, 0.0))
     assert r0["obs"].shape == (120, OBS_DIM) and r0["u"].shape == (120, 24)
     assert np.all((r0["u"] >= 0) & (r0["u"] <= 1))
     assert r0["student_episodes"] == 0
@@ -61,7 +61,7 @@ def test_round0_rollouts_are_cmc_and_later_rounds_the_students(worker):
     actor, _ = _student()
     for p in actor.mlp.parameters():
         torch.nn.init.zeros_(p)
-    r1 = distill.collect((1, 120, distill.jit_bytes(actor), 0.0, 0.6, 0.0, 0.5))
+    r1 = distill.collect((1, 120, distill.jit_bytes(actor), 0.0, 0.6, 0.0, 0.5, 0.0))
     assert r1["student_episodes"] >= 1 and r1["student_steps"] > 0
     assert np.sqrt(r1["student_sq_err"] / r1["student_steps"]) > 0.02  # co-contracting at 0.5 drifts off ...
     assert np.abs(r1["obs"][:, idx]).max() > 2 * np.abs(r0["obs"][:, idx]).max()  # ... so its states differ

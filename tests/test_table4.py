@@ -72,17 +72,17 @@ def test_table4_takes_a_given_policy_as_the_joint_one(tmp_path, capsys):
     from atp_warp.tasks.motions import resolve_motions
 
     clips = resolve_motions("synthetic/elbow_flexion")
-    mine = table4.evaluate([(POLICY, c, 0.3) for c in clips], 1)
+    mine = list(table4.evaluate_iter([(POLICY, c, 0.3) for c in clips], 1))
     assert res["families"]["elbow_flexion"]["joint_mean"] == pytest.approx(np.mean(mine, 0).tolist(), rel=1e-12)
     assert table4.main([*ARGS, "--joint", str(tmp_path / "none.pt"), "--out", str(tmp_path / "y")]) == 2
-    assert "not an exported TorchScript policy" in capsys.readouterr().err
+    assert "policy file not found" in capsys.readouterr().err
     small = tmp_path / "small.pt"  # TorchScript, but not of this observation / action size
     torch.jit.script(torch.nn.Linear(OBS_DIM, 3)).save(str(small))
     assert table4.main([*ARGS, "--joint", str(small), "--out", str(tmp_path / "y")]) == 2
-    assert "not [1, 24]" in capsys.readouterr().err
+    assert "expected 24" in capsys.readouterr().err
     torch.jit.script(torch.nn.Linear(5, 24)).save(str(small))  # another input size
     assert table4.main([*ARGS, "--joint", str(small), "--out", str(tmp_path / "y")]) == 2
-    assert "does not take [1, 162] observations" in capsys.readouterr().err
+    assert "does not take 162 observations" in capsys.readouterr().err
     assert not (tmp_path / "y").exists()
 
 
@@ -92,7 +92,7 @@ def test_parallel_evaluation_equals_the_serial_one():
 
     clips = resolve_motions("synthetic/elbow_flexion")[:2]
     jobs = [(pt, c, 0.2) for pt in (POLICY, POLICY) for c in clips]
-    serial, parallel = table4.evaluate(jobs, 1), table4.evaluate(jobs, 2)
+    serial, parallel = list(table4.evaluate_iter(jobs, 1)), list(table4.evaluate_iter(jobs, 2))
     assert len(serial) == 4 and all(r.shape == (4,) and np.isfinite(r).all() for r in serial)
     assert all(np.array_equal(a, b) for a, b in zip(serial, parallel))
     assert not np.array_equal(serial[0], serial[1])  # two different clips: a mixed-up order would show

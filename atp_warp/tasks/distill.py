@@ -124,10 +124,9 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
 
 def collect(job: tuple) -> dict:
     """Labelled states of one worker: job = (seed, steps, student TorchScript bytes or None, expert share,
-    horizon_s, rsi_noise_rad, terminate_rad[, action_noise]). Returns obs [n, 162], u* [n, 24] (float32) and the
+    horizon_s, rsi_noise_rad, terminate_rad, action_noise). Returns obs [n, 162], u* [n, 24] (float32) and the
     student episodes' numbers."""
-    seed, steps, blob, expert_share, horizon_s, noise, terminate, *rest = job
-    action_noise = rest[0] if rest else 0.0
+    seed, steps, blob, expert_share, horizon_s, noise, terminate, action_noise = job
     cfg, clips, tr, cmc, qdds = _W["cfg"], _W["clips"], _W["tr"], _W["cmc"], _W["qdd"]
     student = _load_student(blob)
     if student is not None:

@@ -33,9 +33,9 @@ import torch
 from atp_warp.cli import Parser, guarded, parse_key_values
 from atp_warp.config import BadInput, atomic_write
 from atp_warp.sim import myoarm
-from atp_warp.tasks.imitation import OBS_DIM
 from atp_warp.tasks.motions import FAMILIES, resolve_motions
 from atp_warp.tasks.playback import track
+from atp_warp.tasks.policy_io import load_policy
 from atp_warp.tasks.training import TrainArgs, ppo_config, train
 
 
@@ -43,7 +43,7 @@ def _rmse(job: tuple) -> list[float]:
     """RMSE [4] of one exported policy on one clip: (policy path, clip, seconds); a worker process's job."""
     path, clip, seconds = job
     torch.set_num_threads(1)
-    policy = torch.jit.load(str(path), map_location="cpu")
+    policy = load_policy(path)
     return [track(clip, policy, "cpu", seconds=seconds)["rmse_rad"][n] for n in myoarm.INDEPENDENT]
 
 
@@ -58,11 +58,6 @@ def evaluate_iter(jobs: list[tuple], workers: int):
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
         for r in pool.map(_rmse, jobs):
             yield np.array(r)
-
-
-def evaluate(jobs: list[tuple], workers: int) -> list[np.ndarray]:
-    """:func:`evaluate_iter`, all at once."""
-    return list(evaluate_iter(jobs, workers))
 
 
 DONE = "table4_done.json"  # in a policy's folder: its settings, the training summary and (separate) its row
@@ -116,13 +111,15 @@ def run(families, iterations: int, num_envs: int, device: str, eval_seconds: flo
         joint_rec = _trained(out / "joint", all_clips, {**settings, "families": list(families)}, common, log)
         joint_pt = out / "joint" / "exported" / "policy.pt"
     else:
-        joint_pt, joint_rec = Path(joint), {"policy": str(joint), "sha256": _sha256(Path(joint))}
+        joint_pt, joint_rec = Path(joint), {"policy": str(joint)}
         log(f"joint policy: {joint}")
     recs = {}
     for f, clips in fam_clips.items():  # every training first (GPU), then every evaluation at once (CPU cores)
         log(f"separate policy on {f} ({len(clips)} clips) ...")
         recs[f] = _trained(out / f"sep_{f}", clips, settings, common, log)
     joint_sha, todo = _sha256(joint_pt), []
+    if joint is not None:
+        joint_rec["sha256"] = joint_sha
     for f, rec in recs.items():
         sep_pt = out / f"sep_{f}" / "exported" / "policy.pt"
         # what the row depends on: both policies' weights (any retraining changes them) and the evaluation
@@ -175,8 +172,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--minutes-per-policy", type=float, default=None,
                     help="stop each training after this wall time (checkpoint + export), iterations permitting")
-    ap.add_argument("--joint", metavar="POLICY_PT", help="an exported policy (e.g. assets/policy/policy.pt) as the "
-                    "jointly trained one, instead of training one on all the families' clips")
+    ap.add_argument("--joint", metavar="POLICY_PT", help="a policy file as play.py --checkpoint takes it (e.g. "
+                    "assets/policy/policy.pt) as the jointly trained one, instead of training one on all the families' clips")
     ap.add_argument("--workers", type=int, default=1, help="CPU processes for the evaluations (one clip each)")
     ap.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override configs/ppo.yaml for every policy, e.g. --set algorithm.num_learning_epochs=1")
@@ -189,17 +186,7 @@ def main(argv=None) -> int:
             or args.workers < 1 or (args.minutes_per_policy is not None and args.minutes_per_policy <= 0)):
         raise BadInput("--iterations, --num-envs, --eval-seconds, --workers and --minutes-per-policy must be positive")
     if args.joint is not None:
-        try:
-            jm = torch.jit.load(args.joint, map_location="cpu")
-        except Exception as e:  # noqa: BLE001 - any unreadable file is bad input, before any training
-            raise BadInput(f"--joint {args.joint}: not an exported TorchScript policy ({type(e).__name__})") from None
-        try:
-            with torch.no_grad():
-                shape = tuple(jm(torch.zeros(1, OBS_DIM)).shape)
-        except Exception as e:  # noqa: BLE001 - e.g. a network of another input size
-            raise BadInput(f"--joint {args.joint}: does not take [1, {OBS_DIM}] observations ({type(e).__name__})") from None
-        if shape != (1, myoarm.NU):
-            raise BadInput(f"--joint {args.joint}: maps [1, {OBS_DIM}] observations to {list(shape)}, not [1, {myoarm.NU}]")
+        load_policy(args.joint)  # play.py's check of a policy file (BadInput), before any training
     overrides = parse_key_values(args.set, "--set")
     ppo_config(overrides)  # a wrong key is bad input before any training
     torch.set_num_threads(1)
