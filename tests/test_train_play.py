@@ -183,8 +183,8 @@ def test_warm_start_from_the_shipped_policy_with_a_critic_warmup(tmp_path):
     actor = alg.actor.state_dict()
     assert all(torch.equal(actor[k].cpu(), v) for k, v in ref.items())
     obs = torch.randn(16, OBS_DIM)
-    with torch.inference_mode():  # the normaliser saw 8 more samples on top of the export's count (4e4 for the
-        # shipped DAgger student: its round-0 labels): the outputs move by ~8 / 4e4 of their scale, not more
+    with torch.inference_mode():  # the normaliser saw 8 more samples on top of the export's count (~1e8 for the
+        # PPO export; 4e4 for a DAgger student's, set by its round-0 labels): outputs move by ~8 / count, not more
         mine = deterministic_jit(alg.get_policy()) if has_head else torch.jit.script(alg.get_policy().as_jit())
         count = float(shipped.obs_normalizer.count)
         assert torch.allclose(mine(obs), shipped(obs), atol=max(1e-4, 20 * 8 / count))
