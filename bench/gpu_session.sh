@@ -174,6 +174,36 @@ PY
       echo "== chunk: training failed or wrote no checkpoint: nothing evaluated or scored" >> "$log"
     fi
     ;;
+  distill)  # DAgger students on the host's CPU cores, in the background (setsid: they outlive this call while the
+    # machine stays warm): DISTILL_RUNS="name=distill args;name=args" (each adds --out $KEEP/distill/NAME, KEEP default /tmp/keep);
+    # `dscore` in a later call waits for them and scores them
+    IFS=';' read -ra runs <<< "${DISTILL_RUNS:?DISTILL_RUNS=name=args;...}"
+    for r in "${runs[@]}"; do
+      name=${r%%=*}; dir=${KEEP:-/tmp/keep}/distill/$name; mkdir -p "$dir"
+      # shellcheck disable=SC2086
+      setsid nohup python -m atp_warp.tasks.distill --out "$dir" ${r#*=} > "$dir/log" 2>&1 < /dev/null &
+      echo "== distill $name: ${r#*=}" >> "$log"
+    done
+    ;;
+  dscore)   # wait (at most DSCORE_WAIT s) for the `distill` runs, then score each finished one (bench/score_policy.py
+    # on all cores against the shipped policy): $OUT/d_NAME_policy.pt and $OUT/d_NAME.json (history + score), 2
+    # files a run, so at most 4 runs come back whole (8 files)
+    end=$(( SECONDS + ${DSCORE_WAIT:-300} ))
+    while [ $SECONDS -lt $end ] && pgrep -f "atp_warp.tasks.distill" > /dev/null; do sleep 10; done
+    for dir in "${KEEP:-/tmp/keep}"/distill/*/; do
+      name=$(basename "$dir")
+      if [ ! -f "$dir/history.json" ]; then echo "== dscore $name: not finished"; tail -3 "$dir/log"; continue; fi
+      timeout "${DSCORE_S:-400}" python bench/score_policy.py --policy "$dir/policy.pt" --recovery \
+        --workers "$(nproc)" --out "$dir/score.json" 2>> "$log" > /dev/null
+      cp "$dir/policy.pt" "$OUT/d_${name}_policy.pt"
+      python -c "import json, sys; d = sys.argv[1]; h = json.load(open(d + 'history.json'))
+try: sc = json.load(open(d + 'score.json'))
+except OSError: sc = None
+json.dump({'history': h, 'score': sc}, open(sys.argv[2], 'w'), indent=1)" "$dir" "$OUT/d_$name.json"
+      echo "== dscore $name: $(python -c "import json, sys; s = json.load(open(sys.argv[1]))['score'] or {}; print(s.get('verdict'))" "$OUT/d_$name.json")"
+    done >> "$log" 2>&1
+    mv "$log" "${KEEP:-/tmp/keep}/dscore_session.log"; log=${KEEP:-/tmp/keep}/dscore_session.log   # its tail below: 8 files are the runs'
+    ;;
   table4)   # Table IV at scale: joint vs per-family policies, T4_MIN minutes each (one PPO epoch); resumable:
     # repeat the call on the warm machine until table4.json comes back (finished policies stay in /tmp/table4)
     # T4_JOINT: the jointly trained policy (default the shipped one; T4_JOINT=train trains one for T4_MIN too)

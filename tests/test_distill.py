@@ -13,6 +13,9 @@ from atp_warp.tasks.imitation import OBS_DIM, TaskConfig
 from atp_warp.tasks.policy_io import mean_activation_head
 
 
+NO_SUPPORT = (0.0, 0.0, 0.0)  # collect's (support_share, support_lo, support_hi)
+
+
 def _student(seed=0, std=0.05):
     torch.manual_seed(seed)
     actor = distill.make_student(std)
@@ -52,7 +55,7 @@ def worker():
 def test_round0_rollouts_are_cmc_and_later_rounds_the_students(worker):
     nq = myoarm.NQ
     idx = slice(4 * nq, 5 * nq)  # observation block p − p_r(next frame) of the 15 joints (fill_observation)
-    r0 = distill.collect((0, 120, None, 1.0, 0.6, 0.0, 0.5, 0.0))
+    r0 = distill.collect((0, 120, None, 1.0, 0.6, 0.0, 0.5, 0.0, NO_SUPPORT))
     assert r0["obs"].shape == (120, OBS_DIM) and r0["u"].shape == (120, 24)
     assert np.all((r0["u"] >= 0) & (r0["u"] <= 1))
     assert r0["student_episodes"] == 0
@@ -61,7 +64,7 @@ def test_round0_rollouts_are_cmc_and_later_rounds_the_students(worker):
     actor, _ = _student()
     for p in actor.mlp.parameters():
         torch.nn.init.zeros_(p)
-    r1 = distill.collect((1, 120, distill.jit_bytes(actor), 0.0, 0.6, 0.0, 0.5, 0.0))
+    r1 = distill.collect((1, 120, distill.jit_bytes(actor), 0.0, 0.6, 0.0, 0.5, 0.0, NO_SUPPORT))
     assert r1["student_episodes"] >= 1 and r1["student_steps"] > 0
     assert np.sqrt(r1["student_sq_err"] / r1["student_steps"]) > 0.02  # co-contracting at 0.5 drifts off ...
     assert np.abs(r1["obs"][:, idx]).max() > 2 * np.abs(r0["obs"][:, idx]).max()  # ... so its states differ
@@ -124,17 +127,50 @@ def test_action_noise_perturbs_the_executed_excitations_not_the_labels(worker):
     np.testing.assert_allclose(noisy[1], np.array(lab, np.float32), atol=1e-6)
     # collect draws the noise from its own stream: the same seed starts the same episodes with or without it
     tr.policy = None
-    a, b = (distill.collect((3, 30, None, 1.0, 0.1, 0.05, 9.0, sigma)) for sigma in (0.0, 0.2))
+    a, b = (distill.collect((3, 30, None, 1.0, 0.1, 0.05, 9.0, sigma, NO_SUPPORT)) for sigma in (0.0, 0.2))
     np.testing.assert_array_equal(a["obs"][0], b["obs"][0])
     for k in (10, 20):  # the 0.1-s episodes' later starts: drawn after the noisy steps of the earlier ones
         np.testing.assert_array_equal(a["obs"][k], b["obs"][k])
     assert np.abs(a["obs"][9] - b["obs"][9]).max() > 1e-3
 
 
+def test_support_carries_the_weight_cmc_does_not_see(worker):
+    """β·τ_grav on the arm: the joint forces applied do the work of β·τ_grav(q_h) on the coordinates (Gᵀf, the
+    cuff map away from arm-down), CMC's labels are the same function of the state (its excitation at a state with
+    and without the force), the supported arm settles above the unsupported one on the lifted coordinate
+    and with less summed excitation, and collect draws β from its own stream (the same starts)."""
+    from atp_warp.tasks.cmc import reference_acceleration
+
+    clip, tr, cmc = worker["clips"][0], worker["tr"], worker["cmc"]
+    q, qd, qdd = clip.qpos, clip.qvel, reference_acceleration(clip, 0.01)
+    hold = np.repeat(q[150:151], 151, axis=0)  # the raised arm, held still for 1.5 s
+    zero = np.zeros_like(hold)
+    tr.policy = None
+    free = distill.episode(tr, cmc, False, hold, zero, zero, 0, hold[0], 150, 9.0)
+    up = distill.episode(tr, cmc, False, hold, zero, zero, 0, hold[0], 150, 9.0, support=0.6)
+    d, G = tr.sim.mjd, myoarm.info().G
+    want = 0.6 * worker["grav"].torque_h(d.qpos[myoarm.info().independent_idx])
+    np.testing.assert_allclose(G.T @ d.qfrc_applied, want, rtol=0.02, atol=1e-3)  # the last period's force,
+    assert np.abs(want).max() > 1.0  # recomputed at the state it started from (one period: ~1e-3 off)
+    elv = int(np.argmax(np.abs(want)))
+    assert up[2][-50:, elv].mean() * np.sign(want[elv]) > free[2][-50:, elv].mean() * np.sign(want[elv]) + 1e-3
+    assert up[1][-50:].sum(1).mean() < free[1][-50:].sum(1).mean() - 0.01
+    np.testing.assert_array_equal(free[1][0], up[1][0])  # the first label: before the support acted
+    u_with = cmc.excitation(hold[0], zero[0], zero[0])  # CMC does not see the applied force
+    d.qfrc_applied[:] = 0.0
+    np.testing.assert_array_equal(cmc.excitation(hold[0], zero[0], zero[0]), u_with)
+    a, b = (distill.collect((3, 30, None, 1.0, 0.1, 0.05, 9.0, 0.0, s)) for s in (NO_SUPPORT, (1.0, 0.5, 0.9)))
+    for k in (0, 10, 20):
+        np.testing.assert_array_equal(a["obs"][k], b["obs"][k])
+    assert np.abs(a["obs"][9] - b["obs"][9]).max() > 1e-4
+
+
 @pytest.mark.parametrize("argv", [["--rounds", "0"], ["--expert-share", "1.5"], ["--rsi-noise-rad", "2.5"], ["--terminate-rad", "0"],
                                   ["--motions", "nope:nothing"], ["--std", "0"], ["--lr", "nan"],
                                   ["--invert-lag", "2"], ["--horizon-s", "inf"], ["--weight", "newton"],
-                                  ["--action-noise", "-0.1"], ["--action-noise", "nan"]])
+                                  ["--action-noise", "-0.1"], ["--action-noise", "nan"],
+                                  ["--support-share", "1.5"], ["--support-lo", "0.5", "--support-hi", "0.2"],
+                                  ["--support-hi", "nan"]])
 def test_bad_arguments(tmp_path, capsys, argv):
     from atp_warp.cli import guarded
 

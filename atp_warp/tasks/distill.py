@@ -9,7 +9,12 @@ observation ``play.py`` builds) and end early where an error passes ``terminate_
 ``terminate_err_rad``, so that the labels cover coming back from a lost clip). With ``action_noise`` σ > 0 the
 executed excitations (student's and CMC's) get N(0, σ²) added, clipped to [0, 1], while the labels stay CMC's
 clean u* (DART, Laskey et al. 2017): the states visited include the drift of a perturbed policy, and the labels
-say how to come back from it.
+say how to come back from it. With ``support_share`` > 0 that share of the episodes (its own random stream) has an
+external joint torque β·τ_grav(q_h) on the arm, β ~ U(``support_lo``, ``support_hi``) per episode (β > 0 carries
+part of the weight, as the EMG study's support does; β < 0 adds load), put on through the cuffs' force map
+(:class:`~atp_warp.studies.wearer.JointForceMap`) and held over each control period; CMC does not see it (its
+inverse dynamics has no applied force), so its labels stay a function of the state and say how a feedback
+controller settles under a load it cannot measure.
 After each round the student, an rsl-rl ``MLPModel`` of configs/ppo.yaml's actor shape, is fitted to every label
 so far: minimise mean (ū(obs) − u*)², ū the excitation its exported deterministic output gives (the
 :class:`~atp_warp.tasks.policy_io.MeanActivation` head of a fixed σ = ``std``). Its observation normaliser holds
@@ -53,6 +58,9 @@ class DistillArgs:
     invert_lag: int = 0           # CMC's step 3: 0 = static optimisation, smooth labels (1: the lag inverted)
     weight: str = "torque"        # CMC's residual: "torque" (N m) or "energy" (the coordinates' inertia metric)
     action_noise: float = 0.0     # σ of the Gaussian noise on the executed excitations (DART); labels stay clean
+    support_share: float = 0.0    # share of episodes with an external β·τ_grav on the arm (module docstring)
+    support_lo: float = -0.3      # β's range, U(lo, hi) per such episode
+    support_hi: float = 1.0
     epochs: int = 15              # passes over the aggregated labels per round
     batch: int = 2048
     lr: float = 1e-3
@@ -68,6 +76,8 @@ _W: dict = {}
 def _worker_init(motions: str, omega: float, invert_lag: bool = False, weight: str = "torque") -> None:
     torch.set_num_threads(1)
     from atp_warp.control.torque_ref import TorqueReference
+    from atp_warp.sim.exo.gravity import MyoArmGravity
+    from atp_warp.studies.wearer import JointForceMap
     from atp_warp.tasks.cmc import CMC, CMCConfig, reference_acceleration
     from atp_warp.tasks.motions import resolve_motions
 
@@ -77,7 +87,8 @@ def _worker_init(motions: str, omega: float, invert_lag: bool = False, weight: s
     _W.update(cfg=cfg, clips=clips, tr=tr, cmc=CMC(CMCConfig(omega=omega, invert_lag=invert_lag, weight=weight), cfg,
                                                              sim=tr.sim),
               qdd=[reference_acceleration(c, cfg.control_dt) for c in clips],
-              weights=np.array([len(c.qpos) - 1 for c in clips], dtype=float))
+              weights=np.array([len(c.qpos) - 1 for c in clips], dtype=float),
+              grav=MyoArmGravity(tr.sim.mjm), fmap=JointForceMap(tr.sim.mjm))
 
 
 def _load_student(blob: bytes | None):
@@ -86,18 +97,28 @@ def _load_student(blob: bytes | None):
     return None if blob is None else NumpyPolicy(torch.jit.load(io.BytesIO(blob)))
 
 
+def support_force(d, beta: float) -> np.ndarray:
+    """The joint forces [15] of an external β·τ_grav(q_h) on the arm at the state in ``d`` (a worker's map)."""
+    q_h = d.qpos[myoarm.info().independent_idx]
+    return _W["fmap"](d, beta * _W["grav"].torque_h(q_h))
+
+
 def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminate: float,
-            action_noise: float = 0.0, rng: np.random.Generator | None = None):
+            action_noise: float = 0.0, rng: np.random.Generator | None = None, support: float = 0.0):
     """One episode from frame k0 at pose q0 (the reference's velocity, zero activation), at most n control steps:
     (obs [m, 162], u* [m, 24], q_h − q_ref [m, 4], terminated). Driven by ``tr``'s policy through
     ``TorqueReference.control_step`` (``play.py``'s path) when ``by_student``, else by CMC's own excitations;
     every state is labelled with CMC's u* before the step (``cmc`` drives ``tr``'s simulation). ``action_noise``
-    σ > 0: the executed excitations get N(0, σ²) from ``rng`` added (clipped to [0, 1]), the labels do not."""
+    σ > 0: the executed excitations get N(0, σ²) from ``rng`` added (clipped to [0, 1]), the labels do not.
+    ``support`` β ≠ 0: β·τ_grav(q_h) on the arm (:func:`support_force`, recomputed each control period; needs
+    :func:`_worker_init`'s maps)."""
     m = min(n, len(q) - 1 - k0)
     obs, lab, err = np.empty((m, OBS_DIM), np.float32), np.empty((m, myoarm.NU), np.float32), np.empty((m, 4))
 
     def step(k: int):
         lab[k - k0] = u_star = cmc.excitation(q[k], qd[k], qdd[k])  # reads the state, steps nothing
+        if support:
+            tr.sim.mjd.qfrc_applied[:] = support_force(tr.sim.mjd, support)  # the reset clears it
         if by_student and not action_noise:
             tr.control_step(q[k + 1], qd[k + 1])
             return
@@ -124,15 +145,16 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
 
 def collect(job: tuple) -> dict:
     """Labelled states of one worker: job = (seed, steps, student TorchScript bytes or None, expert share,
-    horizon_s, rsi_noise_rad, terminate_rad, action_noise). Returns obs [n, 162], u* [n, 24] (float32) and the
-    student episodes' numbers."""
-    seed, steps, blob, expert_share, horizon_s, noise, terminate, action_noise = job
+    horizon_s, rsi_noise_rad, terminate_rad, action_noise, (support_share, support_lo, support_hi)). Returns
+    obs [n, 162], u* [n, 24] (float32) and the student episodes' numbers."""
+    seed, steps, blob, expert_share, horizon_s, noise, terminate, action_noise, (s_share, s_lo, s_hi) = job
     cfg, clips, tr, cmc, qdds = _W["cfg"], _W["clips"], _W["tr"], _W["cmc"], _W["qdd"]
     student = _load_student(blob)
     if student is not None:
         tr.policy = student
     rng = np.random.default_rng(seed)
     noise_rng = np.random.default_rng([seed, 1])  # DART's own stream: σ > 0 leaves the starts as they are
+    support_rng = np.random.default_rng([seed, 2])  # and the support's
     lo, hi = myoarm.info().range_h[:, 0], myoarm.info().range_h[:, 1]
     horizon = max(1, int(round(horizon_s / cfg.control_dt)))
     obs, lab, n = [], [], 0
@@ -144,8 +166,9 @@ def collect(job: tuple) -> dict:
         k0 = int(rng.integers(0, len(q) - 1))
         q0 = np.clip(q[k0] + rng.uniform(-noise, noise, 4), lo, hi)
         by_student = student is not None and rng.random() >= expert_share
+        beta = support_rng.uniform(s_lo, s_hi) if s_share and support_rng.random() < s_share else 0.0
         o, u, e, term = episode(tr, cmc, by_student, q, qd, qdd, k0, q0, min(horizon, steps - n), terminate,
-                                action_noise, noise_rng)
+                                action_noise, noise_rng, beta)
         obs.append(o)
         lab.append(u)
         n += len(o)
@@ -238,7 +261,8 @@ def distill(args: DistillArgs, log=print) -> dict:
             t0 = time.perf_counter()
             blob = None if r == 0 else jit_bytes(actor)
             jobs = [(args.seed * 10_007 + 1000 * r + w, per_worker, blob, args.expert_share, args.horizon_s,
-                     args.rsi_noise_rad, args.terminate_rad, args.action_noise) for w in range(args.workers)]
+                     args.rsi_noise_rad, args.terminate_rad, args.action_noise,
+                     (args.support_share, args.support_lo, args.support_hi)) for w in range(args.workers)]
             parts = list(pool.map(collect, jobs))
             data_obs += [p["obs"] for p in parts]
             data_u += [p["u"] for p in parts]
@@ -277,6 +301,9 @@ HELP = {
     "invert_lag": "CMC's step 3: 0 static optimisation (smooth labels), 1 the activation lag inverted",
     "weight": "CMC's residual: torque (N m) or energy (rᵀ M_r⁻¹ r, the coordinates' inertia metric)",
     "action_noise": "sigma of the Gaussian noise on the executed excitations (DART; the labels stay CMC's)",
+    "support_share": "share of episodes with an external beta * gravity torque on the arm, unseen by CMC",
+    "support_lo": "beta's lower end (U(lo, hi) per such episode; < 0 adds load)",
+    "support_hi": "beta's upper end (1: the whole weight carried)",
     "epochs": "passes over all labels per round",
     "batch": "minibatch size",
     "lr": "Adam learning rate",
@@ -303,6 +330,9 @@ def _check(a: DistillArgs) -> None:
         raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, --terminate-rad)")
     if not 0.0 <= a.action_noise <= 1.0:  # also refuses nan
         raise BadInput(f"distill: --action-noise must be in [0, 1], got {a.action_noise}")
+    if not 0.0 <= a.support_share <= 1.0 or not -2.0 <= a.support_lo <= a.support_hi <= 2.0:
+        raise BadInput(f"distill: --support-share in [0, 1] and -2 <= --support-lo <= --support-hi <= 2, got "
+                       f"{a.support_share}, {a.support_lo}, {a.support_hi}")
     out = Path(a.out)
     parent = next(p for p in (out, *out.parents) if p.exists())
     if (out.exists() and not out.is_dir()) or not parent.is_dir() or not os.access(parent, os.W_OK):
