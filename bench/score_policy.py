@@ -13,9 +13,14 @@ and its worst window (a lost episode inside the long clip shows there, not in th
 on the long clip stays within TAU_BOUNDS of the baseline's: peak |τ_h| at most 2 ×, the 99.9th percentile at most
 1.5 × (a torque reference that much larger on the same motion is a different distribution from the one the
 anomaly model and the intention predictor were calibrated on; the refiner's τ bounds would clip it, not follow
-it), and the EMG study's premise holds for it (``atp_warp.studies.emg.support_premise``: carrying 30 % of the
-arm's weight lowers the summed activation of every static task's hold by more than 2 %, which tests/test_emg.py asks of
-the shipped policy). JSON to stdout / --out; a one-line summary per policy on stderr.
+it), and the EMG study's result stands with it (``emg_atp``: ``atp_warp.studies.emg.primary_changes``, the
+study's ATP condition against no exo on every task, one task per process; ``drops_kept``: every primary muscle
+the baseline's ATP lowers, the candidate's lowers too). The ideal-support premise (``emg_support``: carrying 30 %
+of the weight, no exoskeleton) is reported but no longer decides: at the study's exact poses the least summed
+activation that holds them falls by only 0.6 % (task 2) and rises 0.1 % (task 3) with that support
+(bench/emg_support_bound.py), so it asks for relaxed co-contraction rather than for the study's result, and
+students F and H passed most of it while the study with the exoskeleton attached raised their primary muscles.
+JSON to stdout / --out; a one-line summary per policy on stderr.
 
     python bench/score_policy.py --policy runs/muscle/model_latest.pt --workers 16 --recovery --out F
 """
@@ -63,6 +68,14 @@ def _premise(policy_path) -> dict:
     return support_premise(policy_path)
 
 
+def _study(job: tuple) -> dict:
+    """The EMG study's ATP result on one task with one policy: (policy path or None, task key) -> {task: {group: Δ%}}."""
+    policy_path, task = job
+    from atp_warp.studies.emg import primary_changes
+
+    return primary_changes(policy_path, [task])
+
+
 def _recover(job: tuple) -> dict:
     """The recovery bench's trials of one clip with one policy: (policy path or None, clip, offsets, settings)."""
     policy_path, clip, offsets, rs = job
@@ -79,15 +92,23 @@ def _recover(job: tuple) -> dict:
 
 
 def score(policies: dict, clips: list, long_name: str, window_s: float, with_recovery: bool, workers: int,
-          seconds: float | None = None, offsets=RECOVERY_OFFSETS, rs: dict | None = None) -> dict:
+          seconds: float | None = None, offsets=RECOVERY_OFFSETS, rs: dict | None = None,
+          emg_tasks: list[str] | None = None) -> dict:
     """{label: numbers} for every policy of ``policies`` ({label: path or None}) on ``clips``; ``offsets`` and
-    ``rs`` (joint, starts, horizon, tol) are the recovery trials' settings."""
+    ``rs`` (joint, starts, horizon, tol) are the recovery trials' settings; ``emg_tasks`` the EMG study's tasks
+    (default: all of configs/emg.yaml)."""
     import recovery
     from atp_warp.sim import myoarm
     from atp_warp.tasks.imitation import TaskConfig
 
+    from atp_warp.config import load_config
+    from atp_warp.studies.emg import parse_tasks
+
     rs = rs or RECOVERY
     dt = TaskConfig.from_yaml().control_dt
+    emg_cfg = load_config("emg")
+    keys = emg_tasks or [t.key for t in parse_tasks(emg_cfg, (emg_cfg.get("emg", {}) or {}).get("groups", {}))]
+    study = [(lab, (path, k)) for lab, path in policies.items() for k in keys]
     n_window = max(1, int(round(window_s / dt)))
     plays = [(lab, (path, c, n_window, seconds)) for lab, path in policies.items() for c in clips]
     recs = ([(lab, (path, c, tuple(offsets), rs)) for lab, path in policies.items() for c in clips]
@@ -95,11 +116,13 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
     with ProcessPoolExecutor(workers) as pool:
         # the longest jobs first, so that the long clip does not start last
         play_f = [(lab, pool.submit(_play, job)) for lab, job in sorted(plays, key=lambda x: -len(x[1][1].qpos))]
+        study_f = [(lab, pool.submit(_study, job)) for lab, job in study]  # ~1 min each: before the short jobs
         rec_f = [(lab, pool.submit(_recover, job)) for lab, job in recs]
         prem_f = {lab: pool.submit(_premise, path) for lab, path in policies.items()}
         played = [(lab, f.result()) for lab, f in play_f]
         recovered = [(lab, f.result()) for lab, f in rec_f]
         premise = {lab: f.result() for lab, f in prem_f.items()}
+        studied = [(lab, f.result()) for lab, f in study_f]
     out = {}
     order = [c.name for c in clips]
     for lab, path in policies.items():
@@ -109,7 +132,8 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
                "heldout_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows])),
                "short_mean_rad": (float(np.mean(short)) if (short := [r["rmse_mean_rad"] for r in rows
                                                                       if r["motion"] != long_name]) else None),
-               "long": long_row, "emg_support": premise[lab]}
+               "long": long_row, "emg_support": premise[lab],
+               "emg_atp": {t: v for l, r in studied if l == lab for t, v in r.items()}}
         if with_recovery:
             per_clip = [r for l, r in recovered if l == lab]
             j = myoarm.INDEPENDENT.index(rs["joint"])
@@ -122,7 +146,7 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
 def verdict(cand: dict, base: dict) -> dict:
     """``ship`` and the comparisons it is made of (module docstring). A comparison whose numbers are missing (e.g.
     a row written before that number existed) is None, and ``ship`` is true only where every one is true."""
-    from atp_warp.studies.emg import premise_holds
+    from atp_warp.studies.emg import drops_kept
 
     hc, hb = cand.get("heldout_mean_rad"), base.get("heldout_mean_rad")
     checks = {"heldout_mean_better": None if hc is None or hb is None else bool(hc < hb)}
@@ -135,7 +159,8 @@ def verdict(cand: dict, base: dict) -> dict:
     checks["long_worst_window_no_worse"] = compare("worst_window_rad")
     for key, ratio in TAU_BOUNDS.items():
         checks[f"long_{key.removesuffix('_nm')}_within_{ratio:g}x"] = compare(key, ratio)
-    checks["emg_support_lowers_activation"] = premise_holds(cand["emg_support"]) if cand.get("emg_support") else None
+    checks["emg_atp_drops_kept"] = (drops_kept(cand["emg_atp"], base["emg_atp"])
+                                    if cand.get("emg_atp") and base.get("emg_atp") else None)
     return {"ship": all(v is True for v in checks.values()), **checks}
 
 
@@ -149,6 +174,8 @@ def main(argv=None) -> int:
     ap.add_argument("--recovery", action="store_true", help="also the elbow recovery rows of bench/recovery.py")
     ap.add_argument("--seconds", type=float, default=None, help="play only the first S seconds of each clip (not the recovery trials)")
     ap.add_argument("--workers", type=int, default=2, help="processes (one clip at a time each)")
+    ap.add_argument("--emg-tasks", default=None, help="comma-separated EMG study tasks (default: all; the ship "
+                                                      "verdict is meant for all)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     from atp_warp.config import BadInput
@@ -175,7 +202,19 @@ def main(argv=None) -> int:
         short = [c.name for c in clips if recovery.too_short(c, RECOVERY["horizon"], dt)]
         if short:
             raise BadInput(f"--recovery: {', '.join(short)} shorter than the recovery horizon {RECOVERY['horizon']} s")
-    res = score(policies, clips, args.long, args.window, args.recovery, args.workers, args.seconds)
+    emg_tasks = None
+    if args.emg_tasks is not None:
+        from atp_warp.config import load_config
+        from atp_warp.studies.emg import parse_tasks
+
+        cfg = load_config("emg")
+        known = [t.key for t in parse_tasks(cfg, (cfg.get("emg", {}) or {}).get("groups", {}))]
+        emg_tasks = [k for k in args.emg_tasks.split(",") if k]
+        bad = [k for k in emg_tasks if k not in known]
+        if bad or not emg_tasks:
+            raise BadInput(f"--emg-tasks: unknown task {bad[0] if bad else '(none)'!r} (tasks: {', '.join(known)})")
+    res = score(policies, clips, args.long, args.window, args.recovery, args.workers, args.seconds,
+                emg_tasks=emg_tasks)
     for lab, r in res.items():
         lr = r["long"] or {}
         short = "—" if r["short_mean_rad"] is None else f"{r['short_mean_rad']:.4f}"
@@ -184,9 +223,11 @@ def main(argv=None) -> int:
               f"{lr.get('worst_window_rad', float('nan')):.3f} peak τ_h {lr.get('peak_tau_h_nm', float('nan')):.1f} N m "
               f"(99.9 % {lr.get('p999_tau_h_nm', float('nan')):.1f})"
               + " EMG support " + ", ".join(f"{t} {v['change']:+.1%}" for t, v in r["emg_support"].items())
+              + " ATP Δ% " + ", ".join(f"{t} {g} {'n/a' if v is None else f'{v:+.0f}'}"
+                                      for t, gs in r["emg_atp"].items() for g, v in gs.items())
               + (f" recovered {r['recovered']}" if "recovered" in r else ""), file=sys.stderr, flush=True)
     result = {"bench": "score_policy", "motions": args.motions, "seconds": args.seconds, "long": args.long,
-              "window_s": args.window,
+              "window_s": args.window, "emg_tasks": emg_tasks,
               "cpu": cpu_name(), "workers": args.workers, **res}
     if "baseline" in res:
         result["verdict"] = verdict(res["candidate"], res["baseline"])

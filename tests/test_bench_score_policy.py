@@ -17,7 +17,7 @@ import score_policy  # noqa: E402
 
 from atp_warp.config import BadInput
 from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
-from atp_warp.studies.emg import support_premise
+from atp_warp.studies.emg import primary_changes, support_premise
 from atp_warp.tasks.motions import resolve_motions
 from atp_warp.tasks.playback import track
 from atp_warp.tasks.policy_io import load_policy
@@ -36,10 +36,12 @@ def test_worst_window_by_hand():
 
 
 PREMISE_OK = {"task1": {"change": -0.26}, "task2": {"change": -0.04}, "task3": {"change": -0.25}}
+ATP_SHIPPED = {"task1": {"BB": -51.0}, "task2": {"TB": -96.2}, "task3": {"DELT": -23.2}, "task4": {"BB": -86.2},
+               "task5": {"BB": None, "DELT": 9.8}}  # docs/emg.md's re-run of 2026-12-13 (task 5 BB: n = 1 of 4)
 
 
-def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, premise=PREMISE_OK):
-    return {"heldout_mean_rad": mean, "emg_support": premise,
+def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, premise=PREMISE_OK, atp=ATP_SHIPPED):
+    return {"heldout_mean_rad": mean, "emg_support": premise, "emg_atp": atp,
             "long": {"rmse_mean_rad": long_rmse, "worst_window_rad": long_window, "peak_tau_h_nm": peak,
                      "p999_tau_h_nm": p999}}
 
@@ -57,25 +59,39 @@ def test_verdict(cand, ship):
     assert v["long_peak_tau_h_within_2x"] is (cand["long"]["peak_tau_h_nm"] <= 41.6)
 
 
-@pytest.mark.parametrize("changes, ship", [((-0.37, -0.04, -0.24), True),     # the shipped H100 policy
-                                           ((-0.005, -0.05, -0.30), False),   # task 1 kept its activation (student H)
-                                           ((-0.02, -0.05, -0.05), False)])   # exactly 2 %: not more
-def test_verdict_asks_the_emg_premise(changes, ship):
-    cand = _row(0.09, 0.19, 0.44, premise={f"task{i + 1}": {"change": c} for i, c in enumerate(changes)})
-    v = score_policy.verdict(cand, _row(0.10, 0.19, 0.44))
-    assert v["emg_support_lowers_activation"] is ship and v["ship"] is ship
+H_ATP = {"task1": {"BB": 3.3}, "task2": {"TB": None}, "task3": {"DELT": 16.0}, "task4": {"BB": 419.2},
+         "task5": {"BB": 46.5, "DELT": 54.3}}  # student H (out of the study, this session)
+
+
+@pytest.mark.parametrize("atp, ship", [
+    (ATP_SHIPPED, True),
+    ({**ATP_SHIPPED, "task5": {"BB": 20.0, "DELT": 30.0}}, True),   # the baseline lowered neither in task 5
+    ({**ATP_SHIPPED, "task2": {"TB": None}}, False),              # TB silent without the exo: no drop to show
+    ({**ATP_SHIPPED, "task3": {"DELT": 0.0}}, False),             # no change is not a drop
+    (H_ATP, False),
+    ({k: v for k, v in ATP_SHIPPED.items() if k != "task4"}, None)])  # a task missing: no verdict
+def test_verdict_asks_the_emg_study_drops(atp, ship):
+    from atp_warp.studies.emg import drops_kept
+
+    assert drops_kept(atp, ATP_SHIPPED) is ship
+    v = score_policy.verdict(_row(0.09, 0.19, 0.44, atp=atp), _row(0.10, 0.19, 0.44))
+    assert v["emg_atp_drops_kept"] is ship and v["ship"] is (ship is True)
+    # the ideal-support premise is reported, not decided on: student H's task-1 miss alone does not stop it
+    h_premise = {"task1": {"change": -0.005}, "task2": {"change": -0.09}, "task3": {"change": -0.08}}
+    assert score_policy.verdict(_row(0.09, 0.19, 0.44, premise=h_premise), _row(0.10, 0.19, 0.44))["ship"]
+    assert drops_kept(atp, {"task1": {"BB": 5.0}}) is None  # a baseline without any drop decides nothing
 
 
 def test_verdict_of_rows_from_before_a_check_existed_does_not_ship():
-    """A row written before the 99.9th percentile or the EMG premise existed (session 13's JSON) leaves that
+    """A row written before the 99.9th percentile or the EMG study's result existed (session 13's JSON) leaves that
     comparison None, and ``ship`` false, instead of raising or skipping it."""
     old = json.loads((ROOT / "bench" / "results" / "score_h200_a13.json").read_text())
     v = score_policy.verdict(_row(0.09, 0.19, 0.44), old["baseline"])
     assert v["long_p999_tau_h_within_1.5x"] is None and v["long_peak_tau_h_within_2x"] is True
     assert v["ship"] is False
-    cand = {k: val for k, val in _row(0.09, 0.19, 0.44).items() if k != "emg_support"}
+    cand = {k: val for k, val in _row(0.09, 0.19, 0.44).items() if k != "emg_atp"}
     v = score_policy.verdict(cand, _row(0.10, 0.19, 0.44))
-    assert v["emg_support_lowers_activation"] is None and v["ship"] is False
+    assert v["emg_atp_drops_kept"] is None and v["ship"] is False
 
 
 def test_scored_run_is_play_and_recovery(tmp_path, capsys):
@@ -94,7 +110,7 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
     out = tmp_path / "score.json"
     assert score_policy.main(["--policy", SHIPPED, "--baseline", other, "--motions", clip, "--long",
                               "elbow_flexion_00", "--seconds", "5", "--window", "1", "--recovery", "--workers", "2",
-                              "--out", str(out)]) == 0
+                              "--emg-tasks", "task1", "--out", str(out)]) == 0
     res = json.loads(out.read_text())
     c = resolve_motions(clip)[0]
     for lab, path in (("candidate", SHIPPED), ("baseline", other)):
@@ -111,6 +127,8 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
         want_p999 = per_step[lo] + (k - lo) * (per_step[min(lo + 1, len(per_step) - 1)] - per_step[lo])
         assert r["long"]["p999_tau_h_nm"] == pytest.approx(want_p999)
         assert r["emg_support"] == support_premise(path)  # the study's premise, in a worker process
+        if lab == "candidate":  # the EMG study's ATP condition on task 1 (~40 s), in a worker process
+            assert r["emg_atp"] == primary_changes(path, ["task1"])
         rec = recovery.run(path, clip, list(score_policy.RECOVERY_OFFSETS), **score_policy.RECOVERY)["by_offset"]
         assert r["recovered"] == {k: v["recovered"] for k, v in rec.items()}
     assert res["candidate"]["heldout_mean_rad"] != res["baseline"]["heldout_mean_rad"]  # the perturbation shows
@@ -120,7 +138,8 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv", [["--workers", "0"], ["--window", "nan"], ["--seconds", "-1"],
                                   ["--baseline", "no_such_policy.pt"],
-                                  ["--motions", "synthetic/elbow_flexion_00"]])  # --long not among the clips
+                                  ["--motions", "synthetic/elbow_flexion_00"],  # --long not among the clips
+                                  ["--emg-tasks", "task9"], ["--emg-tasks", ","]])
 def test_bad_input(argv):
     with pytest.raises(BadInput):
         score_policy.main(["--policy", SHIPPED, *argv])

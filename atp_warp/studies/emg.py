@@ -118,6 +118,38 @@ def premise_holds(premise: dict) -> bool:
     return bool(premise) and all(r["change"] < -SUPPORT_MIN_DROP for r in premise.values())
 
 
+def primary_changes(policy_path=None, tasks: list[str] | None = None, cfg: dict | None = None,
+                    condition: str = "atp") -> dict:
+    """The study's result for one policy: per task of ``cfg`` (default configs/emg.yaml; ``tasks``: a subset of its
+    keys) {primary group: mean paired % change of ``condition`` against no exo, None where fewer than half of the
+    pairs are above the floor (the table's "nK")}, over the config's seeds and repetitions (what ``python -m
+    atp_warp.studies.emg --conditions CONDITION`` prints for the starred rows)."""
+    from types import SimpleNamespace
+
+    cfg = load_config("emg") if cfg is None else cfg
+    if isinstance(tasks, str):
+        raise BadInput(f"primary changes: tasks is a list of task keys, not the string {tasks!r}")
+    pick = SimpleNamespace(tasks=None if tasks is None else ",".join(tasks), conditions=condition, seeds=None,
+                           repetitions=None)
+    specs, conds, _, _, trials = plan(cfg, pick)
+    rows, meta = run_study(cfg, specs, conds, trials, policy_path, progress=False)
+    summary, _ = summarise(rows, specs, conds, meta["proxy"], {})
+    def mean(pc: dict):
+        return pc["mean"] if 2 * pc["n"] >= len(pc["per_trial"]) > 0 else None
+
+    return {t.key: {g: mean(summary[t.key]["pct_change_vs_no_exo"][condition][g]) for g in t.primary} for t in specs}
+
+
+def drops_kept(candidate: dict, baseline: dict) -> bool | None:
+    """True where every (task, primary group) whose activation the baseline's condition lowered (mean change < 0) is
+    lowered by the candidate's too; a group the candidate leaves below the floor (None) does not keep the drop.
+    None where the baseline has no such drop or a task is missing from either."""
+    pairs = [(t, g) for t, gs in baseline.items() for g, v in gs.items() if v is not None and v < 0]
+    if not pairs or any(t not in candidate or g not in candidate[t] for t, g in pairs):
+        return None
+    return all(candidate[t][g] is not None and candidate[t][g] < 0 for t, g in pairs)
+
+
 def _csv(s: str | None, kind=str) -> list | None:
     if s is None:
         return None
