@@ -55,7 +55,7 @@ def worker():
 def test_round0_rollouts_are_cmc_and_later_rounds_the_students(worker):
     nq = myoarm.NQ
     idx = slice(4 * nq, 5 * nq)  # observation block p − p_r(next frame) of the 15 joints (fill_observation)
-    r0 = distill.collect((0, 120, None, 1.0, 0.6, 0.0, 0.5, 0.0, NO_SUPPORT))
+    r0 = distill.collect((0, 120, None, 1.0, 0.6, 0.0, 0.5, 0.0, NO_SUPPORT, 0.0))
     assert r0["obs"].shape == (120, OBS_DIM) and r0["u"].shape == (120, 24)
     assert np.all((r0["u"] >= 0) & (r0["u"] <= 1))
     assert r0["student_episodes"] == 0
@@ -64,7 +64,7 @@ def test_round0_rollouts_are_cmc_and_later_rounds_the_students(worker):
     actor, _ = _student()
     for p in actor.mlp.parameters():
         torch.nn.init.zeros_(p)
-    r1 = distill.collect((1, 120, distill.jit_bytes(actor), 0.0, 0.6, 0.0, 0.5, 0.0, NO_SUPPORT))
+    r1 = distill.collect((1, 120, distill.jit_bytes(actor), 0.0, 0.6, 0.0, 0.5, 0.0, NO_SUPPORT, 0.0))
     assert r1["student_episodes"] >= 1 and r1["student_steps"] > 0
     assert np.sqrt(r1["student_sq_err"] / r1["student_steps"]) > 0.02  # co-contracting at 0.5 drifts off ...
     assert np.abs(r1["obs"][:, idx]).max() > 2 * np.abs(r0["obs"][:, idx]).max()  # ... so its states differ
@@ -127,7 +127,7 @@ def test_action_noise_perturbs_the_executed_excitations_not_the_labels(worker):
     np.testing.assert_allclose(noisy[1], np.array(lab, np.float32), atol=1e-6)
     # collect draws the noise from its own stream: the same seed starts the same episodes with or without it
     tr.policy = None
-    a, b = (distill.collect((3, 30, None, 1.0, 0.1, 0.05, 9.0, sigma, NO_SUPPORT)) for sigma in (0.0, 0.2))
+    a, b = (distill.collect((3, 30, None, 1.0, 0.1, 0.05, 9.0, sigma, NO_SUPPORT, 0.0)) for sigma in (0.0, 0.2))
     np.testing.assert_array_equal(a["obs"][0], b["obs"][0])
     for k in (10, 20):  # the 0.1-s episodes' later starts: drawn after the noisy steps of the earlier ones
         np.testing.assert_array_equal(a["obs"][k], b["obs"][k])
@@ -159,10 +159,36 @@ def test_support_carries_the_weight_cmc_does_not_see(worker):
     u_with = cmc.excitation(hold[0], zero[0], zero[0])  # CMC does not see the applied force
     d.qfrc_applied[:] = 0.0
     np.testing.assert_array_equal(cmc.excitation(hold[0], zero[0], zero[0]), u_with)
-    a, b = (distill.collect((3, 30, None, 1.0, 0.1, 0.05, 9.0, 0.0, s)) for s in (NO_SUPPORT, (1.0, 0.5, 0.9)))
+    a, b = (distill.collect((3, 30, None, 1.0, 0.1, 0.05, 9.0, 0.0, s, 0.0)) for s in (NO_SUPPORT, (1.0, 0.5, 0.9)))
     for k in (0, 10, 20):
         np.testing.assert_array_equal(a["obs"][k], b["obs"][k])
     assert np.abs(a["obs"][9] - b["obs"][9]).max() > 1e-4
+
+
+def test_reference_velocity_noise_reaches_the_observation_not_the_labels(worker):
+    """σ_v > 0: the observation's reference-velocity block differs from the clean run's by the drawn noise (the
+    first step, before any state changed: exactly), CMC's first label is the clean one, and collect draws the
+    noise from its own stream (the same starts)."""
+    from atp_warp.tasks.cmc import reference_acceleration
+    from atp_warp.tasks.imitation import fill_observation
+
+    clip, tr, cmc = worker["clips"][0], worker["tr"], worker["cmc"]
+    q, qd, qdd = clip.qpos, clip.qvel, reference_acceleration(clip, 0.01)
+    tr.policy = None
+    clean = distill.episode(tr, cmc, False, q, qd, qdd, 0, q[0], 20, 9.0)
+    noisy = distill.episode(tr, cmc, False, q, qd, qdd, 0, q[0], 20, 9.0, ref_vel_noise=0.2,
+                            ref_rng=np.random.default_rng(4))
+    np.testing.assert_array_equal(noisy[1][0], clean[1][0])
+    assert np.abs(noisy[0][0] - clean[0][0]).max() > 1e-3
+    # the first observation by hand: the clean state with q̇_ref + the stream's first draw
+    tr.reset(q[0], qd[0])
+    want = tr.observation(q[1], qd[1] + np.random.default_rng(4).normal(0.0, 0.2, 4)).copy()
+    np.testing.assert_allclose(noisy[0][0], want[0], atol=1e-6)
+    np.testing.assert_array_equal(noisy[2], clean[2])  # CMC drove: the noise reached only the observation
+    a, b = (distill.collect((3, 30, None, 1.0, 0.1, 0.05, 9.0, 0.0, NO_SUPPORT, v)) for v in (0.0, 0.2))
+    for k in (0, 10, 20):
+        np.testing.assert_array_equal(a["u"][k], b["u"][k])  # same starts, clean labels
+    assert np.abs(a["obs"][0] - b["obs"][0]).max() > 1e-3
 
 
 @pytest.mark.parametrize("argv", [["--rounds", "0"], ["--expert-share", "1.5"], ["--rsi-noise-rad", "2.5"], ["--terminate-rad", "0"],
@@ -170,7 +196,7 @@ def test_support_carries_the_weight_cmc_does_not_see(worker):
                                   ["--invert-lag", "2"], ["--horizon-s", "inf"], ["--weight", "newton"],
                                   ["--action-noise", "-0.1"], ["--action-noise", "nan"],
                                   ["--support-share", "1.5"], ["--support-lo", "0.5", "--support-hi", "0.2"],
-                                  ["--support-hi", "nan"]])
+                                  ["--support-hi", "nan"], ["--ref-vel-noise", "-1"]])
 def test_bad_arguments(tmp_path, capsys, argv):
     from atp_warp.cli import guarded
 

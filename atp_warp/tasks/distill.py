@@ -14,7 +14,11 @@ external joint torque β·τ_grav(q_h) on the arm, β ~ U(``support_lo``, ``supp
 part of the weight, as the EMG study's support does; β < 0 adds load), put on through the cuffs' force map
 (:class:`~atp_warp.studies.wearer.JointForceMap`) and held over each control period; CMC does not see it (its
 inverse dynamics has no applied force), so its labels stay a function of the state and say how a feedback
-controller settles under a load it cannot measure.
+controller settles under a load it cannot measure. With ``ref_vel_noise`` σ_v > 0 the student's observation of the
+reference velocity q̇_ref gets N(0, σ_v²) per step and coordinate (its own stream), as the ATP pipeline's
+``TorqueReference.update`` feeds it a 200-Hz difference of the measured pose (std 0.02–0.15 rad/s in the EMG
+study's holds), while CMC labels with the clean reference: the student learns E[u* | noisy observation], a lower gain
+on that noise.
 After each round the student, an rsl-rl ``MLPModel`` of configs/ppo.yaml's actor shape, is fitted to every label
 so far: minimise mean (ū(obs) − u*)², ū the excitation its exported deterministic output gives (the
 :class:`~atp_warp.tasks.policy_io.MeanActivation` head of a fixed σ = ``std``). Its observation normaliser holds
@@ -61,6 +65,7 @@ class DistillArgs:
     support_share: float = 0.0    # share of episodes with an external β·τ_grav on the arm (module docstring)
     support_lo: float = -0.3      # β's range, U(lo, hi) per such episode
     support_hi: float = 1.0
+    ref_vel_noise: float = 0.0    # σ_v of the noise on the observed reference velocity, rad/s (module docstring)
     epochs: int = 15              # passes over the aggregated labels per round
     batch: int = 2048
     lr: float = 1e-3
@@ -104,14 +109,16 @@ def support_force(d, beta: float) -> np.ndarray:
 
 
 def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminate: float,
-            action_noise: float = 0.0, rng: np.random.Generator | None = None, support: float = 0.0):
+            action_noise: float = 0.0, rng: np.random.Generator | None = None, support: float = 0.0,
+            ref_vel_noise: float = 0.0, ref_rng: np.random.Generator | None = None):
     """One episode from frame k0 at pose q0 (the reference's velocity, zero activation), at most n control steps:
     (obs [m, 162], u* [m, 24], q_h − q_ref [m, 4], terminated). Driven by ``tr``'s policy through
     ``TorqueReference.control_step`` (``play.py``'s path) when ``by_student``, else by CMC's own excitations;
     every state is labelled with CMC's u* before the step (``cmc`` drives ``tr``'s simulation). ``action_noise``
     σ > 0: the executed excitations get N(0, σ²) from ``rng`` added (clipped to [0, 1]), the labels do not.
     ``support`` β ≠ 0: β·τ_grav(q_h) on the arm (:func:`support_force`, recomputed each control period; needs
-    :func:`_worker_init`'s maps)."""
+    :func:`_worker_init`'s maps). ``ref_vel_noise`` σ_v > 0: the observed q̇_ref gets N(0, σ_v²) from ``ref_rng``
+    (CMC's label uses the clean one)."""
     m = min(n, len(q) - 1 - k0)
     obs, lab, err = np.empty((m, OBS_DIM), np.float32), np.empty((m, myoarm.NU), np.float32), np.empty((m, 4))
 
@@ -119,13 +126,14 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
         lab[k - k0] = u_star = cmc.excitation(q[k], qd[k], qdd[k])  # reads the state, steps nothing
         if support:
             tr.sim.mjd.qfrc_applied[:] = support_force(tr.sim.mjd, support)  # the reset clears it
+        qd_obs = qd[k + 1] + ref_rng.normal(0.0, ref_vel_noise, 4) if ref_vel_noise else qd[k + 1]
         if by_student and not action_noise:
-            tr.control_step(q[k + 1], qd[k + 1])
+            tr.control_step(q[k + 1], qd_obs)
             return
         if by_student:
-            u = tr.action(q[k + 1], qd[k + 1])  # the observation, the student's excitations
+            u = tr.action(q[k + 1], qd_obs)  # the observation, the student's excitations
         else:
-            tr.observation(q[k + 1], qd[k + 1])
+            tr.observation(q[k + 1], qd_obs)
             u = u_star
         if action_noise:
             u = np.clip(u + rng.normal(0.0, action_noise, u.shape), 0.0, 1.0)
@@ -145,9 +153,10 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
 
 def collect(job: tuple) -> dict:
     """Labelled states of one worker: job = (seed, steps, student TorchScript bytes or None, expert share,
-    horizon_s, rsi_noise_rad, terminate_rad, action_noise, (support_share, support_lo, support_hi)). Returns
+    horizon_s, rsi_noise_rad, terminate_rad, action_noise, (support_share, support_lo, support_hi), ref_vel_noise).
+    Returns
     obs [n, 162], u* [n, 24] (float32) and the student episodes' numbers."""
-    seed, steps, blob, expert_share, horizon_s, noise, terminate, action_noise, (s_share, s_lo, s_hi) = job
+    seed, steps, blob, expert_share, horizon_s, noise, terminate, action_noise, (s_share, s_lo, s_hi), ref_v = job
     cfg, clips, tr, cmc, qdds = _W["cfg"], _W["clips"], _W["tr"], _W["cmc"], _W["qdd"]
     student = _load_student(blob)
     if student is not None:
@@ -155,6 +164,7 @@ def collect(job: tuple) -> dict:
     rng = np.random.default_rng(seed)
     noise_rng = np.random.default_rng([seed, 1])  # DART's own stream: σ > 0 leaves the starts as they are
     support_rng = np.random.default_rng([seed, 2])  # and the support's
+    ref_rng = np.random.default_rng([seed, 3])  # and the reference velocity noise's
     lo, hi = myoarm.info().range_h[:, 0], myoarm.info().range_h[:, 1]
     horizon = max(1, int(round(horizon_s / cfg.control_dt)))
     obs, lab, n = [], [], 0
@@ -168,7 +178,7 @@ def collect(job: tuple) -> dict:
         by_student = student is not None and rng.random() >= expert_share
         beta = support_rng.uniform(s_lo, s_hi) if s_share and support_rng.random() < s_share else 0.0
         o, u, e, term = episode(tr, cmc, by_student, q, qd, qdd, k0, q0, min(horizon, steps - n), terminate,
-                                action_noise, noise_rng, beta)
+                                action_noise, noise_rng, beta, ref_v, ref_rng)
         obs.append(o)
         lab.append(u)
         n += len(o)
@@ -262,7 +272,8 @@ def distill(args: DistillArgs, log=print) -> dict:
             blob = None if r == 0 else jit_bytes(actor)
             jobs = [(args.seed * 10_007 + 1000 * r + w, per_worker, blob, args.expert_share, args.horizon_s,
                      args.rsi_noise_rad, args.terminate_rad, args.action_noise,
-                     (args.support_share, args.support_lo, args.support_hi)) for w in range(args.workers)]
+                     (args.support_share, args.support_lo, args.support_hi), args.ref_vel_noise)
+                    for w in range(args.workers)]
             parts = list(pool.map(collect, jobs))
             data_obs += [p["obs"] for p in parts]
             data_u += [p["u"] for p in parts]
@@ -304,6 +315,7 @@ HELP = {
     "support_share": "share of episodes with an external beta * gravity torque on the arm, unseen by CMC",
     "support_lo": "beta's lower end (U(lo, hi) per such episode; < 0 adds load)",
     "support_hi": "beta's upper end (1: the whole weight carried)",
+    "ref_vel_noise": "sigma of the noise on the student's observed reference velocity, rad/s (labels: clean)",
     "epochs": "passes over all labels per round",
     "batch": "minibatch size",
     "lr": "Adam learning rate",
@@ -328,6 +340,8 @@ def _check(a: DistillArgs) -> None:
         raise BadInput(f"distill: --weight torque|energy and --invert-lag 0|1, got {a.weight!r} / {a.invert_lag!r}")
     if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < a.terminate_rad:
         raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, --terminate-rad)")
+    if not 0.0 <= a.ref_vel_noise <= 10.0:
+        raise BadInput(f"distill: --ref-vel-noise must be in [0, 10] rad/s, got {a.ref_vel_noise}")
     if not 0.0 <= a.action_noise <= 1.0:  # also refuses nan
         raise BadInput(f"distill: --action-noise must be in [0, 1], got {a.action_noise}")
     if not 0.0 <= a.support_share <= 1.0 or not -2.0 <= a.support_lo <= a.support_hi <= 2.0:
