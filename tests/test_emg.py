@@ -233,8 +233,12 @@ def test_gravity_condition_delivers_the_fraction_through_the_exo(monkeypatch):
     spy = _StepSpy(monkeypatch, w.d)
     G = myoarm.info().G
     nsub = w.cfg.nsubsteps
-    log = run_trial("gravity", w, trial.clip, Assistance(load_config("pipeline"), pol), alpha=0.3)
+    lam = []  # the torque tank's applied scale λ_f after every period (run_trial's probe)
+    log = run_trial("gravity", w, trial.clip, Assistance(load_config("pipeline"), pol), alpha=0.3,
+                    probe=lambda k, step: lam.append((k, step.loop.ctrl.ctrl.lam_f)))
     n = len(log.t)
+    assert [k for k, _ in lam] == list(range(n))
+    assert min(v for _, v in lam[n // 2:]) == 1.0  # a smooth gravity reference leaves the tank its energy: in full
     assert len(spy.qfrc) == n * nsub
     applied = (np.array(spy.qfrc) @ G).reshape(n, nsub, 4).mean(axis=1)  # τ_h that MuJoCo actually got
     np.testing.assert_allclose(log.tau_h, applied, atol=1e-9)

@@ -195,9 +195,11 @@ class Assistance:
         return pipe
 
 
-def run_trial(condition: str, wearer: Wearer, clip, assist: Assistance | None = None, alpha: float = 1.0) -> TrialLog:
+def run_trial(condition: str, wearer: Wearer, clip, assist: Assistance | None = None, alpha: float = 1.0,
+              probe=None) -> TrialLog:
     """Track ``clip`` (at the policy rate) from its first frame under one condition (module docstring), the
-    exoskeleton delivering the fraction ``alpha`` of the pipeline's torque."""
+    exoskeleton delivering the fraction ``alpha`` of the pipeline's torque. ``probe(k, step)``, if given, is called
+    after control period k with the condition's stepper (``step.loop``: the :class:`ExoLoop` of an exo condition)."""
     if condition not in CONDITIONS:
         raise ValueError(f"unknown condition {condition!r}")
     cfg = wearer.cfg
@@ -213,6 +215,8 @@ def run_trial(condition: str, wearer: Wearer, clip, assist: Assistance | None = 
         wearer.act(q_all[k + 1], qd_all[k + 1])
         log.tau_h[k] = step(k * cfg.control_dt)
         log.act[k], log.ctrl[k], log.q_h[k] = wearer.d.act, wearer.d.ctrl, wearer.q_h
+        if probe is not None:
+            probe(k, step)
     return log
 
 
