@@ -46,6 +46,28 @@ def test_fit_learns_a_known_mapping():
     assert losses[-1] < 0.1 * losses[0]
 
 
+def test_smoothness_term_lowers_the_gain_on_small_changes():
+    """fit's CAPS term: on the same data and seed, the student fitted with σ_s = 0.5 changes its excitation less
+    under observation changes of that size than the one fitted without it, and still learns the mapping."""
+    rng = np.random.default_rng(3)
+    obs = rng.normal(1.0, 2.0, (3000, OBS_DIM)).astype(np.float32)
+    W = rng.normal(0, 0.3, (OBS_DIM, 24)) / np.sqrt(OBS_DIM)
+    u = (1 / (1 + np.exp(-((obs - 1.0) / 2.0) @ W * 3))).astype(np.float32)
+    x = torch.from_numpy(obs[:500])
+    dx = torch.from_numpy((0.5 * 2.0 * rng.standard_normal((500, OBS_DIM))).astype(np.float32))  # 0.5 std
+    gain, fitted = [], []
+    for smooth in (0.0, 0.5):
+        actor, head = _student(seed=2)
+        losses = distill.fit(actor, head, obs, u, epochs=25, batch=256, lr=1e-3, seed=0, smooth=smooth)
+        with torch.no_grad():
+            a, b = distill.student_excitation(actor, head, x), distill.student_excitation(actor, head, x + dx)
+            gain.append(float((a - b).abs().mean()))
+            fitted.append(float(((a - torch.from_numpy(u[:500])) ** 2).mean()))
+        assert losses[-1] < 0.5 * losses[0]
+    assert gain[1] < 0.85 * gain[0], gain  # measured 0.056 against 0.074
+    assert fitted[1] < 0.02  # the mapping's variance is ~0.03: still fitted
+
+
 @pytest.fixture(scope="module")
 def worker():
     distill._worker_init("synthetic/lateral_raise_00", 20.0)
@@ -196,7 +218,8 @@ def test_reference_velocity_noise_reaches_the_observation_not_the_labels(worker)
                                   ["--invert-lag", "2"], ["--horizon-s", "inf"], ["--weight", "newton"],
                                   ["--action-noise", "-0.1"], ["--action-noise", "nan"],
                                   ["--support-share", "1.5"], ["--support-lo", "0.5", "--support-hi", "0.2"],
-                                  ["--support-hi", "nan"], ["--ref-vel-noise", "-1"]])
+                                  ["--support-hi", "nan"], ["--ref-vel-noise", "-1"],
+                                  ["--smooth", "-0.1"]])
 def test_bad_arguments(tmp_path, capsys, argv):
     from atp_warp.cli import guarded
 

@@ -66,6 +66,7 @@ class DistillArgs:
     support_lo: float = -0.3      # β's range, U(lo, hi) per such episode
     support_hi: float = 1.0
     ref_vel_noise: float = 0.0    # σ_v of the noise on the observed reference velocity, rad/s (module docstring)
+    smooth: float = 0.0           # σ_s of fit's smoothness term, in the normaliser's std (0: none)
     epochs: int = 15              # passes over the aggregated labels per round
     batch: int = 2048
     lr: float = 1e-3
@@ -211,9 +212,13 @@ def student_excitation(actor, head, obs: torch.Tensor) -> torch.Tensor:
     return head.offset + head.scale * head(mu)
 
 
-def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr: float, seed: int) -> list[float]:
-    """Adam on mean (ū − u*)² over ``epochs`` shuffled passes; returns each pass's mean loss."""
+def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr: float, seed: int,
+        smooth: float = 0.0) -> list[float]:
+    """Adam on mean (ū − u*)² over ``epochs`` shuffled passes; returns each pass's mean loss. ``smooth`` σ_s > 0
+    adds mean (ū(o) − ū(o + ε))² with ε ~ N(0, (σ_s · the normaliser's std)²) per observation (the spatial
+    smoothness term of CAPS, Mysore et al. 2021): a lower gain on small observation changes."""
     x, y = torch.from_numpy(obs), torch.from_numpy(u)
+    scale = smooth * actor.obs_normalizer._std.detach().clone() if smooth else None
     params = [p for p in actor.mlp.parameters()]
     opt = torch.optim.Adam(params, lr=lr)
     gen = torch.Generator().manual_seed(seed)
@@ -223,7 +228,11 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
         perm, total = torch.randperm(len(x), generator=gen), 0.0
         for i in range(0, len(x), batch):
             idx = perm[i : i + batch]
-            loss = ((student_excitation(actor, head, x[idx]) - y[idx]) ** 2).mean()
+            u_hat = student_excitation(actor, head, x[idx])
+            loss = ((u_hat - y[idx]) ** 2).mean()
+            if smooth:
+                eps = torch.randn(x[idx].shape, generator=gen) * scale
+                loss = loss + ((student_excitation(actor, head, x[idx] + eps) - u_hat) ** 2).mean()
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -281,7 +290,7 @@ def distill(args: DistillArgs, log=print) -> dict:
             obs, u = np.concatenate(data_obs), np.concatenate(data_u)
             if r == 0:
                 set_normaliser(actor, obs)
-            losses = fit(actor, head, obs, u, args.epochs, args.batch, args.lr, args.seed + r)
+            losses = fit(actor, head, obs, u, args.epochs, args.batch, args.lr, args.seed + r, args.smooth)
             steps = sum(p["student_steps"] for p in parts)
             eps = sum(p["student_episodes"] for p in parts)
             row = {"round": r, "labels": int(len(obs)), "collect_s": t_collect,
@@ -316,6 +325,7 @@ HELP = {
     "support_lo": "beta's lower end (U(lo, hi) per such episode; < 0 adds load)",
     "support_hi": "beta's upper end (1: the whole weight carried)",
     "ref_vel_noise": "sigma of the noise on the student's observed reference velocity, rad/s (labels: clean)",
+    "smooth": "sigma of the fit's smoothness term (CAPS), in units of the observation normaliser's std (0: none)",
     "epochs": "passes over all labels per round",
     "batch": "minibatch size",
     "lr": "Adam learning rate",
@@ -340,6 +350,8 @@ def _check(a: DistillArgs) -> None:
         raise BadInput(f"distill: --weight torque|energy and --invert-lag 0|1, got {a.weight!r} / {a.invert_lag!r}")
     if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < a.terminate_rad:
         raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, --terminate-rad)")
+    if not 0.0 <= a.smooth <= 10.0:
+        raise BadInput(f"distill: --smooth must be in [0, 10], got {a.smooth}")
     if not 0.0 <= a.ref_vel_noise <= 10.0:
         raise BadInput(f"distill: --ref-vel-noise must be in [0, 10] rad/s, got {a.ref_vel_noise}")
     if not 0.0 <= a.action_noise <= 1.0:  # also refuses nan
