@@ -8,8 +8,8 @@ Per static task of configs/emg.yaml, with α the study's assistance fraction:
   holds the pose exactly can lower Σa by more than this;
 - ``cmc``: computed muscle control (distill's expert: ω 20 rad/s, static optimisation, the energy metric) holding
   the pose for 3 s, its mean Σa after 1 s, without and with the support (applied every control period);
-- per ``--policy``: the premise's numbers (``support_premise``) and the bound at the pose the policy really holds
-  (its mean q_h after 1 s, with and without support).
+- per ``--policy``: the premise's numbers (``static_hold``, the holds of ``support_premise``) and the bound at the
+  pose the policy really holds (its mean q_h after 1 s, with and without support).
 
     python bench/emg_support_bound.py --policy assets/policy/policy.pt --out bench/results/emg_support_bound.json
 """
@@ -23,7 +23,7 @@ import numpy as np
 
 from _common import emit
 
-SECONDS, SKIP_S = 3.0, 1.0
+SECONDS, SKIP_S = 3.0, 1.0  # CMC's hold, as static_hold's defaults
 
 
 def least_activation(pose, alpha: float) -> tuple[float, np.ndarray | None]:
@@ -65,26 +65,6 @@ def cmc_hold(pose, alpha: float) -> float:
     return float(np.mean(total))
 
 
-def held_pose(pose, alpha: float, policy_path: str) -> np.ndarray:
-    """The mean q_h [4] a policy holds at ``pose`` (static_sum_activation's trial)."""
-    from atp_warp.control.torque_ref import NumpyPolicy
-    from atp_warp.sim.exo.gravity import MyoArmGravity
-    from atp_warp.studies.wearer import Wearer
-    from atp_warp.tasks.policy_io import load_policy
-
-    w, grav, pose = Wearer(NumpyPolicy(load_policy(policy_path))), MyoArmGravity(), np.asarray(pose, float)
-    w.reset(pose)
-    n, k0 = round(SECONDS / w.cfg.control_dt), round(SKIP_S / w.cfg.control_dt)
-    qs = []
-    for k in range(n):
-        w.act(pose, np.zeros(4))
-        for _ in range(w.cfg.nsubsteps):
-            w.physics_step(alpha * grav.torque_h(w.q_h) if alpha else None)
-        if k >= k0:
-            qs.append(w.q_h)
-    return np.mean(qs, axis=0)
-
-
 def _change(none: float, supported: float) -> dict:
     return {"none": none, "supported": supported, "change": supported / none - 1.0}
 
@@ -95,7 +75,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="JSON file (default: stdout)")
     a = ap.parse_args(argv)
     from atp_warp.config import load_config
-    from atp_warp.studies.emg import assistance_fraction, static_tasks, support_premise
+    from atp_warp.studies.emg import assistance_fraction, static_hold, static_tasks
 
     cfg = load_config("emg")
     alpha = assistance_fraction(cfg)
@@ -105,10 +85,9 @@ def main(argv=None) -> int:
                         "bound": _change(least_activation(t.pose, 0.0)[0], least_activation(t.pose, alpha)[0]),
                         "cmc": _change(cmc_hold(t.pose, 0.0), cmc_hold(t.pose, alpha)), "policies": {}}
     for p in a.policy:
-        premise = support_premise(p, list(tasks), cfg)
-        for k, row in tasks.items():
-            q0, q1 = held_pose(row["pose"], 0.0, p), held_pose(row["pose"], alpha, p)
-            row["policies"][p] = {**premise[k], "held_pose": {"none": q0.tolist(), "supported": q1.tolist()},
+        for k, row in tasks.items():  # support_premise's holds, with the poses they ended at
+            (s0, q0), (s1, q1) = static_hold(row["pose"], 0.0, p), static_hold(row["pose"], alpha, p)
+            row["policies"][p] = {**_change(s0, s1), "held_pose": {"none": q0.tolist(), "supported": q1.tolist()},
                                   "bound_at_held_pose": _change(least_activation(q0, 0.0)[0],
                                                                 least_activation(q1, alpha)[0])}
     emit({"bench": "emg support bound", "alpha": alpha, "tasks": tasks,

@@ -68,7 +68,12 @@ def static_tasks(cfg: dict) -> list:
 def static_sum_activation(pose, alpha: float, policy_path=None, seconds: float = 3.0, skip_s: float = 1.0) -> float:
     """Mean summed activation (24 muscles) of a policy (default: the shipped one) holding ``pose`` [4], with a
     fraction ``alpha`` of the MyoArm gravity load carried through the cuff-force map (ideal delivery: no
-    exoskeleton dynamics), after ``skip_s`` of ``seconds``."""
+    exoskeleton dynamics), after ``skip_s`` of ``seconds`` (:func:`static_hold`)."""
+    return static_hold(pose, alpha, policy_path, seconds, skip_s)[0]
+
+
+def static_hold(pose, alpha: float, policy_path=None, seconds: float = 3.0, skip_s: float = 1.0):
+    """(mean summed activation, mean q_h [4]) of :func:`static_sum_activation`'s hold."""
     from atp_warp.control.torque_ref import NumpyPolicy
     from atp_warp.sim.exo.gravity import MyoArmGravity
     from atp_warp.tasks.policy_io import load_policy
@@ -80,14 +85,15 @@ def static_sum_activation(pose, alpha: float, policy_path=None, seconds: float =
     pose = np.asarray(pose, float)
     w.reset(pose)
     n, k0 = round(seconds / w.cfg.control_dt), round(skip_s / w.cfg.control_dt)
-    total = []
+    total, held = [], []
     for k in range(n):
         w.act(pose, np.zeros(4))
         for _ in range(w.cfg.nsubsteps):
             w.physics_step(alpha * grav.torque_h(w.q_h) if alpha else None)
         if k >= k0:
             total.append(w.d.act.sum())
-    return float(np.mean(total))
+            held.append(w.q_h)
+    return float(np.mean(total)), np.mean(held, axis=0)
 
 
 def support_premise(policy_path=None, tasks: list[str] | None = None, cfg: dict | None = None) -> dict:
