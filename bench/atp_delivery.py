@@ -69,15 +69,28 @@ def main(argv=None) -> int:
     ap.add_argument("--tasks", default=None, help="comma-separated tasks (default: the static ones)")
     ap.add_argument("--out", help="JSON file (default: stdout)")
     a = ap.parse_args(argv)
-    from atp_warp.config import load_config
-    from atp_warp.studies.emg import static_tasks
+    import hashlib
 
-    tasks = a.tasks.split(",") if a.tasks else [t.key for t in static_tasks(load_config("emg"))]
-    res = {p or "shipped": {k: trial(p, k) for k in tasks} for p in (a.policy or [None])}
+    from atp_warp.config import BadInput, load_config
+    from atp_warp.studies.emg import static_tasks, task_keys
+    from atp_warp.tasks.policy_io import SHIPPED_POLICY, load_policy
+
+    cfg = load_config("emg")
+    tasks = a.tasks.split(",") if a.tasks else [t.key for t in static_tasks(cfg)]
+    bad = [k for k in tasks if k not in task_keys(cfg)]
+    if bad or not tasks:
+        raise BadInput(f"--tasks: unknown task {bad[0] if bad else '(none)'!r} (tasks: {', '.join(task_keys(cfg))})")
+    policies = a.policy or [None]
+    for p in policies:
+        load_policy(p)  # a bad file: one line, exit 2, before any trial
+    res = {p or "shipped": {"sha256": hashlib.sha256(open(p or SHIPPED_POLICY, "rb").read()).hexdigest(),
+                            **{k: trial(p, k) for k in tasks}} for p in policies}
     emit({"bench": "atp delivery", "policies": res, "command": "python bench/atp_delivery.py " + " ".join(sys.argv[1:])},
          a.out)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from atp_warp.cli import guarded
+
+    sys.exit(guarded(main)())

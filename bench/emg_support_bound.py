@@ -77,6 +77,10 @@ def main(argv=None) -> int:
     from atp_warp.config import load_config
     from atp_warp.studies.emg import assistance_fraction, static_hold, static_tasks
 
+    from atp_warp.tasks.policy_io import load_policy
+
+    for p in a.policy:
+        load_policy(p)  # a bad file: one line, exit 2, before any work
     cfg = load_config("emg")
     alpha = assistance_fraction(cfg)
     tasks = {}
@@ -96,4 +100,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from atp_warp.cli import guarded
+
+    sys.exit(guarded(main)())

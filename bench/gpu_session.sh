@@ -178,21 +178,30 @@ PY
     # machine stays warm): DISTILL_RUNS="name=distill args;name=args" (each adds --out $KEEP/distill/NAME, KEEP default /tmp/keep);
     # `dscore` in a later call waits for them and scores them
     IFS=';' read -ra runs <<< "${DISTILL_RUNS:?DISTILL_RUNS=name=args;...}"
+    for r in "${runs[@]}"; do   # every entry checked before any starts
+      name=${r%%=*}
+      case $name in ""|*/*|"$r") echo "DISTILL_RUNS: '$r' is not name=args" >&2; exit 2 ;; esac
+    done
     for r in "${runs[@]}"; do
-      name=${r%%=*}; dir=${KEEP:-/tmp/keep}/distill/$name; mkdir -p "$dir"
+      name=${r%%=*}
+      dir=${KEEP:-/tmp/keep}/distill/$name; rm -rf "$dir"; mkdir -p "$dir"   # no earlier run's history.json
       # shellcheck disable=SC2086
       setsid nohup python -m atp_warp.tasks.distill --out "$dir" ${r#*=} > "$dir/log" 2>&1 < /dev/null &
       echo "== distill $name: ${r#*=}" >> "$log"
     done
     ;;
-  dscore)   # wait (at most DSCORE_WAIT s) for the `distill` runs, then score each finished one (bench/score_policy.py
-    # on all cores against the shipped policy): $OUT/d_NAME_policy.pt and $OUT/d_NAME.json (history + score), 2
-    # files a run, so at most 4 runs come back whole (8 files)
-    end=$(( SECONDS + ${DSCORE_WAIT:-300} ))
+  dscore)   # wait (at most DSCORE_WAIT s) for the `distill` runs, then score each finished, not yet returned one
+    # (bench/score_policy.py on all cores against the shipped policy, which it scores again each time, EMG study
+    # included: ~3-4 min a run on 16 cores, so budget one or two runs a call and repeat the call): $OUT/d_NAME_policy.pt
+    # and $OUT/d_NAME.json (history + score), 2 files a run, at most 4 runs a call (8 files)
+    end=$(( SECONDS + ${DSCORE_WAIT:-300} )); returned=0
     while [ $SECONDS -lt $end ] && pgrep -f "atp_warp.tasks.distill" > /dev/null; do sleep 10; done
     for dir in "${KEEP:-/tmp/keep}"/distill/*/; do
       name=$(basename "$dir")
       if [ ! -f "$dir/history.json" ]; then echo "== dscore $name: not finished"; tail -3 "$dir/log"; continue; fi
+      [ ! -f "$dir/returned" ] || continue
+      [ $returned -lt 4 ] || { echo "== dscore $name: next call (8 files a call)"; continue; }
+      rm -f "$dir/score.json"   # never an earlier call's, packed with this history
       timeout "${DSCORE_S:-400}" python bench/score_policy.py --policy "$dir/policy.pt" --recovery \
         --workers "$(nproc)" --out "$dir/score.json" 2>> "$log" > /dev/null
       cp "$dir/policy.pt" "$OUT/d_${name}_policy.pt"
@@ -200,6 +209,7 @@ PY
 try: sc = json.load(open(d + 'score.json'))
 except OSError: sc = None
 json.dump({'history': h, 'score': sc}, open(sys.argv[2], 'w'), indent=1)" "$dir" "$OUT/d_$name.json"
+      touch "$dir/returned"; returned=$(( returned + 1 ))
       echo "== dscore $name: $(python -c "import json, sys; s = json.load(open(sys.argv[1]))['score'] or {}; print(s.get('verdict'))" "$OUT/d_$name.json")"
     done >> "$log" 2>&1
     mv "$log" "${KEEP:-/tmp/keep}/dscore_session.log"; log=${KEEP:-/tmp/keep}/dscore_session.log   # its tail below: 8 files are the runs'

@@ -15,10 +15,12 @@ on the long clip stays within TAU_BOUNDS of the baseline's: peak |τ_h| at most 
 anomaly model and the intention predictor were calibrated on; the refiner's τ bounds would clip it, not follow
 it), and the EMG study's result stands with it (``emg_atp``: ``atp_warp.studies.emg.primary_changes``, the
 study's ATP condition against no exo on every task, one task per process; ``drops_kept``: every primary muscle
-the baseline's ATP lowers, the candidate's lowers too). The ideal-support premise (``emg_support``: carrying 30 %
+the baseline's ATP lowers by more than 2 %, the candidate's lowers by more than 2 % too; a partial study, e.g.
+``--emg-tasks task1``, decides nothing, so ``ship`` is false). The ideal-support premise (``emg_support``: carrying 30 %
 of the weight, no exoskeleton) is reported but no longer decides: at the study's exact poses the least summed
-activation that holds them falls by only 0.6 % (task 2) and rises 0.1 % (task 3) with that support
-(bench/emg_support_bound.py), so it asks for relaxed co-contraction rather than for the study's result, and
+activation that holds them changes by only −0.6 % (task 2) and +0.04 % (task 3) with that support
+(bench/emg_support_bound.py), so a larger drop there comes from co-contraction above that minimum being relaxed,
+not from the support itself, and
 students F and H passed most of it while the study with the exoskeleton attached raised their primary muscles.
 JSON to stdout / --out; a one-line summary per policy on stderr.
 
@@ -102,12 +104,11 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
     from atp_warp.tasks.imitation import TaskConfig
 
     from atp_warp.config import load_config
-    from atp_warp.studies.emg import parse_tasks
+    from atp_warp.studies.emg import task_keys
 
     rs = rs or RECOVERY
     dt = TaskConfig.from_yaml().control_dt
-    emg_cfg = load_config("emg")
-    keys = emg_tasks or [t.key for t in parse_tasks(emg_cfg, (emg_cfg.get("emg", {}) or {}).get("groups", {}))]
+    keys = emg_tasks or task_keys(load_config("emg"))
     study = [(lab, (path, k)) for lab, path in policies.items() for k in keys]
     n_window = max(1, int(round(window_s / dt)))
     plays = [(lab, (path, c, n_window, seconds)) for lab, path in policies.items() for c in clips]
@@ -146,7 +147,8 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
 def verdict(cand: dict, base: dict) -> dict:
     """``ship`` and the comparisons it is made of (module docstring). A comparison whose numbers are missing (e.g.
     a row written before that number existed) is None, and ``ship`` is true only where every one is true."""
-    from atp_warp.studies.emg import drops_kept
+    from atp_warp.config import load_config
+    from atp_warp.studies.emg import drops_kept, task_keys
 
     hc, hb = cand.get("heldout_mean_rad"), base.get("heldout_mean_rad")
     checks = {"heldout_mean_better": None if hc is None or hb is None else bool(hc < hb)}
@@ -159,7 +161,7 @@ def verdict(cand: dict, base: dict) -> dict:
     checks["long_worst_window_no_worse"] = compare("worst_window_rad")
     for key, ratio in TAU_BOUNDS.items():
         checks[f"long_{key.removesuffix('_nm')}_within_{ratio:g}x"] = compare(key, ratio)
-    checks["emg_atp_drops_kept"] = (drops_kept(cand["emg_atp"], base["emg_atp"])
+    checks["emg_atp_drops_kept"] = (drops_kept(cand["emg_atp"], base["emg_atp"], task_keys(load_config("emg")))
                                     if cand.get("emg_atp") and base.get("emg_atp") else None)
     return {"ship": all(v is True for v in checks.values()), **checks}
 
@@ -174,8 +176,8 @@ def main(argv=None) -> int:
     ap.add_argument("--recovery", action="store_true", help="also the elbow recovery rows of bench/recovery.py")
     ap.add_argument("--seconds", type=float, default=None, help="play only the first S seconds of each clip (not the recovery trials)")
     ap.add_argument("--workers", type=int, default=2, help="processes (one clip at a time each)")
-    ap.add_argument("--emg-tasks", default=None, help="comma-separated EMG study tasks (default: all; the ship "
-                                                      "verdict is meant for all)")
+    ap.add_argument("--emg-tasks", default=None, help="comma-separated EMG study tasks (default: all; with a "
+                                                      "subset the study decides nothing and ship is false)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     from atp_warp.config import BadInput
@@ -205,10 +207,9 @@ def main(argv=None) -> int:
     emg_tasks = None
     if args.emg_tasks is not None:
         from atp_warp.config import load_config
-        from atp_warp.studies.emg import parse_tasks
+        from atp_warp.studies.emg import task_keys
 
-        cfg = load_config("emg")
-        known = [t.key for t in parse_tasks(cfg, (cfg.get("emg", {}) or {}).get("groups", {}))]
+        known = task_keys(load_config("emg"))
         emg_tasks = [k for k in args.emg_tasks.split(",") if k]
         bad = [k for k in emg_tasks if k not in known]
         if bad or not emg_tasks:

@@ -68,6 +68,7 @@ H_ATP = {"task1": {"BB": 3.3}, "task2": {"TB": None}, "task3": {"DELT": 16.0}, "
     ({**ATP_SHIPPED, "task5": {"BB": 20.0, "DELT": 30.0}}, True),   # the baseline lowered neither in task 5
     ({**ATP_SHIPPED, "task2": {"TB": None}}, False),              # TB silent without the exo: no drop to show
     ({**ATP_SHIPPED, "task3": {"DELT": 0.0}}, False),             # no change is not a drop
+    ({**ATP_SHIPPED, "task3": {"DELT": -1.5}}, False),            # nor is one inside the 2 % of noise
     (H_ATP, False),
     ({k: v for k, v in ATP_SHIPPED.items() if k != "task4"}, None)])  # a task missing: no verdict
 def test_verdict_asks_the_emg_study_drops(atp, ship):
@@ -76,10 +77,20 @@ def test_verdict_asks_the_emg_study_drops(atp, ship):
     assert drops_kept(atp, ATP_SHIPPED) is ship
     v = score_policy.verdict(_row(0.09, 0.19, 0.44, atp=atp), _row(0.10, 0.19, 0.44))
     assert v["emg_atp_drops_kept"] is ship and v["ship"] is (ship is True)
+
+
+def test_verdict_reports_the_premise_and_needs_the_whole_study():
+    from atp_warp.studies.emg import drops_kept
+
     # the ideal-support premise is reported, not decided on: student H's task-1 miss alone does not stop it
     h_premise = {"task1": {"change": -0.005}, "task2": {"change": -0.09}, "task3": {"change": -0.08}}
     assert score_policy.verdict(_row(0.09, 0.19, 0.44, premise=h_premise), _row(0.10, 0.19, 0.44))["ship"]
-    assert drops_kept(atp, {"task1": {"BB": 5.0}}) is None  # a baseline without any drop decides nothing
+    assert drops_kept(ATP_SHIPPED, {"task1": {"BB": 5.0}}) is None  # a baseline without any drop decides nothing
+    # a partial study (score_policy --emg-tasks task1) decides nothing either, even where its one task agrees
+    part = {"task1": ATP_SHIPPED["task1"]}
+    assert drops_kept(part, part) is True and drops_kept(part, part, ["task1", "task2"]) is None
+    v = score_policy.verdict(_row(0.09, 0.19, 0.44, atp=part), _row(0.10, 0.19, 0.44, atp=part))
+    assert v["emg_atp_drops_kept"] is None and v["ship"] is False
 
 
 def test_verdict_of_rows_from_before_a_check_existed_does_not_ship():

@@ -60,6 +60,14 @@ def assistance_fraction(cfg: dict) -> float:
 SUPPORT_MIN_DROP = 0.02  # carrying α of the arm's weight must lower the static holds' summed activation by > 2 %
 
 
+DROP_MIN_PCT = 2.0  # drops_kept: a change counts as a drop below -2 % (4 paired trials: smaller is noise)
+
+
+def task_keys(cfg: dict) -> list[str]:
+    """Every task key of an EMG config, in its order (as the study parses them)."""
+    return [t.key for t in parse_tasks(cfg, (cfg.get("emg", {}) or {}).get("groups", {}))]
+
+
 def static_tasks(cfg: dict) -> list:
     """The static tasks (TaskSpec, with their poses) of an EMG config, parsed as the study parses them."""
     return [t for t in parse_tasks(cfg, (cfg.get("emg", {}) or {}).get("groups", {})) if t.kind == "static"]
@@ -128,8 +136,8 @@ def primary_changes(policy_path=None, tasks: list[str] | None = None, cfg: dict 
                     condition: str = "atp") -> dict:
     """The study's result for one policy: per task of ``cfg`` (default configs/emg.yaml; ``tasks``: a subset of its
     keys) {primary group: mean paired % change of ``condition`` against no exo, None where fewer than half of the
-    pairs are above the floor (the table's "nK")}, over the config's seeds and repetitions (what ``python -m
-    atp_warp.studies.emg --conditions CONDITION`` prints for the starred rows)."""
+    pairs are above the floor}, over the config's seeds and repetitions (the starred rows of ``python -m
+    atp_warp.studies.emg --conditions CONDITION``, which prints a mean over fewer pairs with "nK")."""
     from types import SimpleNamespace
 
     cfg = load_config("emg") if cfg is None else cfg
@@ -146,14 +154,17 @@ def primary_changes(policy_path=None, tasks: list[str] | None = None, cfg: dict 
     return {t.key: {g: mean(summary[t.key]["pct_change_vs_no_exo"][condition][g]) for g in t.primary} for t in specs}
 
 
-def drops_kept(candidate: dict, baseline: dict) -> bool | None:
-    """True where every (task, primary group) whose activation the baseline's condition lowered (mean change < 0) is
-    lowered by the candidate's too; a group the candidate leaves below the floor (None) does not keep the drop.
-    None where the baseline has no such drop or a task is missing from either."""
-    pairs = [(t, g) for t, gs in baseline.items() for g, v in gs.items() if v is not None and v < 0]
+def drops_kept(candidate: dict, baseline: dict, tasks: list[str] | None = None) -> bool | None:
+    """True where every (task, primary group) whose activation the baseline's condition lowered (mean change below
+    -DROP_MIN_PCT) is lowered below -DROP_MIN_PCT by the candidate's too; a group the candidate leaves below the
+    floor (None) does not keep the drop. None where the baseline has no such drop, a task is missing from either,
+    or (``tasks`` given) either result does not cover exactly those tasks (a partial study decides nothing)."""
+    if tasks is not None and not (set(candidate) == set(baseline) == set(tasks)):
+        return None
+    pairs = [(t, g) for t, gs in baseline.items() for g, v in gs.items() if v is not None and v < -DROP_MIN_PCT]
     if not pairs or any(t not in candidate or g not in candidate[t] for t, g in pairs):
         return None
-    return all(candidate[t][g] is not None and candidate[t][g] < 0 for t, g in pairs)
+    return all(candidate[t][g] is not None and candidate[t][g] < -DROP_MIN_PCT for t, g in pairs)
 
 
 def _csv(s: str | None, kind=str) -> list | None:

@@ -216,9 +216,12 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
         smooth: float = 0.0) -> list[float]:
     """Adam on mean (ū − u*)² over ``epochs`` shuffled passes; returns each pass's mean loss. ``smooth`` σ_s > 0
     adds mean (ū(o) − ū(o + ε))² with ε ~ N(0, (σ_s · the normaliser's std)²) per observation (the spatial
-    smoothness term of CAPS, Mysore et al. 2021): a lower gain on small observation changes."""
+    smoothness term of CAPS, Mysore et al. 2021; the normaliser divides by std + its ε, so low-variance features get
+    a little less than σ_s after normalisation): a lower gain on small observation changes. The losses returned
+    include that term."""
     x, y = torch.from_numpy(obs), torch.from_numpy(u)
     scale = smooth * actor.obs_normalizer._std.detach().clone() if smooth else None
+    noise = torch.Generator().manual_seed(seed + 1)  # its own stream: the minibatch order stays the same
     params = [p for p in actor.mlp.parameters()]
     opt = torch.optim.Adam(params, lr=lr)
     gen = torch.Generator().manual_seed(seed)
@@ -231,7 +234,7 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
             u_hat = student_excitation(actor, head, x[idx])
             loss = ((u_hat - y[idx]) ** 2).mean()
             if smooth:
-                eps = torch.randn(x[idx].shape, generator=gen) * scale
+                eps = torch.randn(x[idx].shape, generator=noise) * scale
                 loss = loss + ((student_excitation(actor, head, x[idx] + eps) - u_hat) ** 2).mean()
             opt.zero_grad()
             loss.backward()
