@@ -219,13 +219,30 @@ def test_reference_velocity_noise_reaches_the_observation_not_the_labels(worker)
                                   ["--action-noise", "-0.1"], ["--action-noise", "nan"],
                                   ["--support-share", "1.5"], ["--support-lo", "0.5", "--support-hi", "0.2"],
                                   ["--support-hi", "nan"], ["--ref-vel-noise", "-1"],
-                                  ["--smooth", "-0.1"]])
+                                  ["--smooth", "-0.1"], ["--omega-per-coordinate", "6,6,20"],
+                                  ["--omega-per-coordinate", "6,6,x,20"], ["--omega-per-coordinate", "6,0,20,20"]])
 def test_bad_arguments(tmp_path, capsys, argv):
     from atp_warp.cli import guarded
 
     assert guarded(distill.main)(["--out", str(tmp_path / "o"), *argv]) == 2
     assert capsys.readouterr().err.startswith("error: ")
     assert not (tmp_path / "o").exists()
+
+
+def test_per_coordinate_bandwidth_is_cmcs_gain_per_coordinate():
+    """--omega-per-coordinate: CMC's asked acceleration uses each coordinate's own ω (K_p = ω², K_d = 2ω), by hand."""
+    from atp_warp.tasks.cmc import CMC, CMCConfig
+
+    w = distill.bandwidth(distill.DistillArgs(out="o", omega_per_coordinate="6,6,20,20"))
+    np.testing.assert_array_equal(w, [6.0, 6.0, 20.0, 20.0])
+    assert distill.bandwidth(distill.DistillArgs(out="o", omega=12.0)) == 12.0
+    cmc = CMC(CMCConfig(omega=w, invert_lag=False))
+    q0 = np.array([0.5, 0.8, 0.2, 1.0])
+    cmc.reset(q0)
+    asked = []
+    cmc.allocate = lambda qdd, lo, hi: asked.append(qdd) or np.zeros(24)  # the q̈* handed to the allocation
+    cmc.excitation(q0 + 0.01, np.zeros(4), np.zeros(4))
+    np.testing.assert_allclose(asked[0], w**2 * 0.01, rtol=1e-9)
 
 
 def test_weight_reaches_the_workers_expert():

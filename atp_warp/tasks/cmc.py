@@ -73,7 +73,7 @@ class MuscleLinearisation:
 
 @dataclass
 class CMCConfig:
-    omega: float = 20.0     # rad/s, bandwidth ω of the coordinate error (K_p = ω², K_d = 2ζω)
+    omega: float = 20.0     # rad/s, bandwidth ω of the coordinate error (K_p = ω², K_d = 2ζω); or one per coordinate [4]
     zeta: float = 1.0       # damping ratio ζ of the error dynamics
     effort: float = 1e-3    # ε, Nm² per unit activation² (prefers the least activation among equal torques)
     invert_lag: bool = True  # step 3 as above (True), or ā over the whole box [0, 1] and u = ā: static

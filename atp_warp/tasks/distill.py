@@ -59,6 +59,7 @@ class DistillArgs:
     terminate_rad: float = 2.0    # an episode ends where an error passes this (training's 0.5 rad kept the
     #                               student from ever seeing how to come back from a lost clip)
     omega: float = 20.0           # CMC error bandwidth, rad/s
+    omega_per_coordinate: str = ""  # "w1,w2,w3,w4": one bandwidth per coordinate instead (overrides omega)
     invert_lag: int = 0           # CMC's step 3: 0 = static optimisation, smooth labels (1: the lag inverted)
     weight: str = "torque"        # CMC's residual: "torque" (N m) or "energy" (the coordinates' inertia metric)
     action_noise: float = 0.0     # σ of the Gaussian noise on the executed excitations (DART); labels stay clean
@@ -79,7 +80,7 @@ class DistillArgs:
 _W: dict = {}
 
 
-def _worker_init(motions: str, omega: float, invert_lag: bool = False, weight: str = "torque") -> None:
+def _worker_init(motions: str, omega, invert_lag: bool = False, weight: str = "torque") -> None:
     torch.set_num_threads(1)
     from atp_warp.control.torque_ref import TorqueReference
     from atp_warp.sim.exo.gravity import MyoArmGravity
@@ -278,7 +279,8 @@ def distill(args: DistillArgs, log=print) -> dict:
     data_obs, data_u, history = [], [], []
     t_start = time.perf_counter()
     per_worker = -(-args.steps_per_round // args.workers)
-    with ProcessPoolExecutor(args.workers, initializer=_worker_init, initargs=(args.motions, args.omega, bool(args.invert_lag), args.weight)) as pool:
+    with ProcessPoolExecutor(args.workers, initializer=_worker_init,
+                             initargs=(args.motions, bandwidth(args), bool(args.invert_lag), args.weight)) as pool:
         for r in range(args.rounds):
             t0 = time.perf_counter()
             blob = None if r == 0 else jit_bytes(actor)
@@ -321,6 +323,7 @@ HELP = {
     "expert_share": "share of CMC-driven episodes in rounds >= 1",
     "terminate_rad": "an episode ends where a coordinate is this far off, rad",
     "omega": "CMC's error bandwidth, rad/s",
+    "omega_per_coordinate": "CMC's bandwidths of the 4 coordinates, comma-separated rad/s (overrides --omega)",
     "invert_lag": "CMC's step 3: 0 static optimisation (smooth labels), 1 the activation lag inverted",
     "weight": "CMC's residual: torque (N m) or energy (rᵀ M_r⁻¹ r, the coordinates' inertia metric)",
     "action_noise": "sigma of the Gaussian noise on the executed excitations (DART; the labels stay CMC's)",
@@ -338,6 +341,21 @@ HELP = {
 }
 
 
+def bandwidth(a: DistillArgs):
+    """CMC's ω: ``omega``, or the 4 values of ``omega_per_coordinate`` as an array (BadInput if not 4 finite > 0)."""
+    import math
+
+    if not a.omega_per_coordinate:
+        return a.omega
+    try:
+        w = [float(x) for x in a.omega_per_coordinate.split(",")]
+    except ValueError:
+        w = []
+    if len(w) != 4 or not all(math.isfinite(x) and x > 0 for x in w):
+        raise BadInput(f"distill: --omega-per-coordinate needs 4 finite values > 0, got {a.omega_per_coordinate!r}")
+    return np.array(w)
+
+
 def _check(a: DistillArgs) -> None:
     """Bad arguments are BadInput before anything runs or is written."""
     import math
@@ -353,6 +371,7 @@ def _check(a: DistillArgs) -> None:
         raise BadInput(f"distill: --weight torque|energy and --invert-lag 0|1, got {a.weight!r} / {a.invert_lag!r}")
     if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < a.terminate_rad:
         raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, --terminate-rad)")
+    bandwidth(a)
     if not 0.0 <= a.smooth <= 10.0:
         raise BadInput(f"distill: --smooth must be in [0, 10], got {a.smooth}")
     if not 0.0 <= a.ref_vel_noise <= 10.0:
