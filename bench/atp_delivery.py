@@ -26,8 +26,8 @@ from _common import emit
 def trial(policy_path: str | None, task: str) -> dict:
     from atp_warp.config import load_config
     from atp_warp.control.torque_ref import NumpyPolicy
-    from atp_warp.studies.emg import assistance_fraction, plan
-    from atp_warp.studies.wearer import Assistance, Wearer, run_trial
+    from atp_warp.studies.emg import condition_alpha, plan, study_assistance
+    from atp_warp.studies.wearer import Wearer, run_trial
     from atp_warp.tasks.policy_io import load_policy
 
     cfg = load_config("emg")
@@ -35,8 +35,7 @@ def trial(policy_path: str | None, task: str) -> dict:
     tr = trials[0]
     policy = NumpyPolicy(load_policy(policy_path))
     wearer = Wearer(policy)
-    assist = Assistance(load_config(str((cfg.get("exo") or {}).get("pipeline_config", "pipeline"))), policy,
-                        bool((cfg.get("exo") or {}).get("guidance", True)))
+    assist = study_assistance(cfg, policy)
     lam, energy, loops = [], [], []
 
     def probe(k, step):
@@ -45,7 +44,7 @@ def trial(policy_path: str | None, task: str) -> dict:
         energy.append(c.H_f)
         loops[:] = [step.loop]
 
-    log = run_trial("atp", wearer, tr.clip, assist, assistance_fraction(cfg), probe=probe)
+    log = run_trial("atp", wearer, tr.clip, assist, condition_alpha(cfg, "atp"), probe=probe)
     free = run_trial("no_exo", wearer, tr.clip, assist, 1.0)
     lo, hi = tr.window_s
     sel = (log.t >= lo - 1e-9) & (log.t <= hi + 1e-9)
@@ -71,15 +70,12 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     import hashlib
 
-    from atp_warp.config import BadInput, load_config
-    from atp_warp.studies.emg import static_tasks, task_keys
+    from atp_warp.config import load_config
+    from atp_warp.studies.emg import select_tasks, static_tasks
     from atp_warp.tasks.policy_io import SHIPPED_POLICY, load_policy
 
     cfg = load_config("emg")
-    tasks = a.tasks.split(",") if a.tasks else [t.key for t in static_tasks(cfg)]
-    bad = [k for k in tasks if k not in task_keys(cfg)]
-    if bad or not tasks:
-        raise BadInput(f"--tasks: unknown task {bad[0] if bad else '(none)'!r} (tasks: {', '.join(task_keys(cfg))})")
+    tasks = select_tasks(cfg, a.tasks) or [t.key for t in static_tasks(cfg)]
     policies = a.policy or [None]
     for p in policies:
         load_policy(p)  # a bad file: one line, exit 2, before any trial

@@ -100,11 +100,10 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
     ``rs`` (joint, starts, horizon, tol) are the recovery trials' settings; ``emg_tasks`` the EMG study's tasks
     (default: all of configs/emg.yaml)."""
     import recovery
-    from atp_warp.sim import myoarm
-    from atp_warp.tasks.imitation import TaskConfig
-
     from atp_warp.config import load_config
-    from atp_warp.studies.emg import task_keys
+    from atp_warp.sim import myoarm
+    from atp_warp.studies.emg import premise_holds, task_keys
+    from atp_warp.tasks.imitation import TaskConfig
 
     rs = rs or RECOVERY
     dt = TaskConfig.from_yaml().control_dt
@@ -133,7 +132,7 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
                "heldout_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows])),
                "short_mean_rad": (float(np.mean(short)) if (short := [r["rmse_mean_rad"] for r in rows
                                                                       if r["motion"] != long_name]) else None),
-               "long": long_row, "emg_support": premise[lab],
+               "long": long_row, "emg_support": premise[lab], "emg_support_holds": premise_holds(premise[lab]),
                "emg_atp": {t: v for l, r in studied if l == lab for t, v in r.items()}}
         if with_recovery:
             per_clip = [r for l, r in recovered if l == lab]
@@ -204,16 +203,10 @@ def main(argv=None) -> int:
         short = [c.name for c in clips if recovery.too_short(c, RECOVERY["horizon"], dt)]
         if short:
             raise BadInput(f"--recovery: {', '.join(short)} shorter than the recovery horizon {RECOVERY['horizon']} s")
-    emg_tasks = None
-    if args.emg_tasks is not None:
-        from atp_warp.config import load_config
-        from atp_warp.studies.emg import task_keys
+    from atp_warp.config import load_config
+    from atp_warp.studies.emg import select_tasks
 
-        known = task_keys(load_config("emg"))
-        emg_tasks = [k for k in args.emg_tasks.split(",") if k]
-        bad = [k for k in emg_tasks if k not in known]
-        if bad or not emg_tasks:
-            raise BadInput(f"--emg-tasks: unknown task {bad[0] if bad else '(none)'!r} (tasks: {', '.join(known)})")
+    emg_tasks = select_tasks(load_config("emg"), args.emg_tasks, "--emg-tasks")
     res = score(policies, clips, args.long, args.window, args.recovery, args.workers, args.seconds,
                 emg_tasks=emg_tasks)
     for lab, r in res.items():

@@ -63,14 +63,52 @@ SUPPORT_MIN_DROP = 0.02  # carrying α of the arm's weight must lower the static
 DROP_MIN_PCT = 2.0  # drops_kept: a change counts as a drop below -2 % (4 paired trials: smaller is noise)
 
 
+def all_tasks(cfg: dict) -> list:
+    """Every task (TaskSpec) of an EMG config, in its order, parsed as the study parses them."""
+    return parse_tasks(cfg, (cfg.get("emg", {}) or {}).get("groups", {}))
+
+
 def task_keys(cfg: dict) -> list[str]:
-    """Every task key of an EMG config, in its order (as the study parses them)."""
-    return [t.key for t in parse_tasks(cfg, (cfg.get("emg", {}) or {}).get("groups", {}))]
+    """Every task key of an EMG config, in its order."""
+    return [t.key for t in all_tasks(cfg)]
 
 
 def static_tasks(cfg: dict) -> list:
-    """The static tasks (TaskSpec, with their poses) of an EMG config, parsed as the study parses them."""
-    return [t for t in parse_tasks(cfg, (cfg.get("emg", {}) or {}).get("groups", {})) if t.kind == "static"]
+    """The static tasks (TaskSpec, with their poses) of an EMG config."""
+    return [t for t in all_tasks(cfg) if t.kind == "static"]
+
+
+def select_tasks(cfg: dict, csv: str | None, flag: str = "--tasks") -> list[str] | None:
+    """The task keys of a comma-separated ``csv`` (None: None, i.e. all), each a task of ``cfg``; BadInput naming
+    ``flag`` for an unknown or empty pick."""
+    pick = _csv(csv)
+    if pick is None:
+        return None
+    known = task_keys(cfg)
+    bad = [k for k in pick if k not in known]
+    if bad or not pick:
+        raise BadInput(f"{flag}: unknown task {bad[0] if bad else '(none)'!r} (tasks: {', '.join(known)})")
+    return pick
+
+
+def assisted_conditions(cfg: dict) -> set:
+    """The conditions whose torque the study scales by its assistance fraction (``assistance.applies_to``)."""
+    return set((cfg.get("assistance", {}) or {}).get("applies_to", ["gravity", "open_loop", "atp"]))
+
+
+def condition_alpha(cfg: dict, condition: str) -> float:
+    """The fraction of the pipeline's torque the exo delivers under ``condition``: the study's assistance fraction
+    where :func:`assisted_conditions` names it, else 1."""
+    return assistance_fraction(cfg) if condition in assisted_conditions(cfg) else 1.0
+
+
+def study_assistance(cfg: dict, policy):
+    """The :class:`~atp_warp.studies.wearer.Assistance` of a study config around ``policy`` (a NumpyPolicy): its
+    pipeline config and guidance."""
+    from .wearer import Assistance
+
+    exo = cfg.get("exo", {}) or {}
+    return Assistance(load_config(str(exo.get("pipeline_config", "pipeline"))), policy, bool(exo.get("guidance", True)))
 
 
 def static_sum_activation(pose, alpha: float, policy_path=None, seconds: float = 3.0, skip_s: float = 1.0) -> float:
@@ -148,6 +186,7 @@ def primary_changes(policy_path=None, tasks: list[str] | None = None, cfg: dict 
     specs, conds, _, _, trials = plan(cfg, pick)
     rows, meta = run_study(cfg, specs, conds, trials, policy_path, progress=False)
     summary, _ = summarise(rows, specs, conds, meta["proxy"], {})
+
     def mean(pc: dict):
         return pc["mean"] if 2 * pc["n"] >= len(pc["per_trial"]) > 0 else None
 
@@ -183,15 +222,10 @@ def load_study_config(name_or_path: str) -> dict:
 
 def plan(cfg: dict, args) -> tuple[list, list, tuple, int, list]:
     """(tasks, conditions, seeds, repetitions, trials) from the config and the CLI overrides; BadInput if wrong."""
-    groups = (cfg.get("emg", {}) or {}).get("groups", {})
-    tasks = parse_tasks(cfg, groups)
+    tasks = all_tasks(cfg)
     proto = parse_protocol(cfg)
-    pick = _csv(args.tasks)
+    pick = select_tasks(cfg, args.tasks)
     if pick is not None:
-        known = [t.key for t in tasks]
-        bad = [k for k in pick if k not in known]
-        if bad or not pick:
-            raise BadInput(f"--tasks: unknown task {bad[0] if bad else '(none)'!r} (tasks: {', '.join(known)})")
         tasks = [t for t in tasks if t.key in pick]
     conds = _csv(args.conditions) or list(cfg.get("conditions", CONDITIONS))
     bad = [c for c in conds if c not in CONDITIONS]
@@ -219,7 +253,7 @@ def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool 
     from atp_warp.tasks.imitation import TaskConfig
     from atp_warp.tasks.policy_io import load_policy
 
-    from .wearer import Assistance, Wearer, run_trial
+    from .wearer import Wearer, run_trial
 
     torch.set_num_threads(1)
     single_thread_blas()
@@ -228,12 +262,9 @@ def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool 
     info = myoarm.info()
     wearer = Wearer(policy, task_cfg)
     proxy = EMGProxy.from_config(cfg.get("emg", {}) or {}, info.muscle_names, wearer.m.actuator_gainprm[:, 2].copy())
-    exo = cfg.get("exo", {}) or {}
     alpha = assistance_fraction(cfg)
-    applies = set((cfg.get("assistance", {}) or {}).get("applies_to", ["gravity", "open_loop", "atp"]))
-    pcfg = load_config(str(exo.get("pipeline_config", "pipeline")))
-    assist = Assistance(pcfg, policy, bool(exo.get("guidance", True)))  # sources, scorer, predictor: built once
-    alphas = {c: alpha if c in applies else 1.0 for c in conds}
+    assist = study_assistance(cfg, policy)  # sources, scorer, predictor: built once
+    alphas = {c: condition_alpha(cfg, c) for c in conds}
     rows = []
     total = len(trials) * len(conds)
     bar = tqdm(total=total, disable=not progress, file=sys.stderr, unit="trial", dynamic_ncols=True)
@@ -256,7 +287,7 @@ def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool 
             sim_s += float(log.t[-1])
             bar.update(1)
     bar.close()
-    meta = {"assistance_fraction": alpha, "assistance_applies_to": sorted(applies & set(conds)),
+    meta = {"assistance_fraction": alpha, "assistance_applies_to": sorted(assisted_conditions(cfg) & set(conds)),
             "sim_s": sim_s, "wall_s": time.perf_counter() - t_start, "proxy": proxy,
             "scorer": getattr(assist.scorer, "name", None), "predictor": getattr(assist.predictor, "name", None)}
     return rows, meta
