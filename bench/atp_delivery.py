@@ -1,7 +1,9 @@
 """What the exoskeleton delivers of a policy's torque reference in the EMG study's ATP condition, and why.
 
-Per policy and task (default: the static tasks of configs/emg.yaml), one study trial (seed 0, repetition 0) under
-``atp`` and under ``no_exo``, over the trial's EMG window:
+Per policy (the pipeline's τ_h source) and task (default: the static tasks of configs/emg.yaml), one study trial
+(seed 0, repetition 0) under ``atp`` and under ``no_exo``, with the study's simulated wearer (configs/emg.yaml
+``wearer_policy``, or ``--wearer-policy``; ``--wearer-policy same`` drives the wearer with each policy itself, as
+the study did before session 16), over the trial's EMG window:
 - ``tau_h``: the pipeline's anatomical torque reference (TorqueReference inside the pipeline) on the 4 coordinates,
   mean and std over its 200-Hz samples; ``tau_d``: the refined torque on the 5 exo joints (wearer side);
 - ``delivered``: the cuffs' mean torque on the wearer's coordinates (what the study calls ``assist_tau_h_nm``);
@@ -23,7 +25,7 @@ import numpy as np
 from _common import emit
 
 
-def trial(policy_path: str | None, task: str) -> dict:
+def trial(policy_path: str | None, task: str, wearer_path) -> dict:
     from atp_warp.config import load_config
     from atp_warp.control.torque_ref import NumpyPolicy
     from atp_warp.studies.emg import condition_alpha, plan, study_assistance
@@ -34,7 +36,7 @@ def trial(policy_path: str | None, task: str) -> dict:
     _, _, _, _, trials = plan(cfg, SimpleNamespace(tasks=task, conditions="atp", seeds="0", repetitions=1))
     tr = trials[0]
     policy = NumpyPolicy(load_policy(policy_path))
-    wearer = Wearer(policy)
+    wearer = Wearer(NumpyPolicy(load_policy(wearer_path)))
     assist = study_assistance(cfg, policy)
     lam, energy, loops = [], [], []
 
@@ -65,13 +67,15 @@ def trial(policy_path: str | None, task: str) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", action="append", default=[], help="a policy (repeatable; default: the shipped one)")
+    ap.add_argument("--wearer-policy", default=None,
+                    help="the simulated wearer's policy (default: the study's; 'same': each policy itself)")
     ap.add_argument("--tasks", default=None, help="comma-separated tasks (default: the static ones)")
     ap.add_argument("--out", help="JSON file (default: stdout)")
     a = ap.parse_args(argv)
     import hashlib
 
     from atp_warp.config import load_config
-    from atp_warp.studies.emg import select_tasks, static_tasks
+    from atp_warp.studies.emg import select_tasks, static_tasks, wearer_policy
     from atp_warp.tasks.policy_io import SHIPPED_POLICY, load_policy
 
     cfg = load_config("emg")
@@ -79,8 +83,17 @@ def main(argv=None) -> int:
     policies = a.policy or [None]
     for p in policies:
         load_policy(p)  # a bad file: one line, exit 2, before any trial
-    res = {p or "shipped": {"sha256": hashlib.sha256(open(p or SHIPPED_POLICY, "rb").read()).hexdigest(),
-                            **{k: trial(p, k) for k in tasks}} for p in policies}
+    same = a.wearer_policy == "same"
+    fixed = None if same else wearer_policy(cfg, a.wearer_policy)
+    if fixed is not None:
+        load_policy(fixed)
+
+    def sha(p):
+        return hashlib.sha256(open(p or SHIPPED_POLICY, "rb").read()).hexdigest()
+
+    res = {p or "shipped": {"sha256": sha(p), "wearer": str(p or SHIPPED_POLICY) if same else str(fixed),
+                            "wearer_sha256": sha(p) if same else sha(fixed),
+                            **{k: trial(p, k, p if same else fixed) for k in tasks}} for p in policies}
     emit({"bench": "atp delivery", "policies": res, "command": "python bench/atp_delivery.py " + " ".join(sys.argv[1:])},
          a.out)
     return 0

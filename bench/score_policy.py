@@ -16,12 +16,9 @@ anomaly model and the intention predictor were calibrated on; the refiner's τ b
 it), and the EMG study's result stands with it (``emg_atp``: ``atp_warp.studies.emg.primary_changes``, the
 study's ATP condition against no exo on every task, one task per process; ``drops_kept``: every primary muscle
 the baseline's ATP lowers by more than 2 %, the candidate's lowers by more than 2 % too; a partial study, e.g.
-``--emg-tasks task1``, decides nothing, so ``ship`` is false). The ideal-support premise (``emg_support``: carrying 30 %
-of the weight, no exoskeleton) is reported but no longer decides: at the study's exact poses the least summed
-activation that holds them changes by only −0.6 % (task 2) and +0.04 % (task 3) with that support
-(bench/emg_support_bound.py), so a larger drop there comes from co-contraction above that minimum being relaxed,
-not from the support itself, and
-students F and H passed most of it while the study with the exoskeleton attached raised their primary muscles.
+``--emg-tasks task1``, decides nothing, so ``ship`` is false). The study's wearer is its fixed human model
+(configs/emg.yaml ``wearer_policy``), so the study rates each policy as the pipeline's torque source only; the
+ideal-support premise is a property of that wearer (tests/test_emg.py), not of the candidate, and is not scored.
 JSON to stdout / --out; a one-line summary per policy on stderr.
 
     python bench/score_policy.py --policy runs/muscle/model_latest.pt --workers 16 --recovery --out F
@@ -60,16 +57,6 @@ def _play(job: tuple) -> dict:
             "peak_tau_h_nm": float(tau.max()), "p999_tau_h_nm": float(np.percentile(tau, 99.9))}
 
 
-def _premise(policy_path) -> dict:
-    """The EMG study's support premise for one policy (per static task: summed activation without / with)."""
-    import torch
-
-    torch.set_num_threads(1)
-    from atp_warp.studies.emg import support_premise
-
-    return support_premise(policy_path)
-
-
 def _study(job: tuple) -> dict:
     """The EMG study's ATP result on one task with one policy: (policy path or None, task key) -> {task: {group: Δ%}}."""
     policy_path, task = job
@@ -102,7 +89,7 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
     import recovery
     from atp_warp.config import load_config
     from atp_warp.sim import myoarm
-    from atp_warp.studies.emg import premise_holds, task_keys
+    from atp_warp.studies.emg import task_keys, wearer_policy
     from atp_warp.tasks.imitation import TaskConfig
 
     rs = rs or RECOVERY
@@ -118,10 +105,8 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
         play_f = [(lab, pool.submit(_play, job)) for lab, job in sorted(plays, key=lambda x: -len(x[1][1].qpos))]
         study_f = [(lab, pool.submit(_study, job)) for lab, job in study]  # ~1 min each: before the short jobs
         rec_f = [(lab, pool.submit(_recover, job)) for lab, job in recs]
-        prem_f = {lab: pool.submit(_premise, path) for lab, path in policies.items()}
         played = [(lab, f.result()) for lab, f in play_f]
         recovered = [(lab, f.result()) for lab, f in rec_f]
-        premise = {lab: f.result() for lab, f in prem_f.items()}
         studied = [(lab, f.result()) for lab, f in study_f]
     out = {}
     order = [c.name for c in clips]
@@ -132,8 +117,7 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
                "heldout_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows])),
                "short_mean_rad": (float(np.mean(short)) if (short := [r["rmse_mean_rad"] for r in rows
                                                                       if r["motion"] != long_name]) else None),
-               "long": long_row, "emg_support": premise[lab], "emg_support_holds": premise_holds(premise[lab]),
-               "emg_atp": {t: v for l, r in studied if l == lab for t, v in r.items()}}
+               "long": long_row, "emg_atp": {t: v for l, r in studied if l == lab for t, v in r.items()}}
         if with_recovery:
             per_clip = [r for l, r in recovered if l == lab]
             j = myoarm.INDEPENDENT.index(rs["joint"])
@@ -204,7 +188,7 @@ def main(argv=None) -> int:
         if short:
             raise BadInput(f"--recovery: {', '.join(short)} shorter than the recovery horizon {RECOVERY['horizon']} s")
     from atp_warp.config import load_config
-    from atp_warp.studies.emg import select_tasks
+    from atp_warp.studies.emg import select_tasks, wearer_policy
 
     emg_tasks = select_tasks(load_config("emg"), args.emg_tasks, "--emg-tasks")
     res = score(policies, clips, args.long, args.window, args.recovery, args.workers, args.seconds,
@@ -216,12 +200,12 @@ def main(argv=None) -> int:
               f"{args.long} {lr.get('rmse_mean_rad', float('nan')):.4f} worst {args.window:g}-s window "
               f"{lr.get('worst_window_rad', float('nan')):.3f} peak τ_h {lr.get('peak_tau_h_nm', float('nan')):.1f} N m "
               f"(99.9 % {lr.get('p999_tau_h_nm', float('nan')):.1f})"
-              + " EMG support " + ", ".join(f"{t} {v['change']:+.1%}" for t, v in r["emg_support"].items())
               + " ATP Δ% " + ", ".join(f"{t} {g} {'n/a' if v is None else f'{v:+.0f}'}"
                                       for t, gs in r["emg_atp"].items() for g, v in gs.items())
               + (f" recovered {r['recovered']}" if "recovered" in r else ""), file=sys.stderr, flush=True)
     result = {"bench": "score_policy", "motions": args.motions, "seconds": args.seconds, "long": args.long,
               "window_s": args.window, "emg_tasks": emg_tasks,
+              "emg_wearer_policy": str(wearer_policy(load_config("emg"))),
               "cpu": cpu_name(), "workers": args.workers, **res}
     if "baseline" in res:
         result["verdict"] = verdict(res["candidate"], res["baseline"])

@@ -1,9 +1,15 @@
 # The EMG study in simulation (issue 9; paper fig:EMG and the "Experiments" text around it).
 # python -m atp_warp.studies.emg --out DIR reads this file; docs/emg.md explains every choice.
 #
-# Wearer: MyoArm-24 on mujoco C (one core) driven by the muscle-controller policy (assets/policy unless --policy)
-# that tracks the task; the exoskeleton's torque acts on its joints as qfrc_applied (atp_warp/studies/wearer.py).
+# Wearer: MyoArm-24 on mujoco C (one core) driven by a fixed muscle controller, wearer_policy below (the human
+# model; --wearer-policy), that tracks the task; the exoskeleton's torque acts on its joints as qfrc_applied
+# (atp_warp/studies/wearer.py). The policy under study (assets/policy unless --policy) is the pipeline's tau_h source.
 # Joint order of every pose: elv_angle, shoulder_elv, shoulder_rot, elbow_flexion [rad] (CONTRACTS §1).
+
+# The simulated wearer's muscle controller, fixed so that the study rates the torque source and not the human model
+# (the paper's participants do not change with the policy; docs/emg.md "The wearer"): the H100 PPO policy of
+# 2026-12-13 (assets/wearer/README.md). Relative paths are from the repository root.
+wearer_policy: assets/wearer/policy.pt
 
 conditions: [no_exo, gravity, open_loop, atp]
 # no_exo    : nothing attached, no torque on the arm.

@@ -15,9 +15,9 @@ import recovery  # noqa: E402
 from _common import worst_window  # noqa: E402
 import score_policy  # noqa: E402
 
-from atp_warp.config import BadInput
+from atp_warp.config import BadInput, load_config
 from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
-from atp_warp.studies.emg import primary_changes, support_premise
+from atp_warp.studies.emg import primary_changes, wearer_policy
 from atp_warp.tasks.motions import resolve_motions
 from atp_warp.tasks.playback import track
 from atp_warp.tasks.policy_io import load_policy
@@ -35,13 +35,12 @@ def test_worst_window_by_hand():
     assert worst_window(q_h - q_ref, 2, mean_over_coordinates=True) == pytest.approx(0.3 / 4)
 
 
-PREMISE_OK = {"task1": {"change": -0.26}, "task2": {"change": -0.04}, "task3": {"change": -0.25}}
 ATP_SHIPPED = {"task1": {"BB": -51.0}, "task2": {"TB": -96.2}, "task3": {"DELT": -23.2}, "task4": {"BB": -86.2},
                "task5": {"BB": None, "DELT": 9.8}}  # docs/emg.md's re-run of 2026-12-13 (task 5 BB: n = 1 of 4)
 
 
-def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, premise=PREMISE_OK, atp=ATP_SHIPPED):
-    return {"heldout_mean_rad": mean, "emg_support": premise, "emg_atp": atp,
+def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, atp=ATP_SHIPPED):
+    return {"heldout_mean_rad": mean, "emg_atp": atp,
             "long": {"rmse_mean_rad": long_rmse, "worst_window_rad": long_window, "peak_tau_h_nm": peak,
                      "p999_tau_h_nm": p999}}
 
@@ -60,7 +59,7 @@ def test_verdict(cand, ship):
 
 
 H_ATP = {"task1": {"BB": 3.3}, "task2": {"TB": None}, "task3": {"DELT": 16.0}, "task4": {"BB": 419.2},
-         "task5": {"BB": 46.5, "DELT": 54.3}}  # student H (out of the study, this session)
+         "task5": {"BB": 46.5, "DELT": 54.3}}  # student H as source *and* wearer (the study before session 16)
 
 
 @pytest.mark.parametrize("atp, ship", [
@@ -79,12 +78,9 @@ def test_verdict_asks_the_emg_study_drops(atp, ship):
     assert v["emg_atp_drops_kept"] is ship and v["ship"] is (ship is True)
 
 
-def test_verdict_reports_the_premise_and_needs_the_whole_study():
+def test_verdict_needs_the_whole_study():
     from atp_warp.studies.emg import drops_kept
 
-    # the ideal-support premise is reported, not decided on: student H's task-1 miss alone does not stop it
-    h_premise = {"task1": {"change": -0.005}, "task2": {"change": -0.09}, "task3": {"change": -0.08}}
-    assert score_policy.verdict(_row(0.09, 0.19, 0.44, premise=h_premise), _row(0.10, 0.19, 0.44))["ship"]
     assert drops_kept(ATP_SHIPPED, {"task1": {"BB": 5.0}}) is None  # a baseline without any drop decides nothing
     # a partial study (score_policy --emg-tasks task1) decides nothing either, even where its one task agrees
     part = {"task1": ATP_SHIPPED["task1"]}
@@ -137,11 +133,12 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
         lo = int(np.floor(k))
         want_p999 = per_step[lo] + (k - lo) * (per_step[min(lo + 1, len(per_step) - 1)] - per_step[lo])
         assert r["long"]["p999_tau_h_nm"] == pytest.approx(want_p999)
-        assert r["emg_support"] == support_premise(path)  # the study's premise, in a worker process
+        assert "emg_support" not in r  # the premise belongs to the study's fixed wearer, not to a candidate
         if lab == "candidate":  # the EMG study's ATP condition on task 1 (~40 s), in a worker process
             assert r["emg_atp"] == primary_changes(path, ["task1"])
         rec = recovery.run(path, clip, list(score_policy.RECOVERY_OFFSETS), **score_policy.RECOVERY)["by_offset"]
         assert r["recovered"] == {k: v["recovered"] for k, v in rec.items()}
+    assert res["emg_wearer_policy"] == str(wearer_policy(load_config("emg")))
     assert res["candidate"]["heldout_mean_rad"] != res["baseline"]["heldout_mean_rad"]  # the perturbation shows
     assert res["verdict"] == score_policy.verdict(res["candidate"], res["baseline"])
     assert f"ship: {res['verdict']['ship']}" in capsys.readouterr().err

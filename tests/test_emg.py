@@ -166,27 +166,27 @@ def test_the_premise_covers_every_static_task():
 
 @pytest.mark.parametrize("task", STATIC_TASKS)
 def test_gravity_support_lowers_activation(task):
-    """The study's premise at the static holds, with whatever policy is shipped: carrying the study's fraction
-    (30 %) of the arm's weight lowers the muscle controller's summed activation by more than 2 % against no
-    support. H100 policy (2026-12-13): −37 %, −4 %, −24 % on tasks 1–3 then, −26 %, −4 %, −25 % in session 14;
-    the CPU stop-gap policy before it failed task 1 (−0.2 %: it kept its activation and let the support move the
-    arm instead), and so do the DAgger students of sessions 13–14 (H: task 1 −0.5 %; F: task 3 −0.6 %; G: task 1
-    +68 %). Since session 15 ``bench/score_policy.py``'s ``ship`` no longer asks it (only reports it): the least
-    summed activation that holds tasks 2 and 3 changes by −0.6 % and +0.04 % with the support
-    (``bench/emg_support_bound.py``), so a drop there is co-contraction relaxed, a property of this policy, and
-    ``ship`` asks the study's ATP result instead. A policy shipped under that rule that fails this premise should
-    replace this test's numbers with its own, not be held back by it."""
-    from atp_warp.studies.emg import SUPPORT_MIN_DROP, assistance_fraction, static_sum_activation, support_premise
+    """The study's premise at the static holds, for its fixed wearer (configs/emg.yaml ``wearer_policy``, the H100
+    policy of 2026-12-13): carrying the study's fraction (30 %) of the arm's weight lowers the wearer's summed
+    activation by more than 2 % against no support. Measured −37 %, −4 %, −24 % on tasks 1–3 (2026-12-13), −26 %,
+    −4 %, −25 % in session 14. It is a property of the human model, not of the torque source: the least summed
+    activation that holds tasks 2 and 3 changes by −0.6 % and +0.04 % with the support
+    (``bench/emg_support_bound.py``), so the wearer's drop there is co-contraction relaxed; the CPU stop-gap
+    policy failed task 1 as a wearer (−0.2 %) and so do the DAgger students (H: task 1 −0.5 %; F: task 3 −0.6 %),
+    which is why the wearer is fixed (docs/emg.md "The wearer")."""
+    from atp_warp.studies.emg import (SUPPORT_MIN_DROP, assistance_fraction, static_sum_activation, support_premise,
+                                      wearer_policy)
 
     cfg = load_config("emg")
     alpha = assistance_fraction(cfg)
     assert alpha == pytest.approx(0.3)
     pose = cfg["tasks"][task]["pose"]
-    none, supported = static_sum_activation(pose, 0.0), static_sum_activation(pose, alpha)
+    w = wearer_policy(cfg)
+    none, supported = static_sum_activation(pose, 0.0, w), static_sum_activation(pose, alpha, w)
     assert supported < (1 - SUPPORT_MIN_DROP) * none, f"{task}: summed activation {none:.3f} -> {supported:.3f} with support"
     if task == "task1":  # support_premise gives these numbers
-        assert support_premise(tasks=[task])[task] == {"none": none, "supported": supported,
-                                                       "change": supported / none - 1.0}
+        assert support_premise(w, tasks=[task])[task] == {"none": none, "supported": supported,
+                                                          "change": supported / none - 1.0}
 
 
 class _StepSpy:
@@ -228,11 +228,13 @@ def test_gravity_condition_delivers_the_fraction_through_the_exo(monkeypatch):
     from atp_warp.studies.wearer import Assistance, Wearer, run_trial
     from atp_warp.tasks.policy_io import load_policy
 
+    from atp_warp.studies.emg import wearer_policy
+
     cfg = load_config("emg")
     task = parse_tasks(cfg, cfg["emg"]["groups"])[0]
     proto = parse_protocol(cfg)
     trial = make_trial(task, proto, 0, 0, 100.0)
-    pol = NumpyPolicy(load_policy())
+    pol = NumpyPolicy(load_policy(wearer_policy(cfg)))  # the study's wearer (the gravity source uses no policy)
     w = Wearer(pol)
     spy = _StepSpy(monkeypatch, w.d)
     G = myoarm.info().G
@@ -269,6 +271,9 @@ def test_cli_bad_input_exits_2(tmp_path, capsys):
     assert main(["--out", str(tmp_path), "--conditions", "magic"]) == 2
     assert main(["--out", str(tmp_path), "--config", str(tmp_path / "missing.yaml")]) == 2
     assert main(["--out", str(tmp_path), "--repetitions", "x"]) == 2
+    capsys.readouterr()
+    assert main(["--out", str(tmp_path), "--wearer-policy", str(tmp_path / "none.pt")]) == 2
+    assert "wearer policy file not found" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # nothing written
 
 
@@ -362,3 +367,45 @@ def test_assistance_fraction_scales_with_body_weight_against_the_one_reference_a
         pytest.approx(0.36)
     with pytest.raises(BadInput, match="wearer.yaml"):
         assistance_fraction({"assistance": {"reference_mass_kg": 80.0}})
+
+
+def test_the_wearer_is_the_configs_fixed_policy_and_the_policy_under_study_is_the_source(monkeypatch, tmp_path):
+    """run_study drives the simulated wearer with the config's ``wearer_policy`` (or the one given) and hands the
+    policy under study to the pipeline only (Assistance.policy, the τ_h source): the study rates the torque
+    source, not the human model. Checked by the weights each role holds; a missing wearer file is one BadInput."""
+    from atp_warp.config import ROOT
+    from atp_warp.control.torque_ref import NumpyPolicy
+    from atp_warp.studies import emg as study
+    from atp_warp.studies import wearer as wearer_mod
+    from atp_warp.studies.emg_tasks import make_trial, parse_protocol, parse_tasks
+    from atp_warp.studies.wearer import TrialLog
+    from atp_warp.tasks.policy_io import load_policy
+
+    cfg = load_config("emg")
+    assert study.wearer_policy(cfg) == ROOT / cfg["wearer_policy"] == ROOT / "assets" / "wearer" / "policy.pt"
+    with pytest.raises(BadInput, match="wearer policy file not found"):
+        study.wearer_policy(cfg, tmp_path / "none.pt")
+    with pytest.raises(BadInput, match="wearer_policy"):
+        study.wearer_policy({k: v for k, v in cfg.items() if k != "wearer_policy"})
+    student = ROOT / "assets" / "init" / "dagger_energy_h20_seed2_policy.pt"
+    first = {p: NumpyPolicy(load_policy(p)).layers[0][0] for p in (study.wearer_policy(cfg), student)}
+    assert not np.array_equal(*first.values())  # two different controllers
+    seen = []
+
+    def fake_run_trial(condition, wearer, clip, assist=None, alpha=1.0):
+        seen.append((wearer.tr.policy.layers[0][0], assist.policy.layers[0][0]))
+        n = clip.num_frames - 1
+        z = np.zeros((n, myoarm.NU))
+        return TrialLog(np.arange(1, n + 1) / clip.fps, z, z, clip.qpos[1:n + 1], clip.qpos[1:n + 1], np.zeros((n, 4)))
+
+    monkeypatch.setattr(wearer_mod, "run_trial", fake_run_trial)
+    tasks = parse_tasks(cfg, cfg["emg"]["groups"])[:1]
+    trials = [make_trial(tasks[0], parse_protocol(cfg), 0, 0, 100.0)]
+    for source, wearer, want in ((student, None, study.wearer_policy(cfg)), (None, student, student)):
+        seen.clear()
+        study.run_study(cfg, tasks, ["no_exo", "atp"], trials, source, progress=False, wearer_policy_path=wearer)
+        want_source = NumpyPolicy(load_policy(source)).layers[0][0]
+        assert len(seen) == 2
+        for w_weights, s_weights in seen:
+            np.testing.assert_array_equal(w_weights, first[want])
+            np.testing.assert_array_equal(s_weights, want_source)

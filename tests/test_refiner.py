@@ -256,3 +256,47 @@ def test_safe_refiner_fuzz_and_fallback():
     assert np.abs(out).max() < 1e-3 * np.abs(held).max()  # decayed to zero
     back = ref.step(tau_r, 0.0, np.zeros(cfg.n_joints))  # recovery obeys the rate limit
     assert ref.flag == 0 and np.all(np.abs(back - out) <= cfg.u_max * cfg.dt + 1e-9)
+
+
+def _closed_loop_like(refiner, steps=120):
+    """A warm-started sequence like the pipeline's: a drifting reference, slowly changing g, tau_prev = last."""
+    t = np.arange(steps) * CFG.dt
+    tau, out = np.zeros(n), []
+    for k in range(steps):
+        tau_r = 6.0 * np.sin(2.0 * t[k] + np.arange(n))[None, :] + 0.5 * np.arange(1, N + 1)[:, None] * CFG.dt
+        grad = 0.2 * np.cos(0.7 * t[k] + np.arange(n))
+        tau = refiner.step(tau_r, 0.1 + 0.05 * np.sin(t[k]), grad, tau).copy()
+        out.append(tau)
+    return np.array(out)
+
+
+def test_refined_torque_is_on_its_grid_and_the_same_from_every_refiner(monkeypatch):
+    """proxsuite's answer to the same data differs in its last bits between refiners (and processes), by where its
+    buffers land in memory; the EMG study's closed loop turned that into a few % of a muscle's activation. The
+    refiner rounds its torque to TAU_QUANTUM (a power of two, below the solver's tolerance), so refiners built
+    at different heap addresses answer bit-identically, and the grid costs nothing against the solver's answer."""
+    from atp_warp.control.refiner import prox
+
+    assert np.log2(prox.TAU_QUANTUM) == int(np.log2(prox.TAU_QUANTUM))  # exact rounding
+    x = np.array([0.3, -1.0 / 3.0, 2.0**-31 * 3])
+    assert prox.quantise(x) is x and np.all(x / prox.TAU_QUANTUM == np.round(x / prox.TAU_QUANTUM))
+    assert x[2] == 2.0**-30 * 2  # 1.5 quanta: round half to even
+
+    def runs(k):
+        junk = []
+        outs = []
+        for i in range(k):
+            junk.append(np.zeros(17 + 3 * i))  # move the next refiner's buffers on the heap
+            outs.append(_closed_loop_like(TorqueRefiner(CFG)))
+        return outs
+
+    outs = runs(6)
+    for o in outs[1:]:
+        np.testing.assert_array_equal(o, outs[0])
+    assert np.all(outs[0] / prox.TAU_QUANTUM == np.round(outs[0] / prox.TAU_QUANTUM))
+    # without the grid the refiners may disagree in their last bits (measured up to 9e-16 N m over 8 refiners
+    # here: what the grid guards against), and the grid moves the loop by no more than the solver's tolerance
+    monkeypatch.setattr(prox, "quantise", lambda tau: tau)
+    raw = runs(6)
+    assert max(np.abs(o - raw[0]).max() for o in raw) < 1e-12
+    assert np.abs(raw[0] - outs[0]).max() < 10 * CFG.prox.eps_abs

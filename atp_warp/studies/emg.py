@@ -171,8 +171,8 @@ def premise_holds(premise: dict) -> bool:
 
 
 def primary_changes(policy_path=None, tasks: list[str] | None = None, cfg: dict | None = None,
-                    condition: str = "atp") -> dict:
-    """The study's result for one policy: per task of ``cfg`` (default configs/emg.yaml; ``tasks``: a subset of its
+                    condition: str = "atp", wearer_policy_path=None) -> dict:
+    """The study's result for one torque source (the config's wearer unless ``wearer_policy_path``): per task of ``cfg`` (default configs/emg.yaml; ``tasks``: a subset of its
     keys) {primary group: mean paired % change of ``condition`` against no exo, None where fewer than half of the
     pairs are above the floor}, over the config's seeds and repetitions (the starred rows of ``python -m
     atp_warp.studies.emg --conditions CONDITION``, which prints a mean over fewer pairs with "nK")."""
@@ -184,7 +184,8 @@ def primary_changes(policy_path=None, tasks: list[str] | None = None, cfg: dict 
     pick = SimpleNamespace(tasks=None if tasks is None else ",".join(tasks), conditions=condition, seeds=None,
                            repetitions=None)
     specs, conds, _, _, trials = plan(cfg, pick)
-    rows, meta = run_study(cfg, specs, conds, trials, policy_path, progress=False)
+    rows, meta = run_study(cfg, specs, conds, trials, policy_path, progress=False,
+                           wearer_policy_path=wearer_policy_path)
     summary, _ = summarise(rows, specs, conds, meta["proxy"], {})
 
     def mean(pc: dict):
@@ -215,6 +216,21 @@ def _csv(s: str | None, kind=str) -> list | None:
         raise BadInput(f"cannot parse {s!r} as a comma-separated list of {kind.__name__}") from None
 
 
+def wearer_policy(cfg: dict, override=None) -> Path:
+    """The simulated wearer's muscle controller: ``override`` (the CLI's --wearer-policy) or the config's
+    ``wearer_policy`` (relative to the repository root); BadInput if the file is missing."""
+    from atp_warp.config import ROOT
+
+    raw = override if override is not None else cfg.get("wearer_policy")
+    if not raw:
+        raise BadInput("emg config: wearer_policy (the simulated wearer's muscle controller) is missing")
+    p = Path(raw)
+    p = p if p.is_absolute() or override is not None else ROOT / p
+    if not p.is_file():
+        raise BadInput(f"{p}: wearer policy file not found")
+    return p
+
+
 def load_study_config(name_or_path: str) -> dict:
     p = Path(name_or_path)
     return load_yaml(p) if p.suffix in (".yaml", ".yml") or p.is_file() else load_config(name_or_path)
@@ -243,8 +259,12 @@ def plan(cfg: dict, args) -> tuple[list, list, tuple, int, list]:
 
 
 # ------------------------------------------------------------------------------------------ run
-def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool = True) -> tuple[list, dict]:
-    """Every trial under every condition; returns (rows, meta). A row: task, seed, rep, condition, levels, …"""
+def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool = True,
+              wearer_policy_path=None) -> tuple[list, dict]:
+    """Every trial under every condition; returns (rows, meta). A row: task, seed, rep, condition, levels, …
+
+    ``policy_path`` is the torque source (the pipeline's τ_h, default the shipped policy); ``wearer_policy_path``
+    the simulated wearer's muscle controller (default: the config's, :func:`wearer_policy`)."""
     import torch
     from tqdm import tqdm
 
@@ -260,7 +280,7 @@ def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool 
     task_cfg = TaskConfig.from_yaml()
     policy = NumpyPolicy(load_policy(policy_path))
     info = myoarm.info()
-    wearer = Wearer(policy, task_cfg)
+    wearer = Wearer(NumpyPolicy(load_policy(wearer_policy(cfg, wearer_policy_path))), task_cfg)
     proxy = EMGProxy.from_config(cfg.get("emg", {}) or {}, info.muscle_names, wearer.m.actuator_gainprm[:, 2].copy())
     alpha = assistance_fraction(cfg)
     assist = study_assistance(cfg, policy)  # sources, scorer, predictor: built once
@@ -415,6 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--config", default="emg", help="config name under configs/ or a YAML path (default emg)")
     p.add_argument("--policy", default=None, help="muscle-controller policy (default: assets/policy/policy.pt)")
+    p.add_argument("--wearer-policy", default=None,
+                   help="the simulated wearer's muscle controller (default: the config's wearer_policy)")
     p.add_argument("--tasks", default=None, help="comma-separated subset, e.g. task1,task4 (default: all)")
     p.add_argument("--conditions", default=None, help="comma-separated subset of no_exo,gravity,open_loop,atp "
                                                       "(no_exo is always run)")
@@ -424,14 +446,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _sha256(path) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def _provenance(policy_path: str) -> dict:
     """sha256 of the policy file and the git commit (with a dirty flag) of the checkout."""
-    import hashlib
     import subprocess
 
     from atp_warp.config import ROOT
 
-    out = {"policy_sha256": hashlib.sha256(Path(policy_path).read_bytes()).hexdigest()}
+    out = {"policy_sha256": _sha256(policy_path)}
     try:
         head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], check=False, capture_output=True,
                               text=True, timeout=10).stdout.strip()
@@ -458,8 +485,10 @@ def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     cfg = load_study_config(a.config)
     tasks, conds, seeds, reps, trials = plan(cfg, a)
+    wearer_path = wearer_policy(cfg, a.wearer_policy)  # checked before any trial runs
     paper = cfg.get("paper_atp_pct", {}) or {}
-    rows, meta = run_study(cfg, tasks, conds, trials, a.policy, progress=not a.no_progress)
+    rows, meta = run_study(cfg, tasks, conds, trials, a.policy, progress=not a.no_progress,
+                           wearer_policy_path=wearer_path)
     proxy = meta.pop("proxy")
     summary, comp = summarise(rows, tasks, conds, proxy, paper)
     from atp_warp.tasks.policy_io import SHIPPED_POLICY
@@ -468,6 +497,7 @@ def main(argv: list[str] | None = None) -> int:
         "study": "emg (paper fig:EMG) in simulation",
         "date": _dt.datetime.now().isoformat(timespec="seconds"), "machine": _machine(),
         "config": a.config, "policy": str(a.policy or SHIPPED_POLICY), **_provenance(str(a.policy or SHIPPED_POLICY)),
+        "wearer_policy": str(wearer_path), "wearer_policy_sha256": _sha256(wearer_path),
         "conditions": conds, "seeds": list(seeds), "repetitions": reps,
         **meta,
         "method": {"signal": proxy.signal, "groups": dict(zip(proxy.groups, ((cfg.get("emg") or {}).get("groups") or {}).values())),

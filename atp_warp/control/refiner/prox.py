@@ -35,6 +35,19 @@ class RefinerSolution:
     status: str  # proxsuite status name
 
 
+TAU_QUANTUM = 2.0**-30  # [N m] the refined torque's grid (~9e-10, below the solver's eps_abs of 1e-9)
+
+
+def quantise(tau: np.ndarray) -> np.ndarray:
+    """Round ``tau`` in place to the TAU_QUANTUM grid (exact: a power of two). proxsuite's solution differs in the
+    last bits between processes (and between two refiners of one process) on the same data, most likely by where
+    its buffers happen to be aligned; the closed loops of the EMG study amplified that into a few % of a muscle's
+    activation. On the grid the refiner answers the same in every process (docs/emg.md "Reproducibility")."""
+    np.round(tau * (1.0 / TAU_QUANTUM), out=tau)
+    tau *= TAU_QUANTUM
+    return tau
+
+
 class TorqueRefiner:
     """``opt_all`` for one exoskeleton, proxsuite dense, warm-started.
 
@@ -164,6 +177,7 @@ class TorqueRefiner:
                 v = v * self.cfg.dt  # v_k = dt u_k
             np.minimum(np.maximum(v, self._lo_v), self._hi_v).sum(axis=0, out=out)
         out += tau0
+        quantise(out)
         return np.minimum(np.maximum(out, lim[0], out=out), lim[1], out=out)
 
     def solution(self) -> RefinerSolution:
@@ -175,6 +189,7 @@ class TorqueRefiner:
             nt = self.N * self.n
             v = x[nt : 2 * nt] * cfg.dt
         tau, u = repair(cfg, v, self._tau0, self._lim)
+        tau = np.minimum(np.maximum(quantise(tau), self._lim[0], out=tau), self._lim[1], out=tau)
         s = self._s0 + np.cumsum(np.sum(self.prob.g2d * u * cfg.dt, axis=1))
         return RefinerSolution(
             tau_d=tau, u_d=u, s=s, tau_applied=tau[cfg.lookahead - 1].copy(),
