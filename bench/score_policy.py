@@ -16,7 +16,12 @@ anomaly model and the intention predictor were calibrated on; the refiner's τ b
 it), and the EMG study's result stands with it (``emg_atp``: ``atp_warp.studies.emg.primary_changes``, the
 study's ATP condition against no exo on every task, one task per process; ``drops_kept``: every primary muscle
 the baseline's ATP lowers by more than 2 %, the candidate's lowers by more than 2 % too; a partial study, e.g.
-``--emg-tasks task1``, decides nothing, so ``ship`` is false). The study's wearer is its fixed human model
+``--emg-tasks task1``, decides nothing, so ``ship`` is false), and the anomaly score's guidance still lowers the
+refined torque in the collision scenario (fig:anom_coli, ``collision``: ``scenario_collision`` with the candidate
+as the τ_h source and the shipped anomaly model; guided / unguided ‖τ_d‖ on the same motion below
+GUIDANCE_MAX_RATIO, the bound of tests/test_scenarios_anomaly.py; student H passed everything else and failed
+this once swapped in, docs/design.md; a candidate that fails it with the shipped model may pass with a model
+retrained on its own loop, which this does not try). The study's wearer is its fixed human model
 (configs/emg.yaml ``wearer_policy``), so the study rates each policy as the pipeline's torque source only; the
 ideal-support premise is a property of that wearer (tests/test_emg.py), not of the candidate, and is not scored.
 JSON to stdout / --out; a one-line summary per policy on stderr.
@@ -65,6 +70,20 @@ def _study(job: tuple) -> dict:
     return primary_changes(policy_path, [task])
 
 
+def _collision(policy_path) -> dict:
+    """fig:anom_coli with one policy as the pipeline's τ_h source and the shipped anomaly model
+    (``atp_warp.control.scenarios.scenario_collision``): does the score's guidance lower the refined torque?"""
+    import torch
+
+    torch.set_num_threads(1)
+    from atp_warp.config import load_config
+    from atp_warp.control import scenarios as S
+
+    res, _ = S.scenario_collision(dict(load_config("pipeline")), S.COLLISION_SECONDS, policy_path=policy_path)
+    return {k: res[k] for k in ("drop_ratio_same_motion", "mean_tau_d_norm_guided_nm",
+                                "mean_tau_d_norm_unguided_same_motion_nm", "peak_s")}
+
+
 def _recover(job: tuple) -> dict:
     """The recovery bench's trials of one clip with one policy: (policy path or None, clip, offsets, settings)."""
     policy_path, clip, offsets, rs = job
@@ -105,9 +124,11 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
         play_f = [(lab, pool.submit(_play, job)) for lab, job in sorted(plays, key=lambda x: -len(x[1][1].qpos))]
         study_f = [(lab, pool.submit(_study, job)) for lab, job in study]  # ~1 min each: before the short jobs
         rec_f = [(lab, pool.submit(_recover, job)) for lab, job in recs]
+        coll_f = {lab: pool.submit(_collision, path) for lab, path in policies.items()}
         played = [(lab, f.result()) for lab, f in play_f]
         recovered = [(lab, f.result()) for lab, f in rec_f]
         studied = [(lab, f.result()) for lab, f in study_f]
+        collided = {lab: f.result() for lab, f in coll_f.items()}
     out = {}
     order = [c.name for c in clips]
     for lab, path in policies.items():
@@ -117,7 +138,7 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
                "heldout_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows])),
                "short_mean_rad": (float(np.mean(short)) if (short := [r["rmse_mean_rad"] for r in rows
                                                                       if r["motion"] != long_name]) else None),
-               "long": long_row, "emg_atp": {t: v for l, r in studied if l == lab for t, v in r.items()}}
+               "long": long_row, "collision": collided[lab], "emg_atp": {t: v for l, r in studied if l == lab for t, v in r.items()}}
         if with_recovery:
             per_clip = [r for l, r in recovered if l == lab]
             j = myoarm.INDEPENDENT.index(rs["joint"])
@@ -131,6 +152,7 @@ def verdict(cand: dict, base: dict) -> dict:
     """``ship`` and the comparisons it is made of (module docstring). A comparison whose numbers are missing (e.g.
     a row written before that number existed) is None, and ``ship`` is true only where every one is true."""
     from atp_warp.config import load_config
+    from atp_warp.control.scenarios import GUIDANCE_MAX_RATIO
     from atp_warp.studies.emg import drops_kept, task_keys
 
     hc, hb = cand.get("heldout_mean_rad"), base.get("heldout_mean_rad")
@@ -146,6 +168,8 @@ def verdict(cand: dict, base: dict) -> dict:
         checks[f"long_{key.removesuffix('_nm')}_within_{ratio:g}x"] = compare(key, ratio)
     checks["emg_atp_drops_kept"] = (drops_kept(cand["emg_atp"], base["emg_atp"], task_keys(load_config("emg")))
                                     if cand.get("emg_atp") and base.get("emg_atp") else None)
+    r = (cand.get("collision") or {}).get("drop_ratio_same_motion")
+    checks["collision_guidance_lowers_tau_d"] = None if r is None else bool(r < GUIDANCE_MAX_RATIO)
     return {"ship": all(v is True for v in checks.values()), **checks}
 
 
@@ -200,6 +224,7 @@ def main(argv=None) -> int:
               f"{args.long} {lr.get('rmse_mean_rad', float('nan')):.4f} worst {args.window:g}-s window "
               f"{lr.get('worst_window_rad', float('nan')):.3f} peak τ_h {lr.get('peak_tau_h_nm', float('nan')):.1f} N m "
               f"(99.9 % {lr.get('p999_tau_h_nm', float('nan')):.1f})"
+              + f" collision guided/unguided ‖τ_d‖ {r['collision']['drop_ratio_same_motion']:.3f}"
               + " ATP Δ% " + ", ".join(f"{t} {g} {'n/a' if v is None else f'{v:+.0f}'}"
                                       for t, gs in r["emg_atp"].items() for g, v in gs.items())
               + (f" recovered {r['recovered']}" if "recovered" in r else ""), file=sys.stderr, flush=True)

@@ -16,6 +16,7 @@ from _common import worst_window  # noqa: E402
 import score_policy  # noqa: E402
 
 from atp_warp.config import BadInput, load_config
+from atp_warp.control import scenarios as S
 from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
 from atp_warp.studies.emg import primary_changes, wearer_policy
 from atp_warp.tasks.motions import resolve_motions
@@ -39,8 +40,8 @@ ATP_SHIPPED = {"task1": {"BB": -51.0}, "task2": {"TB": -96.2}, "task3": {"DELT":
                "task5": {"BB": None, "DELT": 9.8}}  # docs/emg.md's re-run of 2026-12-13 (task 5 BB: n = 1 of 4)
 
 
-def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, atp=ATP_SHIPPED):
-    return {"heldout_mean_rad": mean, "emg_atp": atp,
+def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, atp=ATP_SHIPPED, collision=0.94):
+    return {"heldout_mean_rad": mean, "emg_atp": atp, "collision": {"drop_ratio_same_motion": collision},
             "long": {"rmse_mean_rad": long_rmse, "worst_window_rad": long_window, "peak_tau_h_nm": peak,
                      "p999_tau_h_nm": p999}}
 
@@ -54,7 +55,7 @@ def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, atp=ATP_SHIPPED):
                                         (_row(0.09, 0.19, 0.44, 30.0, 27.4), False)])  # 99.9 % 1.51x
 def test_verdict(cand, ship):
     v = score_policy.verdict(cand, _row(0.10, 0.19, 0.44))
-    assert v["ship"] is ship and len(v) == 7
+    assert v["ship"] is ship and len(v) == 8
     assert v["long_peak_tau_h_within_2x"] is (cand["long"]["peak_tau_h_nm"] <= 41.6)
 
 
@@ -76,6 +77,20 @@ def test_verdict_asks_the_emg_study_drops(atp, ship):
     assert drops_kept(atp, ATP_SHIPPED) is ship
     v = score_policy.verdict(_row(0.09, 0.19, 0.44, atp=atp), _row(0.10, 0.19, 0.44))
     assert v["emg_atp_drops_kept"] is ship and v["ship"] is (ship is True)
+
+
+@pytest.mark.parametrize("ratio, ship", [(0.94, True),     # the shipped policy with its anomaly model
+                                         (0.989, True),
+                                         (0.99, False),    # not below the bound
+                                         (0.9998, False),  # student H with a model retrained on its loop
+                                         (1.013, False),   # student H with the shipped model
+                                         (None, False)])   # not measured (a row from before the check)
+def test_verdict_asks_the_collision_guidance(ratio, ship):
+    from atp_warp.control.scenarios import GUIDANCE_MAX_RATIO
+
+    assert GUIDANCE_MAX_RATIO == 0.99
+    v = score_policy.verdict(_row(0.09, 0.19, 0.44, collision=ratio), _row(0.10, 0.19, 0.44))
+    assert v["collision_guidance_lowers_tau_d"] is (None if ratio is None else ship) and v["ship"] is ship
 
 
 def test_verdict_needs_the_whole_study():
@@ -136,6 +151,10 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
         assert "emg_support" not in r  # the premise belongs to the study's fixed wearer, not to a candidate
         if lab == "candidate":  # the EMG study's ATP condition on task 1 (~40 s), in a worker process
             assert r["emg_atp"] == primary_changes(path, ["task1"])
+            # the collision scenario in a worker process, bit for bit (the refiner's grid makes it reproducible)
+            want_c = S.scenario_collision(dict(load_config("pipeline")), S.COLLISION_SECONDS, policy_path=path)[0]
+            assert r["collision"] == {k: want_c[k] for k in r["collision"]}
+            assert r["collision"]["drop_ratio_same_motion"] < S.GUIDANCE_MAX_RATIO  # the shipped policy keeps it
         rec = recovery.run(path, clip, list(score_policy.RECOVERY_OFFSETS), **score_policy.RECOVERY)["by_offset"]
         assert r["recovered"] == {k: v["recovered"] for k, v in rec.items()}
     assert res["emg_wearer_policy"] == str(wearer_policy(load_config("emg")))

@@ -31,7 +31,7 @@ def test_collision_guidance_lowers_refined_torque(cfg):
     N m and the guided τ_d drops against the unguided one along the same motion; before the reversal the
     guidance does nothing."""
     cfg = {**cfg, "collision": {**cfg["collision"], "obstacle_at_s": OBSTACLE_AT_S}}
-    res, runs = S.scenario_collision(cfg, 1.8)
+    res, runs = S.scenario_collision(cfg, S.COLLISION_SECONDS)
     g = runs[True]
     assert res["scorer"] == "anomaly_model" and res["obstacle"] is not None
     t = g["t"]
@@ -41,7 +41,7 @@ def test_collision_guidance_lowers_refined_torque(cfg):
     assert res["mean_tau_d_norm_unguided_same_motion_nm"] > 5.0
     # measured 0.987 with Warp initialised, 0.965 without (0.924 before the tank-scale smoothing of
     # docs/passivity.md item 3); without guidance exactly 1
-    assert res["drop_ratio_same_motion"] < 0.99, res
+    assert res["drop_ratio_same_motion"] < S.GUIDANCE_MAX_RATIO, res
     d = np.linalg.norm(g["tau_d"] - g["tau_d_unguided_same_motion"], axis=1)
     assert d[before].mean() < 0.1 and d[win].mean() > 2.0
 

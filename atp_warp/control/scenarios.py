@@ -49,13 +49,16 @@ def _smoothstep(x):
     return x**3 * (10 - 15 * x + 6 * x**2)
 
 
-def build_pipeline(cfg: dict, guidance: bool = True, scorer=None, predictor=None, source=None):
+def build_pipeline(cfg: dict, guidance: bool = True, scorer=None, predictor=None, source=None, policy_path=None):
     """The ATP pipeline of ``configs/pipeline.yaml`` (τ_h ``source``: policy | gravity | zero, ``predict_points``)
-    through the hardware stack's builder (:func:`atp_warp.hw.stack.build_pipeline`)."""
+    through the hardware stack's builder (:func:`atp_warp.hw.stack.build_pipeline`); ``policy_path``: the policy
+    source's file (default: the shipped policy)."""
     from atp_warp.hw.stack import AssistSpec, StackSpec
     from atp_warp.hw.stack import build_pipeline as build
 
-    spec = StackSpec(assist=AssistSpec(kind=str(cfg.get("source", "policy"))), guidance=guidance,
+    kind = str(cfg.get("source", "policy"))
+    spec = StackSpec(assist=AssistSpec(kind=kind, policy_path=None if policy_path is None else str(policy_path)),
+                     guidance=guidance,
                      predict_points=int(cfg.get("predict_points", 3)))
     return build(spec, source=source, scorer=scorer, predictor=predictor)
 
@@ -184,11 +187,11 @@ def _norm4(x):
 
 
 def guided_pair(cfg: dict, qh: np.ndarray, seconds: float, scorer=None, source=None,
-                obstacle: Obstacle | None = None) -> dict:
+                obstacle: Obstacle | None = None, policy_path=None) -> dict:
     """The same closed-loop run with (key True) and without (key False) anomaly guidance."""
     runs = {}
     for g in (True, False):
-        pipe = build_pipeline(cfg, guidance=g, scorer=scorer, source=source)
+        pipe = build_pipeline(cfg, guidance=g, scorer=scorer, source=source, policy_path=policy_path)
         runs[g] = run_closed_loop(cfg, qh, 100.0, pipe, seconds, obstacle=obstacle)
         runs[g]["scorer"] = getattr(pipe.scorer, "name", type(pipe.scorer).__name__)
         if g:
@@ -219,11 +222,15 @@ def collision_obstacle(c: dict, qh: np.ndarray, rate: float = 100.0) -> Obstacle
     return Obstacle(j, direction, at, float(wall["wall_stiffness_nm_rad"]), float(wall["wall_damping_nms_rad"]))
 
 
-def scenario_collision(cfg: dict, seconds: float, scorer=None, source=None) -> tuple[dict, dict]:
+COLLISION_SECONDS = 1.8  # the collision scenario's length for the test and bench/score_policy.py
+GUIDANCE_MAX_RATIO = 0.99  # fig:anom_coli: guided / unguided ‖τ_d‖ on the same motion over the window must be below
+
+
+def scenario_collision(cfg: dict, seconds: float, scorer=None, source=None, policy_path=None) -> tuple[dict, dict]:
     c = cfg["collision"]
     _, qh = collision_path(c, seconds)
     obstacle = collision_obstacle(c, qh)
-    runs = guided_pair(cfg, qh, seconds, scorer, source, obstacle)
+    runs = guided_pair(cfg, qh, seconds, scorer, source, obstacle, policy_path)
     t = runs[True]["t"]
     t0 = float(c["reversal_at_s"])
     win = (t >= t0) & (t <= t0 + float(c["window_s"]))
