@@ -1,5 +1,6 @@
 """How much can carrying part of the arm's weight lower MyoArm-24's summed activation at the EMG study's static
-poses? The bound behind `score_policy`'s support premise (atp_warp.studies.emg.support_premise).
+poses? The bound behind the study's support premise (atp_warp.studies.emg.support_premise, a property of the
+study's fixed wearer since session 16).
 
 Per static task of configs/emg.yaml, with α the study's assistance fraction:
 - ``bound``: the least summed activation Σa, a ∈ [0, 1]²⁴, whose muscles hold the pose still

@@ -70,6 +70,13 @@ def _study(job: tuple) -> dict:
     return primary_changes(policy_path, [task])
 
 
+def _sha256(path) -> str:
+    import hashlib
+
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
 def _collision(policy_path) -> dict:
     """fig:anom_coli with one policy as the pipeline's τ_h source and the shipped anomaly model
     (``atp_warp.control.scenarios.scenario_collision``): does the score's guidance lower the refined torque?"""
@@ -79,7 +86,8 @@ def _collision(policy_path) -> dict:
     from atp_warp.config import load_config
     from atp_warp.control import scenarios as S
 
-    res, _ = S.scenario_collision(dict(load_config("pipeline")), S.COLLISION_SECONDS, policy_path=policy_path)
+    cfg = {**load_config("pipeline"), "source": "policy"}  # the candidate is the τ_h source whatever the config says
+    res, _ = S.scenario_collision(cfg, S.COLLISION_SECONDS, policy_path=policy_path)
     return {k: res[k] for k in ("drop_ratio_same_motion", "mean_tau_d_norm_guided_nm",
                                 "mean_tau_d_norm_unguided_same_motion_nm", "peak_s")}
 
@@ -108,7 +116,7 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
     import recovery
     from atp_warp.config import load_config
     from atp_warp.sim import myoarm
-    from atp_warp.studies.emg import task_keys, wearer_policy
+    from atp_warp.studies.emg import task_keys
     from atp_warp.tasks.imitation import TaskConfig
 
     rs = rs or RECOVERY
@@ -215,6 +223,8 @@ def main(argv=None) -> int:
     from atp_warp.studies.emg import select_tasks, wearer_policy
 
     emg_tasks = select_tasks(load_config("emg"), args.emg_tasks, "--emg-tasks")
+    wearer = wearer_policy(load_config("emg"))
+    load_policy(wearer)  # the study's wearer: checked before any process starts, like the policies
     res = score(policies, clips, args.long, args.window, args.recovery, args.workers, args.seconds,
                 emg_tasks=emg_tasks)
     for lab, r in res.items():
@@ -224,13 +234,13 @@ def main(argv=None) -> int:
               f"{args.long} {lr.get('rmse_mean_rad', float('nan')):.4f} worst {args.window:g}-s window "
               f"{lr.get('worst_window_rad', float('nan')):.3f} peak τ_h {lr.get('peak_tau_h_nm', float('nan')):.1f} N m "
               f"(99.9 % {lr.get('p999_tau_h_nm', float('nan')):.1f})"
-              + f" collision guided/unguided ‖τ_d‖ {r['collision']['drop_ratio_same_motion']:.3f}"
+              + f" collision guided/unguided ‖τ_d‖ {r['collision']['drop_ratio_same_motion'] or float('nan'):.3f}"
               + " ATP Δ% " + ", ".join(f"{t} {g} {'n/a' if v is None else f'{v:+.0f}'}"
                                       for t, gs in r["emg_atp"].items() for g, v in gs.items())
               + (f" recovered {r['recovered']}" if "recovered" in r else ""), file=sys.stderr, flush=True)
     result = {"bench": "score_policy", "motions": args.motions, "seconds": args.seconds, "long": args.long,
               "window_s": args.window, "emg_tasks": emg_tasks,
-              "emg_wearer_policy": str(wearer_policy(load_config("emg"))),
+              "emg_wearer_policy": str(wearer), "emg_wearer_policy_sha256": _sha256(wearer),
               "cpu": cpu_name(), "workers": args.workers, **res}
     if "baseline" in res:
         result["verdict"] = verdict(res["candidate"], res["baseline"])

@@ -18,7 +18,7 @@ import score_policy  # noqa: E402
 from atp_warp.config import BadInput, load_config
 from atp_warp.control import scenarios as S
 from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
-from atp_warp.studies.emg import primary_changes, wearer_policy
+from atp_warp.studies.emg import primary_changes
 from atp_warp.tasks.motions import resolve_motions
 from atp_warp.tasks.playback import track
 from atp_warp.tasks.policy_io import load_policy
@@ -157,7 +157,10 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
             assert r["collision"]["drop_ratio_same_motion"] < S.GUIDANCE_MAX_RATIO  # the shipped policy keeps it
         rec = recovery.run(path, clip, list(score_policy.RECOVERY_OFFSETS), **score_policy.RECOVERY)["by_offset"]
         assert r["recovered"] == {k: v["recovered"] for k, v in rec.items()}
-    assert res["emg_wearer_policy"] == str(wearer_policy(load_config("emg")))
+    assert res["emg_wearer_policy"] == str(ROOT / "assets" / "wearer" / "policy.pt")
+    import hashlib
+
+    assert res["emg_wearer_policy_sha256"] == hashlib.sha256((ROOT / "assets" / "wearer" / "policy.pt").read_bytes()).hexdigest()
     assert res["candidate"]["heldout_mean_rad"] != res["baseline"]["heldout_mean_rad"]  # the perturbation shows
     assert res["verdict"] == score_policy.verdict(res["candidate"], res["baseline"])
     assert f"ship: {res['verdict']['ship']}" in capsys.readouterr().err

@@ -300,3 +300,24 @@ def test_refined_torque_is_on_its_grid_and_the_same_from_every_refiner(monkeypat
     raw = runs(6)
     assert max(np.abs(o - raw[0]).max() for o in raw) < 1e-12
     assert np.abs(raw[0] - outs[0]).max() < 10 * CFG.prox.eps_abs
+
+
+def test_grid_keeps_off_grid_limits_exact():
+    """T and U bounds that are not on the torque grid (T = ±7.1 N m, U = ±70 N m/s, dt U = 0.7 N m): the rounded
+    torque still never leaves T, never moves by more than dt U from the previous one (exactly, not to a tolerance),
+    and the applied point is the whole solution's look-ahead entry."""
+    r = TorqueRefiner(CFG)
+    r.set_limits(tau_min=np.full(n, -7.1), tau_max=np.full(n, 7.1), u_min=np.full(n, -70.0), u_max=np.full(n, 70.0))
+    rng = np.random.default_rng(7)
+    tau = np.zeros(n)
+    for k in range(400):
+        tau_r = rng.uniform(-12.0, 12.0, (N, n))  # jumps far beyond T and dt U: both boxes active
+        new = r.step(tau_r, float(rng.uniform(0, 2)), rng.normal(0, 0.3, n), tau).copy()
+        sol = r.solution()
+        assert np.array_equal(new, sol.tau_applied)
+        assert np.all(np.abs(new) <= 7.1) and np.all(np.abs(sol.tau_d) <= 7.1)
+        assert np.all(new <= tau + 70.0 * CFG.dt) and np.all(new >= tau - 70.0 * CFG.dt)
+        path = np.vstack([tau, sol.tau_d])  # each point within dt U of the one before, as the clip computes it
+        assert np.all(path[1:] <= path[:-1] + 70.0 * CFG.dt) and np.all(path[1:] >= path[:-1] - 70.0 * CFG.dt)
+        assert np.all(np.abs(sol.u_d) <= 70.0)
+        tau = new

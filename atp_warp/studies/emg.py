@@ -112,7 +112,7 @@ def study_assistance(cfg: dict, policy):
 
 
 def static_sum_activation(pose, alpha: float, policy_path=None, seconds: float = 3.0, skip_s: float = 1.0) -> float:
-    """Mean summed activation (24 muscles) of a policy (default: the shipped one) holding ``pose`` [4], with a
+    """Mean summed activation (24 muscles) of a policy (default: the study's wearer) holding ``pose`` [4], with a
     fraction ``alpha`` of the MyoArm gravity load carried through the cuff-force map (ideal delivery: no
     exoskeleton dynamics), after ``skip_s`` of ``seconds`` (:func:`static_hold`)."""
     return static_hold(pose, alpha, policy_path, seconds, skip_s)[0]
@@ -126,7 +126,7 @@ def static_hold(pose, alpha: float, policy_path=None, seconds: float = 3.0, skip
 
     from .wearer import Wearer
 
-    w = Wearer(NumpyPolicy(load_policy(policy_path)))
+    w = Wearer(NumpyPolicy(load_policy(wearer_policy(load_config("emg")) if policy_path is None else policy_path)))
     grav = MyoArmGravity()
     pose = np.asarray(pose, float)
     w.reset(pose)
@@ -143,10 +143,11 @@ def static_hold(pose, alpha: float, policy_path=None, seconds: float = 3.0, skip
 
 
 def support_premise(policy_path=None, tasks: list[str] | None = None, cfg: dict | None = None) -> dict:
-    """The study's premise for a policy: per static task of ``cfg`` (default configs/emg.yaml; ``tasks``: a subset
+    """The study's premise for a wearer policy (default: ``cfg``'s wearer): per static task of ``cfg`` (default configs/emg.yaml; ``tasks``: a subset
     of their keys) {none, supported, change} of the summed activation without and with the study's assistance
     fraction of the weight carried. It holds where every change < -SUPPORT_MIN_DROP."""
     cfg = load_config("emg") if cfg is None else cfg
+    policy_path = wearer_policy(cfg) if policy_path is None else policy_path
     alpha = assistance_fraction(cfg)
     static = {t.key: t for t in static_tasks(cfg)}
     if isinstance(tasks, str):
@@ -221,6 +222,8 @@ def wearer_policy(cfg: dict, override=None) -> Path:
     ``wearer_policy`` (relative to the repository root); BadInput if the file is missing."""
     from atp_warp.config import ROOT
 
+    if override is not None and not str(override):
+        raise BadInput("--wearer-policy: empty path")
     raw = override if override is not None else cfg.get("wearer_policy")
     if not raw:
         raise BadInput("emg config: wearer_policy (the simulated wearer's muscle controller) is missing")
@@ -434,7 +437,8 @@ def build_parser() -> argparse.ArgumentParser:
                             "tasks under no exo / gravity compensation / open-loop / ATP; writes emg.json and emg.png.")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--config", default="emg", help="config name under configs/ or a YAML path (default emg)")
-    p.add_argument("--policy", default=None, help="muscle-controller policy (default: assets/policy/policy.pt)")
+    p.add_argument("--policy", default=None,
+                   help="the policy under study: the pipeline's tau_h source (default: assets/policy/policy.pt)")
     p.add_argument("--wearer-policy", default=None,
                    help="the simulated wearer's muscle controller (default: the config's wearer_policy)")
     p.add_argument("--tasks", default=None, help="comma-separated subset, e.g. task1,task4 (default: all)")

@@ -1,7 +1,7 @@
 """The simulated wearer of the EMG study and the four assistance conditions.
 
-Wearer (:class:`Wearer`). MyoArm-24 on mujoco C (one core), driven by the muscle-controller policy that tracks
-the task: every control period (10 ms) the policy reads the wearer's state and the task reference and sets the 24
+Wearer (:class:`Wearer`). MyoArm-24 on mujoco C (one core), driven by a muscle-controller policy that tracks
+the task (in the EMG study the fixed ``wearer_policy`` of configs/emg.yaml, not the policy under study): every control period (10 ms) the policy reads the wearer's state and the task reference and sets the 24
 excitations, then the physics runs 5 steps of 2 ms. The exoskeleton acts on the arm only through
 ``qfrc_applied``, set before every physics step.
 

@@ -42,9 +42,26 @@ def quantise(tau: np.ndarray) -> np.ndarray:
     """Round ``tau`` in place to the TAU_QUANTUM grid (exact: a power of two). proxsuite's solution differs in the
     last bits between processes (and between two refiners of one process) on the same data, most likely by where
     its buffers happen to be aligned; the closed loops of the EMG study amplified that into a few % of a muscle's
-    activation. On the grid the refiner answers the same in every process (docs/emg.md "Reproducibility")."""
+    activation. On the grid the refiner answers the same in every process, unless a value falls within those last
+    bits of a half-quantum (~1e-6 per value and step; docs/emg.md "Reproducibility")."""
     np.round(tau * (1.0 / TAU_QUANTUM), out=tau)
     tau *= TAU_QUANTUM
+    return tau
+
+
+def grid_path(tau: np.ndarray, tau0: np.ndarray, v_lo: np.ndarray, v_hi: np.ndarray, lim: np.ndarray) -> np.ndarray:
+    """The feasible path ``tau`` (k, n) after ``tau0`` put on the grid in place, staying exactly feasible: each
+    point is rounded (:func:`quantise`), then clipped into [previous + dt u_min, previous + dt u_max] and into T
+    (``lim``: the refiner's (tau_min, tau_max, ...)). The rate interval always meets T (it holds the previous
+    point, which is in T), and clipping a point of the interval into T keeps it there, so every step is in U and
+    every point in T."""
+    lo, hi = lim[0].reshape(-1), lim[1].reshape(-1)
+    prev = tau0
+    for k in range(tau.shape[0]):
+        p = quantise(tau[k])
+        np.minimum(np.maximum(p, prev + v_lo, out=p), prev + v_hi, out=p)
+        np.minimum(np.maximum(p, lo, out=p), hi, out=p)
+        prev = p
     return tau
 
 
@@ -166,19 +183,20 @@ class TorqueRefiner:
         if qp.results.info.status != _SOLVED:
             self._cold_solve()
         self._s0 = float(s)
-        # applied point: tau^{la} = clip(tau0 + sum_{k<la} clip(v_k, dt U), T), the repaired solution's entry
+        # applied point: the repaired solution's entry la (repair, then grid_path), without the rest of the horizon
         x = self.qp.results.x
         out = self._applied
-        if self._la == 1 and self.formulation == "condensed":  # the default: 4 small numpy calls
+        if self._la == 1 and self.formulation == "condensed":  # the default: a few small numpy calls
             np.minimum(np.maximum(x[: self.n], self._lo_v, out=out), self._hi_v, out=out)
-        else:
-            v = x[self._v_slice].reshape(self._la, self.n)
-            if self.formulation == "full":
-                v = v * self.cfg.dt  # v_k = dt u_k
-            np.minimum(np.maximum(v, self._lo_v), self._hi_v).sum(axis=0, out=out)
-        out += tau0
-        quantise(out)
-        return np.minimum(np.maximum(out, lim[0], out=out), lim[1], out=out)
+            out += tau0
+            np.minimum(np.maximum(out, lim[0], out=out), lim[1], out=out)
+            return grid_path(out[None, :], tau0, self._lo_v, self._hi_v, lim)[0]
+        v = x[self._v_slice].reshape(self._la, self.n)
+        if self.formulation == "full":
+            v = v * self.cfg.dt  # v_k = dt u_k
+        pts = np.clip(tau0 + np.cumsum(np.clip(v, self._lo_v, self._hi_v), axis=0), lim[0], lim[1])
+        out[:] = grid_path(pts, tau0, self._lo_v, self._hi_v, lim)[-1]
+        return out
 
     def solution(self) -> RefinerSolution:
         """The whole refined horizon of the last :meth:`step` (repaired to be exactly feasible)."""
@@ -188,8 +206,10 @@ class TorqueRefiner:
         else:
             nt = self.N * self.n
             v = x[nt : 2 * nt] * cfg.dt
-        tau, u = repair(cfg, v, self._tau0, self._lim)
-        tau = np.minimum(np.maximum(quantise(tau), self._lim[0], out=tau), self._lim[1], out=tau)
+        tau, _ = repair(cfg, v, self._tau0, self._lim)
+        tau = grid_path(tau, self._tau0, self._lo_v, self._hi_v, self._lim)
+        u = np.diff(tau, axis=0, prepend=self._tau0[None, :]) / cfg.dt
+        u = np.clip(u, self._lim[2], self._lim[3])  # removes a rounding ulp of the division only
         s = self._s0 + np.cumsum(np.sum(self.prob.g2d * u * cfg.dt, axis=1))
         return RefinerSolution(
             tau_d=tau, u_d=u, s=s, tau_applied=tau[cfg.lookahead - 1].copy(),
