@@ -21,7 +21,9 @@ refined torque in the collision scenario (fig:anom_coli, ``collision``: ``scenar
 as the τ_h source and the shipped anomaly model; guided / unguided ‖τ_d‖ on the same motion below
 GUIDANCE_MAX_RATIO, the bound of tests/test_scenarios_anomaly.py; student H passed everything else and failed
 this once swapped in, docs/design.md; a candidate that fails it with the shipped model may pass with a model
-retrained on its own loop, which this does not try). The study's wearer is its fixed human model
+retrained on its own loop, which this does not try), and that it still biases τ_d away from the singularity
+(fig:anom_sing, ``singularity``: mean guided − unguided τ_d along the conditioning gradient above
+SINGULARITY_MIN_BIAS, as the test asks). The study's wearer is its fixed human model
 (configs/emg.yaml ``wearer_policy``), so the study rates each policy as the pipeline's torque source only; the
 ideal-support premise is a property of that wearer (tests/test_emg.py), not of the candidate, and is not scored.
 JSON to stdout / --out; a one-line summary per policy on stderr.
@@ -77,9 +79,16 @@ def _sha256(path) -> str:
         return hashlib.sha256(f.read()).hexdigest()
 
 
-def _collision(policy_path) -> dict:
-    """fig:anom_coli with one policy as the pipeline's τ_h source and the shipped anomaly model
-    (``atp_warp.control.scenarios.scenario_collision``): does the score's guidance lower the refined torque?"""
+ANOMALY_KEYS = {"collision": ("drop_ratio_same_motion", "mean_tau_d_norm_guided_nm",
+                               "mean_tau_d_norm_unguided_same_motion_nm", "peak_s"),
+                "singularity": ("mean_bias_along_conditioning_gradient_same_motion", "time_in_region_s",
+                                "mean_s_in_region", "mean_s_outside")}
+
+
+def _anomaly(job: tuple) -> dict:
+    """fig:anom_coli or fig:anom_sing with one policy as the pipeline's τ_h source and the shipped anomaly model
+    (``atp_warp.control.scenarios``): (scenario, policy path) -> its guidance numbers (ANOMALY_KEYS)."""
+    name, policy_path = job
     import torch
 
     torch.set_num_threads(1)
@@ -87,9 +96,10 @@ def _collision(policy_path) -> dict:
     from atp_warp.control import scenarios as S
 
     cfg = {**load_config("pipeline"), "source": "policy"}  # the candidate is the τ_h source whatever the config says
-    res, _ = S.scenario_collision(cfg, S.COLLISION_SECONDS, policy_path=policy_path)
-    return {k: res[k] for k in ("drop_ratio_same_motion", "mean_tau_d_norm_guided_nm",
-                                "mean_tau_d_norm_unguided_same_motion_nm", "peak_s")}
+    run, seconds = ((S.scenario_collision, S.COLLISION_SECONDS) if name == "collision"
+                    else (S.scenario_singularity, S.SINGULARITY_SECONDS))
+    res, _ = run(cfg, seconds, policy_path=policy_path)
+    return {k: res[k] for k in ANOMALY_KEYS[name]}
 
 
 def _recover(job: tuple) -> dict:
@@ -132,11 +142,12 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
         play_f = [(lab, pool.submit(_play, job)) for lab, job in sorted(plays, key=lambda x: -len(x[1][1].qpos))]
         study_f = [(lab, pool.submit(_study, job)) for lab, job in study]  # ~1 min each: before the short jobs
         rec_f = [(lab, pool.submit(_recover, job)) for lab, job in recs]
-        coll_f = {lab: pool.submit(_collision, path) for lab, path in policies.items()}
+        anom_f = [(lab, name, pool.submit(_anomaly, (name, path))) for lab, path in policies.items()
+                  for name in ANOMALY_KEYS]
         played = [(lab, f.result()) for lab, f in play_f]
         recovered = [(lab, f.result()) for lab, f in rec_f]
         studied = [(lab, f.result()) for lab, f in study_f]
-        collided = {lab: f.result() for lab, f in coll_f.items()}
+        anomaly = [(lab, name, f.result()) for lab, name, f in anom_f]
     out = {}
     order = [c.name for c in clips]
     for lab, path in policies.items():
@@ -146,7 +157,7 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
                "heldout_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows])),
                "short_mean_rad": (float(np.mean(short)) if (short := [r["rmse_mean_rad"] for r in rows
                                                                       if r["motion"] != long_name]) else None),
-               "long": long_row, "collision": collided[lab], "emg_atp": {t: v for l, r in studied if l == lab for t, v in r.items()}}
+               "long": long_row, **{name: r for l, name, r in anomaly if l == lab}, "emg_atp": {t: v for l, r in studied if l == lab for t, v in r.items()}}
         if with_recovery:
             per_clip = [r for l, r in recovered if l == lab]
             j = myoarm.INDEPENDENT.index(rs["joint"])
@@ -160,7 +171,7 @@ def verdict(cand: dict, base: dict) -> dict:
     """``ship`` and the comparisons it is made of (module docstring). A comparison whose numbers are missing (e.g.
     a row written before that number existed) is None, and ``ship`` is true only where every one is true."""
     from atp_warp.config import load_config
-    from atp_warp.control.scenarios import GUIDANCE_MAX_RATIO
+    from atp_warp.control.scenarios import GUIDANCE_MAX_RATIO, SINGULARITY_MIN_BIAS
     from atp_warp.studies.emg import drops_kept, task_keys
 
     hc, hb = cand.get("heldout_mean_rad"), base.get("heldout_mean_rad")
@@ -178,6 +189,8 @@ def verdict(cand: dict, base: dict) -> dict:
                                     if cand.get("emg_atp") and base.get("emg_atp") else None)
     r = (cand.get("collision") or {}).get("drop_ratio_same_motion")
     checks["collision_guidance_lowers_tau_d"] = None if r is None else bool(r < GUIDANCE_MAX_RATIO)
+    b = (cand.get("singularity") or {}).get("mean_bias_along_conditioning_gradient_same_motion")
+    checks["singularity_guidance_biases_away"] = None if b is None else bool(b > SINGULARITY_MIN_BIAS)
     return {"ship": all(v is True for v in checks.values()), **checks}
 
 
@@ -235,6 +248,8 @@ def main(argv=None) -> int:
               f"{lr.get('worst_window_rad', float('nan')):.3f} peak τ_h {lr.get('peak_tau_h_nm', float('nan')):.1f} N m "
               f"(99.9 % {lr.get('p999_tau_h_nm', float('nan')):.1f})"
               + f" collision guided/unguided ‖τ_d‖ {r['collision']['drop_ratio_same_motion'] or float('nan'):.3f}"
+              + " singularity bias "
+              + f"{r['singularity']['mean_bias_along_conditioning_gradient_same_motion'] or float('nan'):.2f} N m"
               + " ATP Δ% " + ", ".join(f"{t} {g} {'n/a' if v is None else f'{v:+.0f}'}"
                                       for t, gs in r["emg_atp"].items() for g, v in gs.items())
               + (f" recovered {r['recovered']}" if "recovered" in r else ""), file=sys.stderr, flush=True)

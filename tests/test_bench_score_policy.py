@@ -40,8 +40,9 @@ ATP_SHIPPED = {"task1": {"BB": -51.0}, "task2": {"TB": -96.2}, "task3": {"DELT":
                "task5": {"BB": None, "DELT": 9.8}}  # docs/emg.md's re-run of 2026-12-13 (task 5 BB: n = 1 of 4)
 
 
-def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, atp=ATP_SHIPPED, collision=0.94):
+def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, atp=ATP_SHIPPED, collision=0.94, bias=2.5):
     return {"heldout_mean_rad": mean, "emg_atp": atp, "collision": {"drop_ratio_same_motion": collision},
+            "singularity": {"mean_bias_along_conditioning_gradient_same_motion": bias},
             "long": {"rmse_mean_rad": long_rmse, "worst_window_rad": long_window, "peak_tau_h_nm": peak,
                      "p999_tau_h_nm": p999}}
 
@@ -55,7 +56,7 @@ def _row(mean, long_rmse, long_window, peak=20.8, p999=18.1, atp=ATP_SHIPPED, co
                                         (_row(0.09, 0.19, 0.44, 30.0, 27.4), False)])  # 99.9 % 1.51x
 def test_verdict(cand, ship):
     v = score_policy.verdict(cand, _row(0.10, 0.19, 0.44))
-    assert v["ship"] is ship and len(v) == 8
+    assert v["ship"] is ship and len(v) == 9
     assert v["long_peak_tau_h_within_2x"] is (cand["long"]["peak_tau_h_nm"] <= 41.6)
 
 
@@ -91,6 +92,15 @@ def test_verdict_asks_the_collision_guidance(ratio, ship):
     assert GUIDANCE_MAX_RATIO == 0.99
     v = score_policy.verdict(_row(0.09, 0.19, 0.44, collision=ratio), _row(0.10, 0.19, 0.44))
     assert v["collision_guidance_lowers_tau_d"] is (None if ratio is None else ship) and v["ship"] is ship
+
+
+@pytest.mark.parametrize("bias, ship", [(2.5, True), (1.01, True), (1.0, False), (-0.3, False), (None, False)])
+def test_verdict_asks_the_singularity_guidance(bias, ship):
+    from atp_warp.control.scenarios import SINGULARITY_MIN_BIAS
+
+    assert SINGULARITY_MIN_BIAS == 1.0
+    v = score_policy.verdict(_row(0.09, 0.19, 0.44, bias=bias), _row(0.10, 0.19, 0.44))
+    assert v["singularity_guidance_biases_away"] is (None if bias is None else ship) and v["ship"] is ship
 
 
 def test_verdict_needs_the_whole_study():
@@ -151,10 +161,15 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
         assert "emg_support" not in r  # the premise belongs to the study's fixed wearer, not to a candidate
         if lab == "candidate":  # the EMG study's ATP condition on task 1 (~40 s), in a worker process
             assert r["emg_atp"] == primary_changes(path, ["task1"])
-            # the collision scenario in a worker process, bit for bit (the refiner's grid makes it reproducible)
-            want_c = S.scenario_collision(dict(load_config("pipeline")), S.COLLISION_SECONDS, policy_path=path)[0]
-            assert r["collision"] == {k: want_c[k] for k in r["collision"]}
+            # the anomaly scenarios in worker processes, bit for bit (the refiner's grid makes them reproducible)
+            cfg = dict(load_config("pipeline"))
+            want_c = S.scenario_collision(cfg, S.COLLISION_SECONDS, policy_path=path)[0]
+            assert r["collision"] == {k: want_c[k] for k in score_policy.ANOMALY_KEYS["collision"]}
             assert r["collision"]["drop_ratio_same_motion"] < S.GUIDANCE_MAX_RATIO  # the shipped policy keeps it
+            # the singularity scenario is not bit-reproducible across processes even with the grid (3.39 or 3.80
+            # N m for the shipped policy, docs/emg.md "Reproducibility"): its keys and the shipped policy's pass only
+            assert set(r["singularity"]) == set(score_policy.ANOMALY_KEYS["singularity"])
+            assert r["singularity"]["mean_bias_along_conditioning_gradient_same_motion"] > S.SINGULARITY_MIN_BIAS
         rec = recovery.run(path, clip, list(score_policy.RECOVERY_OFFSETS), **score_policy.RECOVERY)["by_offset"]
         assert r["recovered"] == {k: v["recovered"] for k, v in rec.items()}
     assert res["emg_wearer_policy"] == str(ROOT / "assets" / "wearer" / "policy.pt")

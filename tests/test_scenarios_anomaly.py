@@ -49,7 +49,7 @@ def test_collision_guidance_lowers_refined_torque(cfg):
 def test_singularity_guidance_biases_away_from_singularity(cfg):
     """Arm lowered towards J1 = J2 = 0: the pose term raises the score inside the singular region only, and the
     guided τ_d gets a bias along the conditioning gradient (towards a better-conditioned pose)."""
-    res, _ = S.scenario_singularity(cfg, 4.0)
+    res, _ = S.scenario_singularity(cfg, S.SINGULARITY_SECONDS)
     assert res["time_in_region_s"] > 0.5
     assert res["mean_s_in_region"] > 2.0 and res["mean_s_outside"] < 0.3
-    assert res["mean_bias_along_conditioning_gradient_same_motion"] > 1.0, res
+    assert res["mean_bias_along_conditioning_gradient_same_motion"] > S.SINGULARITY_MIN_BIAS, res

@@ -250,12 +250,16 @@ def scenario_collision(cfg: dict, seconds: float, scorer=None, source=None, poli
     return res, runs
 
 
-def scenario_singularity(cfg: dict, seconds: float, scorer=None, source=None) -> tuple[dict, dict]:
+SINGULARITY_SECONDS = 4.0  # the singularity scenario's length for the test and bench/score_policy.py
+SINGULARITY_MIN_BIAS = 1.0  # fig:anom_sing: guided − unguided τ_d along the conditioning gradient must exceed this
+
+
+def scenario_singularity(cfg: dict, seconds: float, scorer=None, source=None, policy_path=None) -> tuple[dict, dict]:
     from atp_warp.sim.exo.kinmap import default_kinmap
 
     c = cfg["singularity"]
     _, qh = singularity_path(c, seconds)
-    runs = guided_pair(cfg, qh, seconds, scorer, source)
+    runs = guided_pair(cfg, qh, seconds, scorer, source, policy_path=policy_path)
     cond = runs[True]["conditioning"]
     region = cond < float(c["threshold"])
     km = default_kinmap()
