@@ -40,6 +40,13 @@ def load_config(name: str) -> dict[str, Any]:
     return load_yaml(CONFIGS / f"{name}.yaml")
 
 
+def file_sha256(path: str | os.PathLike) -> str:
+    """sha256 hex digest of a file (the fingerprint results record of the policies they used)."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def atomic_write(path: str | os.PathLike, data: bytes | str) -> None:
     """Write a file through a temp file and rename, so no half-written file is ever left (CONTRACTS §4)."""
     p = Path(path)

@@ -72,9 +72,7 @@ def main(argv=None) -> int:
     ap.add_argument("--tasks", default=None, help="comma-separated tasks (default: the static ones)")
     ap.add_argument("--out", help="JSON file (default: stdout)")
     a = ap.parse_args(argv)
-    import hashlib
-
-    from atp_warp.config import load_config
+    from atp_warp.config import file_sha256, load_config
     from atp_warp.studies.emg import select_tasks, static_tasks, wearer_policy
     from atp_warp.tasks.policy_io import SHIPPED_POLICY, load_policy
 
@@ -89,7 +87,7 @@ def main(argv=None) -> int:
         load_policy(fixed)
 
     def sha(p):
-        return hashlib.sha256(open(p or SHIPPED_POLICY, "rb").read()).hexdigest()
+        return file_sha256(p or SHIPPED_POLICY)
 
     res = {p or "shipped": {"sha256": sha(p), "wearer": str(p or SHIPPED_POLICY) if same else str(fixed),
                             "wearer_sha256": sha(p) if same else sha(fixed),

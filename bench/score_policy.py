@@ -72,13 +72,6 @@ def _study(job: tuple) -> dict:
     return primary_changes(policy_path, [task])
 
 
-def _sha256(path) -> str:
-    import hashlib
-
-    with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()
-
-
 ANOMALY_KEYS = {"collision": ("drop_ratio_same_motion", "mean_tau_d_norm_guided_nm",
                                "mean_tau_d_norm_unguided_same_motion_nm", "peak_s"),
                 "singularity": ("mean_bias_along_conditioning_gradient_same_motion", "time_in_region_s",
@@ -232,7 +225,7 @@ def main(argv=None) -> int:
         short = [c.name for c in clips if recovery.too_short(c, RECOVERY["horizon"], dt)]
         if short:
             raise BadInput(f"--recovery: {', '.join(short)} shorter than the recovery horizon {RECOVERY['horizon']} s")
-    from atp_warp.config import load_config
+    from atp_warp.config import file_sha256, load_config
     from atp_warp.studies.emg import select_tasks, wearer_policy
 
     emg_tasks = select_tasks(load_config("emg"), args.emg_tasks, "--emg-tasks")
@@ -255,7 +248,7 @@ def main(argv=None) -> int:
               + (f" recovered {r['recovered']}" if "recovered" in r else ""), file=sys.stderr, flush=True)
     result = {"bench": "score_policy", "motions": args.motions, "seconds": args.seconds, "long": args.long,
               "window_s": args.window, "emg_tasks": emg_tasks,
-              "emg_wearer_policy": str(wearer), "emg_wearer_policy_sha256": _sha256(wearer),
+              "emg_wearer_policy": str(wearer), "emg_wearer_policy_sha256": file_sha256(wearer),
               "cpu": cpu_name(), "workers": args.workers, **res}
     if "baseline" in res:
         result["verdict"] = verdict(res["candidate"], res["baseline"])

@@ -66,7 +66,7 @@ def test_table4_takes_a_given_policy_as_the_joint_one(tmp_path, capsys):
     assert table4.main(argv) == 0
     res = json.loads((out / "table4.json").read_text())
     assert list(res["families"]) == ["elbow_flexion"] and res["policies"]["joint"]["policy"] == str(POLICY)
-    assert res["policies"]["joint"]["sha256"] == table4._sha256(POLICY)
+    assert res["policies"]["joint"]["sha256"] == __import__("hashlib").sha256(Path(POLICY).read_bytes()).hexdigest()
     assert not (out / "joint").exists() and "joint policy: " in capsys.readouterr().out
     # its row is the shipped policy's own numbers on the family's clips
     from atp_warp.tasks.motions import resolve_motions

@@ -57,6 +57,9 @@ def build_pipeline(cfg: dict, guidance: bool = True, scorer=None, predictor=None
     from atp_warp.hw.stack import build_pipeline as build
 
     kind = str(cfg.get("source", "policy"))
+    if policy_path is not None and (source is not None or kind != "policy"):
+        raise ValueError(f"build_pipeline: policy_path is the policy source's file; it would be ignored with "
+                         f"{'source=' if source is not None else 'source: ' + kind}")
     spec = StackSpec(assist=AssistSpec(kind=kind, policy_path=None if policy_path is None else str(policy_path)),
                      guidance=guidance,
                      predict_points=int(cfg.get("predict_points", 3)))

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from atp_warp.cli import Parser, guarded
-from atp_warp.config import BadInput, atomic_write, load_config, load_yaml
+from atp_warp.config import BadInput, atomic_write, file_sha256, load_config, load_yaml
 
 from .emg_proxy import EMGProxy, level_summary, pct_change, trial_levels
 from .emg_tasks import make_trial, parse_protocol, parse_tasks
@@ -450,19 +450,13 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _sha256(path) -> str:
-    import hashlib
-
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def _provenance(policy_path: str) -> dict:
     """sha256 of the policy file and the git commit (with a dirty flag) of the checkout."""
     import subprocess
 
     from atp_warp.config import ROOT
 
-    out = {"policy_sha256": _sha256(policy_path)}
+    out = {"policy_sha256": file_sha256(policy_path)}
     try:
         head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], check=False, capture_output=True,
                               text=True, timeout=10).stdout.strip()
@@ -501,7 +495,7 @@ def main(argv: list[str] | None = None) -> int:
         "study": "emg (paper fig:EMG) in simulation",
         "date": _dt.datetime.now().isoformat(timespec="seconds"), "machine": _machine(),
         "config": a.config, "policy": str(a.policy or SHIPPED_POLICY), **_provenance(str(a.policy or SHIPPED_POLICY)),
-        "wearer_policy": str(wearer_path), "wearer_policy_sha256": _sha256(wearer_path),
+        "wearer_policy": str(wearer_path), "wearer_policy_sha256": file_sha256(wearer_path),
         "conditions": conds, "seeds": list(seeds), "repetitions": reps,
         **meta,
         "method": {"signal": proxy.signal, "groups": dict(zip(proxy.groups, ((cfg.get("emg") or {}).get("groups") or {}).values())),

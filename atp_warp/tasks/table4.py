@@ -19,7 +19,6 @@ changed settings retrain.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import multiprocessing as mp
@@ -31,7 +30,7 @@ import numpy as np
 import torch
 
 from atp_warp.cli import Parser, guarded, parse_key_values
-from atp_warp.config import BadInput, atomic_write
+from atp_warp.config import BadInput, atomic_write, file_sha256
 from atp_warp.sim import myoarm
 from atp_warp.tasks.motions import FAMILIES, resolve_motions
 from atp_warp.tasks.playback import track
@@ -70,11 +69,6 @@ def _done(folder: Path, settings: dict) -> dict | None:
     except (OSError, ValueError):
         return None
     return rec if rec.get("settings") == settings and (folder / "exported" / "policy.pt").is_file() else None
-
-
-def _sha256(path: Path) -> str:
-    """Fingerprint of an exported policy: a row is re-evaluated whenever either of its policies was retrained."""
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _trained(folder: Path, clips, settings: dict, common: dict, log) -> dict:
@@ -117,13 +111,13 @@ def run(families, iterations: int, num_envs: int, device: str, eval_seconds: flo
     for f, clips in fam_clips.items():  # every training first (GPU), then every evaluation at once (CPU cores)
         log(f"separate policy on {f} ({len(clips)} clips) ...")
         recs[f] = _trained(out / f"sep_{f}", clips, settings, common, log)
-    joint_sha, todo = _sha256(joint_pt), []
+    joint_sha, todo = file_sha256(joint_pt), []  # a row is re-evaluated when either of its policies changed
     if joint is not None:
         joint_rec["sha256"] = joint_sha
     for f, rec in recs.items():
         sep_pt = out / f"sep_{f}" / "exported" / "policy.pt"
         # what the row depends on: both policies' weights (any retraining changes them) and the evaluation
-        row_settings = {"eval_seconds": eval_seconds, "weights": [joint_sha, _sha256(sep_pt)]}
+        row_settings = {"eval_seconds": eval_seconds, "weights": [joint_sha, file_sha256(sep_pt)]}
         if rec.get("row_settings") != row_settings:
             todo.append((f, row_settings, [(pt, c, eval_seconds) for pt in (joint_pt, sep_pt) for c in fam_clips[f]]))
     if todo:
