@@ -258,12 +258,13 @@ def test_safe_refiner_fuzz_and_fallback():
     assert ref.flag == 0 and np.all(np.abs(back - out) <= cfg.u_max * cfg.dt + 1e-9)
 
 
-def _closed_loop_like(refiner, steps=120):
-    """A warm-started sequence like the pipeline's: a drifting reference, slowly changing g, tau_prev = last."""
+def _closed_loop_like(refiner, steps=120, amp=6.0):
+    """A warm-started sequence like the pipeline's: a drifting reference (amplitude ``amp`` N m; 1.5 T: T and U
+    active in turn), slowly changing g, tau_prev = last."""
     t = np.arange(steps) * CFG.dt
     tau, out = np.zeros(n), []
     for k in range(steps):
-        tau_r = 6.0 * np.sin(2.0 * t[k] + np.arange(n))[None, :] + 0.5 * np.arange(1, N + 1)[:, None] * CFG.dt
+        tau_r = amp * np.sin(2.0 * t[k] + np.arange(n))[None, :] + 0.5 * np.arange(1, N + 1)[:, None] * CFG.dt
         grad = 0.2 * np.cos(0.7 * t[k] + np.arange(n))
         tau = refiner.step(tau_r, 0.1 + 0.05 * np.sin(t[k]), grad, tau).copy()
         out.append(tau)
@@ -273,14 +274,15 @@ def _closed_loop_like(refiner, steps=120):
 def test_refined_torque_is_on_its_grid_and_the_same_from_every_refiner(monkeypatch):
     """proxsuite's answer to the same data differs in its last bits between refiners (and processes), by where its
     buffers land in memory; the EMG study's closed loop turned that into a few % of a muscle's activation. The
-    refiner rounds its torque to TAU_QUANTUM (a power of two, below the solver's tolerance), so refiners built
-    at different heap addresses answer bit-identically, and the grid costs nothing against the solver's answer."""
+    refiner rounds its torque to TAU_QUANTUM (a power of two, 6e-8 N m), so refiners built at different heap
+    addresses answer bit-identically, and the grid moves the answer by at most half a quantum."""
     from atp_warp.control.refiner import prox
 
     assert np.log2(prox.TAU_QUANTUM) == int(np.log2(prox.TAU_QUANTUM))  # exact rounding
-    x = np.array([0.3, -1.0 / 3.0, 2.0**-31 * 3])
-    assert prox.quantise(x) is x and np.all(x / prox.TAU_QUANTUM == np.round(x / prox.TAU_QUANTUM))
-    assert x[2] == 2.0**-30 * 2  # 1.5 quanta: round half to even
+    q = prox.TAU_QUANTUM
+    x = np.array([0.3, -1.0 / 3.0, 1.5 * q, 2.5 * q])
+    assert prox.quantise(x) is x and np.all(x / q == np.round(x / q))
+    assert x[2] == x[3] == 2 * q  # 1.5 and 2.5 quanta: round half to even
 
     def runs(k):
         junk = []
@@ -293,13 +295,37 @@ def test_refined_torque_is_on_its_grid_and_the_same_from_every_refiner(monkeypat
     outs = runs(6)
     for o in outs[1:]:
         np.testing.assert_array_equal(o, outs[0])
-    assert np.all(outs[0] / prox.TAU_QUANTUM == np.round(outs[0] / prox.TAU_QUANTUM))
+    o, prev = outs[0], np.vstack([np.zeros(n), outs[0][:-1]])
+    on_grid = o / prox.TAU_QUANTUM == np.round(o / prox.TAU_QUANTUM)
+    at_rate = (o == prev + CFG.u_min * CFG.dt) | (o == prev + CFG.u_max * CFG.dt)  # J5's dt U = 0.6 is off the grid
+    assert np.all(on_grid | at_rate) and on_grid.mean() > 0.9
     # without the grid the refiners may disagree in their last bits (measured up to 9e-16 N m over 8 refiners
     # here: what the grid guards against), and the grid moves the loop by no more than the solver's tolerance
     monkeypatch.setattr(prox, "quantise", lambda tau: tau)
     raw = runs(6)
     assert max(np.abs(o - raw[0]).max() for o in raw) < 1e-12
-    assert np.abs(raw[0] - outs[0]).max() < 10 * CFG.prox.eps_abs
+    assert np.abs(raw[0] - outs[0]).max() < 2 * prox.TAU_QUANTUM  # each step half a quantum; the loop feeds it back
+
+
+def test_grid_absorbs_the_solvers_tolerance(monkeypatch):
+    """Where proxsuite's iteration count changes (between processes it does, by alignment), two refiners differ
+    by up to the solver's tolerance, not in last bits: at eps_abs 1e-9 the singularity scenario's J2 torque at
+    T came out 20 − 6e-10 N m in one process and 20 in another, and the grid of then (2⁻³⁰ N m) passed that on
+    (guidance bias 3.80 or 3.39 N m). Two refiners whose tolerances differ tenfold, a deterministic stand-in for a
+    changed iteration count, must answer the same on the grid along a loop with T, U and the guidance active,
+    although their raw answers differ. (With eps_abs 1e-9 / 1e-10 and the 2⁻³⁰ grid this failed.)"""
+    from atp_warp.control.refiner import prox
+
+    eps = CFG.prox.eps_abs
+    amp = 1.5 * CFG.tau_max
+    a = _closed_loop_like(TorqueRefiner(CFG), amp=amp)
+    b = _closed_loop_like(TorqueRefiner(CFG, eps_abs=eps / 10), amp=amp)
+    np.testing.assert_array_equal(a, b)
+    assert np.any(np.isclose(np.abs(a), CFG.tau_max)) and np.any(np.abs(a) < 0.9 * CFG.tau_max)  # T active, and not
+    monkeypatch.setattr(prox, "quantise", lambda tau: tau)
+    ra = _closed_loop_like(TorqueRefiner(CFG), amp=amp)
+    rb = _closed_loop_like(TorqueRefiner(CFG, eps_abs=eps / 10), amp=amp)
+    assert 0.0 < np.abs(ra - rb).max() < prox.TAU_QUANTUM / 1e3  # they disagree, far below the grid
 
 
 def test_grid_keeps_off_grid_limits_exact():

@@ -35,15 +35,17 @@ class RefinerSolution:
     status: str  # proxsuite status name
 
 
-TAU_QUANTUM = 2.0**-30  # [N m] the refined torque's grid (~9e-10, below the solver's eps_abs of 1e-9)
+TAU_QUANTUM = 2.0**-24  # [N m] the refined torque's grid (~6e-8; docs/emg.md "Reproducibility")
 
 
 def quantise(tau: np.ndarray) -> np.ndarray:
-    """Round ``tau`` in place to the TAU_QUANTUM grid (exact: a power of two). proxsuite's solution differs in the
-    last bits between processes (and between two refiners of one process) on the same data, most likely by where
-    its buffers happen to be aligned; the closed loops of the EMG study amplified that into a few % of a muscle's
-    activation. On the grid the refiner answers the same in every process, unless a value falls within those last
-    bits of a half-quantum (~1e-6 per value and step; docs/emg.md "Reproducibility")."""
+    """Round ``tau`` in place to the TAU_QUANTUM grid (exact: a power of two). proxsuite's solution of the same
+    data differs between refiners and processes (by where its buffers happen to be aligned): in the last bits,
+    and where that changes its iteration count, by up to its tolerance (6e-10 N m measured at eps_abs 1e-9,
+    1e-13 at the shipped 1e-11). The closed loops of the EMG study and of the singularity scenario amplified such
+    differences into a few % of a muscle's activation and 0.4 N m of guidance bias. The grid is ~6e5 times that
+    disagreement, so the refiner answers the same in every process unless a value falls that close to a
+    half-quantum (~3e-6 per disagreeing value), and 1e-6 of an AK80 torque code (0.07 N m)."""
     np.round(tau * (1.0 / TAU_QUANTUM), out=tau)
     tau *= TAU_QUANTUM
     return tau
