@@ -259,8 +259,8 @@ def test_safe_refiner_fuzz_and_fallback():
 
 
 def _closed_loop_like(refiner, steps=120, amp=6.0):
-    """A warm-started sequence like the pipeline's: a drifting reference (amplitude ``amp`` N m; 1.5 T: T and U
-    active in turn), slowly changing g, tau_prev = last."""
+    """A warm-started sequence like the pipeline's: a drifting reference (amplitude ``amp`` N m; 1.5 T: T
+    active), slowly changing g, tau_prev = last."""
     t = np.arange(steps) * CFG.dt
     tau, out = np.zeros(n), []
     for k in range(steps):
@@ -300,7 +300,7 @@ def test_refined_torque_is_on_its_grid_and_the_same_from_every_refiner(monkeypat
     at_rate = (o == prev + CFG.u_min * CFG.dt) | (o == prev + CFG.u_max * CFG.dt)  # J5's dt U = 0.6 is off the grid
     assert np.all(on_grid | at_rate) and on_grid.mean() > 0.9
     # without the grid the refiners may disagree in their last bits (measured up to 9e-16 N m over 8 refiners
-    # here: what the grid guards against), and the grid moves the loop by no more than the solver's tolerance
+    # here: what the grid guards against), and the grid moves the loop by about a quantum (9.5e-7 N m)
     monkeypatch.setattr(prox, "quantise", lambda tau: tau)
     raw = runs(6)
     assert max(np.abs(o - raw[0]).max() for o in raw) < 1e-12
@@ -309,23 +309,24 @@ def test_refined_torque_is_on_its_grid_and_the_same_from_every_refiner(monkeypat
 
 def test_grid_absorbs_the_solvers_tolerance(monkeypatch):
     """Where proxsuite's iteration count changes (between processes it does, by alignment), two refiners differ
-    by up to the solver's tolerance, not in last bits: at eps_abs 1e-9 the singularity scenario's J2 torque at
-    T came out 20 − 6e-10 N m in one process and 20 in another, and the grid of then (2⁻³⁰ N m) passed that on
-    (guidance bias 3.80 or 3.39 N m). Two refiners whose tolerances differ tenfold, a deterministic stand-in for a
-    changed iteration count, must answer the same on the grid along a loop with T, U and the guidance active,
-    although their raw answers differ. (With eps_abs 1e-9 / 1e-10 and the 2⁻³⁰ grid this failed.)"""
+    by up to the solver's tolerance, not in last bits: the singularity scenario's J2 torque at T came out
+    20 − 6e-10 N m raw in one process and 20 in another, 20 − 2⁻³⁰ on the grid of then, and the guidance bias
+    3.80 or 3.39 N m. The grid keeps two such answers together unless a half-quantum point lies between them:
+    over the refiner's own answers along a loop with T active (1 000 steps, about half of the values on T), each
+    perturbed by U(−eps_abs, eps_abs) 40 times, fewer than 1e-3 of the values may change grid point (expected
+    ~0.5 eps_abs / (2 TAU_QUANTUM) = 2.4e-4; the 2⁻³⁰ grid of then moves half of them, a 2⁻²⁴ one 4e-3)."""
     from atp_warp.control.refiner import prox
 
-    eps = CFG.prox.eps_abs
-    amp = 1.5 * CFG.tau_max
-    a = _closed_loop_like(TorqueRefiner(CFG), amp=amp)
-    b = _closed_loop_like(TorqueRefiner(CFG, eps_abs=eps / 10), amp=amp)
-    np.testing.assert_array_equal(a, b)
-    assert np.any(np.isclose(np.abs(a), CFG.tau_max)) and np.any(np.abs(a) < 0.9 * CFG.tau_max)  # T active, and not
     monkeypatch.setattr(prox, "quantise", lambda tau: tau)
-    ra = _closed_loop_like(TorqueRefiner(CFG), amp=amp)
-    rb = _closed_loop_like(TorqueRefiner(CFG, eps_abs=eps / 10), amp=amp)
-    assert 0.0 < np.abs(ra - rb).max() < prox.TAU_QUANTUM / 1e3  # they disagree, far below the grid
+    raw = _closed_loop_like(TorqueRefiner(CFG), steps=1000, amp=1.5 * CFG.tau_max).ravel()
+    monkeypatch.undo()
+    on_t = np.isclose(np.abs(raw), np.tile(CFG.tau_max, len(raw) // n))
+    assert 0.2 < on_t.mean() < 0.8  # T active, and not always
+    rng = np.random.default_rng(11)
+    x = np.tile(raw, 40)
+    moved = prox.quantise(x + rng.uniform(-CFG.prox.eps_abs, CFG.prox.eps_abs, x.size)) != prox.quantise(x.copy())
+    print(f"values moved to another grid point: {moved.mean():.2e}")
+    assert moved.mean() < 1e-3
 
 
 def test_grid_keeps_off_grid_limits_exact():

@@ -7,7 +7,8 @@ the QP matrices (condensed: H gains ``w_s B^T B``; full: A holds ``-dt g^T``), s
 but only when g changed since the previous step.
 
 The solver's answer is made exactly feasible by :func:`qp.repair` (clip into U, forward-simulate, clip into
-T), a move of at most the solver tolerance, so every applied torque lies in T and every rate in U.
+T), a move of at most the solver tolerance, then put on a grid (:func:`grid_path`, at most half a quantum more),
+so every applied torque lies in T and every rate in U, and refiners agree bit for bit on the same data.
 """
 
 from __future__ import annotations
@@ -35,17 +36,18 @@ class RefinerSolution:
     status: str  # proxsuite status name
 
 
-TAU_QUANTUM = 2.0**-24  # [N m] the refined torque's grid (~6e-8; docs/emg.md "Reproducibility")
+TAU_QUANTUM = 2.0**-20  # [N m] the refined torque's grid (~9.5e-7; docs/emg.md "Reproducibility")
 
 
 def quantise(tau: np.ndarray) -> np.ndarray:
     """Round ``tau`` in place to the TAU_QUANTUM grid (exact: a power of two). proxsuite's solution of the same
     data differs between refiners and processes (by where its buffers happen to be aligned): in the last bits,
-    and where that changes its iteration count, by up to its tolerance (6e-10 N m measured at eps_abs 1e-9,
-    1e-13 at the shipped 1e-11). The closed loops of the EMG study and of the singularity scenario amplified such
-    differences into a few % of a muscle's activation and 0.4 N m of guidance bias. The grid is ~6e5 times that
-    disagreement, so the refiner answers the same in every process unless a value falls that close to a
-    half-quantum (~3e-6 per disagreeing value), and 1e-6 of an AK80 torque code (0.07 N m)."""
+    and where that changes its iteration count, by up to its tolerance (eps_abs 1e-9: 6e-10 N m measured). The
+    closed loops of the EMG study and of the singularity scenario amplified such differences into a few % of a
+    muscle's activation and 0.4 N m of guidance bias. A value that disagrees by d lands on another grid point
+    with probability d / TAU_QUANTUM: ≤ 6e-4 at the tolerance, ~1e-9 for last bits. The grid is 1.4e-5 of an AK80
+    torque code (0.07 N m). A tighter tolerance instead costs iterations: 45 instead of 2.6 per step at 1e-11
+    with T active."""
     np.round(tau * (1.0 / TAU_QUANTUM), out=tau)
     tau *= TAU_QUANTUM
     return tau

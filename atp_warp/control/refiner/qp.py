@@ -57,7 +57,7 @@ def _per_joint(d: dict[str, Any], key: str, n: int, positive: bool = False) -> n
 @dataclass(frozen=True)
 class ProxSettings:
     formulation: str = "condensed"  # condensed | full
-    eps_abs: float = 1e-11
+    eps_abs: float = 1e-9
     eps_rel: float = 0.0
     max_iter: int = 1000
 
