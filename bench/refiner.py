@@ -10,7 +10,10 @@ Prints one JSON object (and writes it with --out):
 * ``prox.<formulation>``: us per full refinement step ``TorqueRefiner.step`` (numpy updates of H (g changes
   every step), h, l, u; ``qp.update``; ``qp.solve`` warm-started; look-ahead extraction) in closed loop on a
   synthetic 100 Hz trajectory (smooth motion + spikes, varying score and gradient); median and min over
-  interleaved rounds; also with a fixed gradient (no matrix update).
+  interleaved rounds; also with a fixed gradient (no matrix update). ``condensed_t_active``: the same on a
+  trajectory of 1.5 x T (the torque box active about half of the time).
+* ``prox.condensed_eps_abs_<e>`` (``--eps-abs e ...``): the condensed refiner at other proxsuite tolerances, on
+  both trajectories (``..._t_active``): what a tighter tolerance costs (docs/emg.md "Reproducibility").
 * ``warp``: QP solves/s of ``BatchedTorqueRefiner`` at several world counts (one kernel launch per step, CUDA
   graph on a GPU), first compile / cache load separately.
 
@@ -31,12 +34,12 @@ from _common import cpu_name, emit
 from atp_warp.control.refiner import RefinerConfig, TorqueRefiner
 
 
-def trajectory(cfg: RefinerConfig, steps: int, seed: int = 0):
-    """Synthetic inputs at the refiner rate: tau_r windows, scores, gradients."""
+def trajectory(cfg: RefinerConfig, steps: int, seed: int = 0, amp_of_t: float = 0.7):
+    """Synthetic inputs at the refiner rate: tau_r windows (amplitude ``amp_of_t`` x T), scores, gradients."""
     rng = np.random.default_rng(seed)
     N, n = cfg.horizon, cfg.n_joints
     t = np.arange(steps + N) * cfg.dt
-    amp = 0.7 * np.minimum(-cfg.tau_min, cfg.tau_max)
+    amp = amp_of_t * np.minimum(-cfg.tau_min, cfg.tau_max)
     ref = amp * np.sin(2 * np.pi * 0.5 * t[:, None] + np.arange(n)) + rng.normal(0, 0.1, (steps + N, n)) * amp
     ref[rng.random(steps + N) < 0.02] *= 1.8  # muscle-controller spikes
     seqs = [np.ascontiguousarray(ref[k + 1 : k + 1 + N]) for k in range(steps)]
@@ -82,16 +85,23 @@ def make_baseline(steps: int, seed: int = 1):
     return run
 
 
-def bench_prox(cfg: RefinerConfig, steps: int, rounds: int) -> dict:
-    data = trajectory(cfg, steps)
+def bench_prox(cfg: RefinerConfig, steps: int, rounds: int, eps_abs: tuple = ()) -> dict:
+    data, data_t = trajectory(cfg, steps), trajectory(cfg, steps, amp_of_t=1.5)
     base = make_baseline(steps)
     refiners = {f: TorqueRefiner(cfg, f) for f in ("condensed", "full")}
+    tight = {f"condensed_eps_abs_{e:g}": TorqueRefiner(cfg, "condensed", eps_abs=e) for e in eps_abs}
+    t_active = {"condensed_t_active": TorqueRefiner(cfg, "condensed"),
+                **{k + "_t_active": TorqueRefiner(cfg, "condensed", eps_abs=e) for k, e in zip(tight, eps_abs)}}
     rows: dict[str, list] = {"baseline": []}
     for _ in range(rounds):  # interleaved, so every path sees the same background load
         rows["baseline"].append(base())
         for f, r in refiners.items():
             rows.setdefault(f, []).append(time_refiner(r, data, False))
             rows.setdefault(f + "_fixed_grad", []).append(time_refiner(r, data, True))
+        for k, r in tight.items():
+            rows.setdefault(k, []).append(time_refiner(r, data, False))
+        for k, r in t_active.items():
+            rows.setdefault(k, []).append(time_refiner(r, data_t, False))
     b = np.array(rows["baseline"])
     out = {"baseline_us": {"median": float(np.median(b)), "min": float(b.min())}, "prox": {}}
     for key, vals in rows.items():
@@ -104,7 +114,7 @@ def bench_prox(cfg: RefinerConfig, steps: int, rounds: int) -> dict:
             "iterations_mean": float(np.mean([v[1] for v in vals])),
             "ratio_to_baseline": float(ratio), "us_at_21us_baseline": float(21.0 * ratio),
         }  # fmt: skip
-    out["prox"]["cold_solves"] = {f: r.cold_solves for f, r in refiners.items()}
+    out["prox"]["cold_solves"] = {f: r.cold_solves for f, r in {**refiners, **tight, **t_active}.items()}
     return out
 
 
@@ -194,6 +204,8 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--steps", type=int, default=1000, help="refiner steps per timing round (proxsuite)")
     ap.add_argument("--rounds", type=int, default=5, help="interleaved timing rounds (proxsuite)")
+    ap.add_argument("--eps-abs", type=float, nargs="+", default=[], metavar="E",
+                    help="also time the condensed refiner at these proxsuite tolerances (e.g. 1e-11)")
     ap.add_argument("--nworld", type=int, nargs="+", default=[256, 1024, 4096], help="Warp world counts")
     ap.add_argument("--warp-steps", type=int, default=20, help="batched steps per world count (GPU)")
     ap.add_argument("--device", default=None, help="Warp device (default: Warp's default)")
@@ -205,6 +217,8 @@ def main(argv=None) -> int:
                     help="also compare the batched solver on --device with proxsuite on K random instances")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     a = ap.parse_args(argv)
+    if not all(0.0 < e < 1.0 for e in a.eps_abs):
+        ap.error(f"--eps-abs: tolerances must lie in (0, 1), got {a.eps_abs}")
     if a.pin is not None:
         os.sched_setaffinity(0, {a.pin})
     cfg = RefinerConfig.load()
@@ -222,7 +236,7 @@ def main(argv=None) -> int:
         "load_avg_1min": os.getloadavg()[0],
     }  # fmt: skip
     if not a.skip_prox:
-        res.update(bench_prox(cfg, a.steps, a.rounds))
+        res.update(bench_prox(cfg, a.steps, a.rounds, tuple(a.eps_abs)))
     if not a.skip_warp:
         res["warp"] = bench_warp(cfg, a.nworld, a.warp_steps, a.device, a.max_unroll)
     if a.check:
