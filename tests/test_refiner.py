@@ -348,3 +348,23 @@ def test_grid_keeps_off_grid_limits_exact():
         assert np.all(path[1:] <= path[:-1] + 70.0 * CFG.dt) and np.all(path[1:] >= path[:-1] - 70.0 * CFG.dt)
         assert np.all(np.abs(sol.u_d) <= 70.0)
         tau = new
+
+
+def test_bench_times_other_tolerances_on_both_trajectories():
+    """bench/refiner.py --eps-abs: a condensed refiner per tolerance on the usual trajectory and on one with T
+    active, its own cold re-inits counted; a tolerance outside (0, 1) is refused with exit 2."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import refiner as bench
+
+    out = bench.bench_prox(CFG, steps=20, rounds=1, eps_abs=(1e-10,))["prox"]
+    for key in ("condensed", "condensed_eps_abs_1e-10", "condensed_t_active", "condensed_eps_abs_1e-10_t_active"):
+        assert out[key]["iterations_mean"] >= 1 and out[key]["ratio_to_baseline"] > 0, key
+        assert key in out["cold_solves"]
+    t = bench.trajectory(CFG, 50, amp_of_t=1.5)[0]
+    assert np.abs(np.array(t)).max() > CFG.tau_max.max()  # the 1.5 T trajectory leaves T
+    with pytest.raises(SystemExit) as e:
+        bench.main(["--skip-warp", "--eps-abs", "0"])
+    assert e.value.code == 2
