@@ -54,8 +54,9 @@ def time_refiner(r: TorqueRefiner, data, fixed_grad: bool) -> tuple[float, float
     its = 0
     t0 = time.perf_counter()
     for k in range(len(seqs)):
+        cold = r.cold_solves
         tau = r.step(seqs[k], scores[k], grads[0] if fixed_grad else grads[k], tau)
-        its += r.qp.results.info.iter
+        its += r.qp.results.info.iter + (r.cold_solves - cold) * r.cfg.prox.max_iter  # a stalled solve ran to max_iter
     return (time.perf_counter() - t0) / len(seqs) * 1e6, its / len(seqs)
 
 
@@ -89,9 +90,10 @@ def bench_prox(cfg: RefinerConfig, steps: int, rounds: int, eps_abs: tuple = ())
     data, data_t = trajectory(cfg, steps), trajectory(cfg, steps, amp_of_t=1.5)
     base = make_baseline(steps)
     refiners = {f: TorqueRefiner(cfg, f) for f in ("condensed", "full")}
-    tight = {f"condensed_eps_abs_{e:g}": TorqueRefiner(cfg, "condensed", eps_abs=e) for e in eps_abs}
-    t_active = {"condensed_t_active": TorqueRefiner(cfg, "condensed"),
-                **{k + "_t_active": TorqueRefiner(cfg, "condensed", eps_abs=e) for k, e in zip(tight, eps_abs)}}
+    tight, t_active = {}, {"condensed_t_active": TorqueRefiner(cfg, "condensed")}
+    for e in eps_abs:  # distinct after formatting (main checks)
+        tight[f"condensed_eps_abs_{e:g}"] = TorqueRefiner(cfg, "condensed", eps_abs=e)
+        t_active[f"condensed_eps_abs_{e:g}_t_active"] = TorqueRefiner(cfg, "condensed", eps_abs=e)
     rows: dict[str, list] = {"baseline": []}
     for _ in range(rounds):  # interleaved, so every path sees the same background load
         rows["baseline"].append(base())
@@ -219,6 +221,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if not all(0.0 < e < 1.0 for e in a.eps_abs):
         ap.error(f"--eps-abs: tolerances must lie in (0, 1), got {a.eps_abs}")
+    if len({f"{e:g}" for e in a.eps_abs}) < len(a.eps_abs):
+        ap.error(f"--eps-abs: tolerances must differ in their first 6 digits, got {a.eps_abs}")
     if a.pin is not None:
         os.sched_setaffinity(0, {a.pin})
     cfg = RefinerConfig.load()

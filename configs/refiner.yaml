@@ -31,7 +31,7 @@ u_max_nm_s: [200.0, 200.0, 150.0, 150.0, 60.0]
 prox:                       # single instance (proxsuite dense, warm-started)
   formulation: condensed    # condensed (u_d only) | full (tau_d, u_d, s with the dynamics as equalities)
   eps_abs: 1.0e-9           # proxsuite absolute residual tolerance; 1e-7 left 1e-4 N m errors, same ~2 iterations;
-                            # 1e-11 with T active: 45 instead of 2.6 (prox.quantise says why it was tried)
+                            # 1e-11 with T active costs iterations and cold re-inits (prox.quantise, docs/benchmarks.md)
   eps_rel: 0.0
   max_iter: 100             # then a cold re-init (rare: warm starts take ~2 iterations in closed loop)
 

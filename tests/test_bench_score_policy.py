@@ -166,8 +166,8 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
             want_c = S.scenario_collision(cfg, S.COLLISION_SECONDS, policy_path=path)[0]
             assert r["collision"] == {k: want_c[k] for k in score_policy.ANOMALY_KEYS["collision"]}
             assert r["collision"]["drop_ratio_same_motion"] < S.GUIDANCE_MAX_RATIO  # the shipped policy keeps it
-            # the singularity scenario too (until the solver's tolerance fell below the grid it was not: 3.39 or
-            # 3.80 N m for the shipped policy, docs/emg.md "Reproducibility")
+            # the singularity scenario too (until session 17 made the grid coarser than the solver's tolerance it was
+            # not: 3.39 or 3.80 N m for the shipped policy, docs/emg.md "Reproducibility")
             want_s = S.scenario_singularity(cfg, S.SINGULARITY_SECONDS, policy_path=path)[0]
             assert r["singularity"] == {k: want_s[k] for k in score_policy.ANOMALY_KEYS["singularity"]}
             assert r["singularity"]["mean_bias_along_conditioning_gradient_same_motion"] > S.SINGULARITY_MIN_BIAS

@@ -274,7 +274,7 @@ def _closed_loop_like(refiner, steps=120, amp=6.0):
 def test_refined_torque_is_on_its_grid_and_the_same_from_every_refiner(monkeypatch):
     """proxsuite's answer to the same data differs in its last bits between refiners (and processes), by where its
     buffers land in memory; the EMG study's closed loop turned that into a few % of a muscle's activation. The
-    refiner rounds its torque to TAU_QUANTUM (a power of two, 6e-8 N m), so refiners built at different heap
+    refiner rounds its torque to TAU_QUANTUM (a power of two, 2⁻²⁰ = 9.5e-7 N m), so refiners built at different heap
     addresses answer bit-identically, and the grid moves the answer by at most half a quantum."""
     from atp_warp.control.refiner import prox
 
@@ -303,7 +303,7 @@ def test_refined_torque_is_on_its_grid_and_the_same_from_every_refiner(monkeypat
     # here: what the grid guards against), and the grid moves the loop by about a quantum (9.5e-7 N m)
     monkeypatch.setattr(prox, "quantise", lambda tau: tau)
     raw = runs(6)
-    assert max(np.abs(o - raw[0]).max() for o in raw) < 1e-12
+    assert max(np.abs(o - raw[0]).max() for o in raw) < 2 * CFG.prox.eps_abs  # last bits, or the tolerance
     assert np.abs(raw[0] - outs[0]).max() < 2 * prox.TAU_QUANTUM  # each step half a quantum; the loop feeds it back
 
 
@@ -314,7 +314,8 @@ def test_grid_absorbs_the_solvers_tolerance(monkeypatch):
     3.80 or 3.39 N m. The grid keeps two such answers together unless a half-quantum point lies between them:
     over the refiner's own answers along a loop with T active (1 000 steps, about half of the values on T), each
     perturbed by U(−eps_abs, eps_abs) 40 times, fewer than 1e-3 of the values may change grid point (expected
-    ~0.5 eps_abs / (2 TAU_QUANTUM) = 2.4e-4; the 2⁻³⁰ grid of then moves half of them, a 2⁻²⁴ one 4e-3)."""
+    ≈ 0.5 eps_abs / (2 TAU_QUANTUM) = 2.6e-4, measured 2.2e-4; the 2⁻³⁰ grid of then moves half of them, a 2⁻²⁴
+    one 4e-3)."""
     from atp_warp.control.refiner import prox
 
     monkeypatch.setattr(prox, "quantise", lambda tau: tau)
@@ -363,8 +364,9 @@ def test_bench_times_other_tolerances_on_both_trajectories():
     for key in ("condensed", "condensed_eps_abs_1e-10", "condensed_t_active", "condensed_eps_abs_1e-10_t_active"):
         assert out[key]["iterations_mean"] >= 1 and out[key]["ratio_to_baseline"] > 0, key
         assert key in out["cold_solves"]
-    t = bench.trajectory(CFG, 50, amp_of_t=1.5)[0]
-    assert np.abs(np.array(t)).max() > CFG.tau_max.max()  # the 1.5 T trajectory leaves T
-    with pytest.raises(SystemExit) as e:
-        bench.main(["--skip-warp", "--eps-abs", "0"])
-    assert e.value.code == 2
+    t = np.abs(np.array(bench.trajectory(CFG, 100, amp_of_t=1.5)[0]))
+    assert (t > CFG.tau_max).mean() > 0.3 > (np.abs(np.array(bench.trajectory(CFG, 100)[0])) > CFG.tau_max).mean()
+    for bad in (["0"], ["1e-10", "1e-10"]):
+        with pytest.raises(SystemExit) as e:
+            bench.main(["--skip-warp", "--eps-abs", *bad])
+        assert e.value.code == 2

@@ -8,7 +8,8 @@ but only when g changed since the previous step.
 
 The solver's answer is made exactly feasible by :func:`qp.repair` (clip into U, forward-simulate, clip into
 T), a move of at most the solver tolerance, then put on a grid (:func:`grid_path`, at most half a quantum more),
-so every applied torque lies in T and every rate in U, and refiners agree bit for bit on the same data.
+so every applied torque lies in T and every rate in U, and refiners almost always agree bit for bit on the same
+data (see :func:`quantise`).
 """
 
 from __future__ import annotations
@@ -45,9 +46,10 @@ def quantise(tau: np.ndarray) -> np.ndarray:
     and where that changes its iteration count, by up to its tolerance (eps_abs 1e-9: 6e-10 N m measured). The
     closed loops of the EMG study and of the singularity scenario amplified such differences into a few % of a
     muscle's activation and 0.4 N m of guidance bias. A value that disagrees by d lands on another grid point
-    with probability d / TAU_QUANTUM: ≤ 6e-4 at the tolerance, ~1e-9 for last bits. The grid is 1.4e-5 of an AK80
-    torque code (0.07 N m). A tighter tolerance instead costs iterations: 45 instead of 2.6 per step at 1e-11
-    with T active."""
+    with probability d / TAU_QUANTUM: 6e-4 at the measured 6e-10, ≤ 1e-3 at eps_abs, ~1e-9 for last bits. The grid
+    is 1.4e-5 of an AK80 torque code (0.07 N m). A tighter tolerance instead costs iterations and stalls with T
+    active (eps_abs 1e-11: 45 instead of 2.6 iterations per step on tests/test_refiner.py's smooth loop at 1.5 T,
+    6 cold re-inits on bench/refiner.py's trajectory at 1.5 T; docs/benchmarks.md)."""
     np.round(tau * (1.0 / TAU_QUANTUM), out=tau)
     tau *= TAU_QUANTUM
     return tau
