@@ -150,7 +150,8 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
                "heldout_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows])),
                "short_mean_rad": (float(np.mean(short)) if (short := [r["rmse_mean_rad"] for r in rows
                                                                       if r["motion"] != long_name]) else None),
-               "long": long_row, **{name: r for l, name, r in anomaly if l == lab}, "emg_atp": {t: v for l, r in studied if l == lab for t, v in r.items()}}
+               "long": long_row, **{name: r for l, name, r in anomaly if l == lab},
+               "emg_atp": {t: v for l, r in studied if l == lab for t, v in r.items()}}
         if with_recovery:
             per_clip = [r for l, r in recovered if l == lab]
             j = myoarm.INDEPENDENT.index(rs["joint"])

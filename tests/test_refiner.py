@@ -364,6 +364,15 @@ def test_bench_times_other_tolerances_on_both_trajectories():
     for key in ("condensed", "condensed_eps_abs_1e-10", "condensed_t_active", "condensed_eps_abs_1e-10_t_active"):
         assert out[key]["iterations_mean"] >= 1 and out[key]["ratio_to_baseline"] > 0, key
         assert key in out["cold_solves"]
+    for key, eps, amp in (("condensed_eps_abs_1e-10", 1e-10, 0.7), ("condensed_t_active", None, 1.5)):
+        seqs, scores, grads = bench.trajectory(CFG, 20, amp_of_t=amp)  # the same loop counted by hand
+        r, tau, its = TorqueRefiner(CFG, eps_abs=eps), np.zeros(n), 0
+        for k in range(20):
+            tau = r.step(seqs[k], scores[k], grads[k], tau)
+            its += r.qp.results.info.iter + r.cold_solves * CFG.prox.max_iter
+            r.cold_solves = 0
+        # a refiner elsewhere on the heap may take one iteration more or less now and then (docs/emg.md)
+        assert out[key]["iterations_mean"] == pytest.approx(its / 20, abs=0.15), key
     t = np.abs(np.array(bench.trajectory(CFG, 100, amp_of_t=1.5)[0]))
     assert (t > CFG.tau_max).mean() > 0.3 > (np.abs(np.array(bench.trajectory(CFG, 100)[0])) > CFG.tau_max).mean()
     for bad in (["0"], ["1e-10", "1e-10"]):

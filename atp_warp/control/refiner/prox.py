@@ -103,9 +103,7 @@ class TorqueRefiner:
         self._applied = np.zeros(n)
         self._s0 = 0.0
         self.cold_solves = 0  # steps that fell back to a fresh proxsuite init (see _cold_solve)
-        self._la = la = cfg.lookahead
-        v0 = 0 if self.formulation == "condensed" else N * n  # where v (condensed) or u (full) starts in x
-        self._v_slice = slice(v0, v0 + la * n)
+        self._la = cfg.lookahead
 
     def _new_qp(self) -> None:
         """A fresh proxsuite QP on the problem's current data, solved cold; later solves warm-start."""
@@ -197,23 +195,21 @@ class TorqueRefiner:
             out += tau0
             np.minimum(np.maximum(out, lim[0], out=out), lim[1], out=out)
             return grid_path(out[None, :], tau0, self._lo_v, self._hi_v, lim)[0]
-        v = x[self._v_slice].reshape(self._la, self.n)
-        if self.formulation == "full":
-            v = v * self.cfg.dt  # v_k = dt u_k
-        pts = np.clip(tau0 + np.cumsum(np.clip(v, self._lo_v, self._hi_v), axis=0), lim[0], lim[1])
-        out[:] = grid_path(pts, tau0, self._lo_v, self._hi_v, lim)[-1]
+        out[:] = self._path()[self._la - 1]
         return out
+
+    def _path(self) -> np.ndarray:
+        """The last solve's refined horizon tau_d (N, n): proxsuite's increments repaired (:func:`repair`), then
+        put on the grid (:func:`grid_path`); what :meth:`step` applies and :meth:`solution` reports."""
+        x = self.qp.results.x
+        v = x if self.formulation == "condensed" else x[self.N * self.n : 2 * self.N * self.n] * self.cfg.dt
+        tau, _ = repair(self.cfg, v, self._tau0, self._lim)
+        return grid_path(tau, self._tau0, self._lo_v, self._hi_v, self._lim)
 
     def solution(self) -> RefinerSolution:
         """The whole refined horizon of the last :meth:`step` (repaired to be exactly feasible)."""
-        cfg, x = self.cfg, self.qp.results.x
-        if self.formulation == "condensed":
-            v = x
-        else:
-            nt = self.N * self.n
-            v = x[nt : 2 * nt] * cfg.dt
-        tau, _ = repair(cfg, v, self._tau0, self._lim)
-        tau = grid_path(tau, self._tau0, self._lo_v, self._hi_v, self._lim)
+        cfg = self.cfg
+        tau = self._path()
         u = np.diff(tau, axis=0, prepend=self._tau0[None, :]) / cfg.dt
         u = np.clip(u, self._lim[2], self._lim[3])  # removes a rounding ulp of the division only
         s = self._s0 + np.cumsum(np.sum(self.prob.g2d * u * cfg.dt, axis=1))
