@@ -44,7 +44,8 @@
 # 0.62, 57.6 N m: F is brittle under PPO's action noise (stochastic training RMSE 0.125 with its actor frozen) and
 # 200 critic iterations left the value loss at ~62; the adaptive rate fell to 1e-5 after two updates. Before trying
 # it again: a student distilled with `--action-noise` (DART), WARMUP >= 1000, a fixed small rate.
-# Table IV was run in session 14 (`T4_MIN=1`, two calls); an equal-budget one needs T4_MIN >= 5.3 per family.
+# Table IV was run in session 14 (`T4_MIN=1`, two calls); at equal budget (T4_MIN=5.3, one ~410-s call per family,
+# T4_FAMILIES=<one family>) in sessions 16-18: bench/results/table4_equal_budget_h100.json.
 # INIT: the training checkpoint of the shipped policy (iteration 849) was lost with session 6's machine; its
 # exported actor is in the repo, so `INIT=assets/policy/policy.pt` plus TRAIN_ARGS with
 # "--set actor.distribution_cfg.init_std=0.5 --task-set sigma_p0=0.005 --task-set sigma_v0=0.5" (its std and a
