@@ -79,6 +79,11 @@ plausibility:               # a value farther than this from the last accepted o
 # The passivity controller is sensitive to lag in q_dot: on the virtual device cutoffs of 30..100 Hz drove its
 # command to 1200..2000 N m, the backward difference kept it at 20 N m (with the encoders below).
 encoder_velocity_cutoff_hz: 0
+# The wearer's q_h-dot for the torque reference: least-squares slope over the IMU samples of this window [s]
+# (0: backward difference; the simulations use configs/pipeline.yaml qd_window_s, 0, with their ideal pose). With
+# IMU pose noise of 1e-3 rad at 200 Hz the backward difference moves tau_h by 6-9 N m RMS, 0.04 s by 1-3.5 N m
+# (bench/qd_estimator.py, docs/benchmarks.md "q̇_h estimator"); its cost is a lag of half the window.
+imu_qd_window_s: 0.04
 
 calibration: hw_calibration.yaml   # zero offsets (under configs/, or an absolute path); required to start
 

@@ -7,6 +7,9 @@
 source: policy              # tau_h: policy (assets/policy/policy.pt) | gravity | zero
 controller_set: exo         # gain set of configs/controller.yaml
 imu_hz: 200.0               # tau_h / tau_r update rate (paper: IMU 200 Hz); the refiner runs at 1/dt_s of refiner.yaml
+qd_window_s: 0.0           # TorqueReference's q_h-dot: least-squares slope over the IMU samples of this window [s]
+                            # (0: backward difference of the last two: the simulated pose is exact; the hardware's
+                            # noisy IMU uses configs/hw.yaml imu_qd_window_s; docs/benchmarks.md "q̇_h estimator")
 predict_points: 3           # horizon points where tau_r is evaluated at the predicted pose (linear in between)
 cuff_stiffness_nm_rad: [600.0, 600.0, 150.0, 150.0, 10.0]   # wearer cuffs (as configs/anomaly.yaml)
 cuff_damping_nms_rad: [15.0, 15.0, 2.5, 2.5, 0.15]

@@ -244,7 +244,7 @@ def real_stack_run(cfg):
     from atp_warp.hw.stack import AssistSpec, InlineLane, StackSpec, build_core
     from atp_warp.tasks.policy_io import SHIPPED_POLICY
 
-    spec = StackSpec(AssistSpec("policy", str(SHIPPED_POLICY)))
+    spec = StackSpec(AssistSpec("policy", str(SHIPPED_POLICY), qd_window_s=cfg.imu_qd_window_s))  # as hw.run
     core = build_core(spec)
     lane = InlineLane(core, log=True)
     samples = []
@@ -269,6 +269,7 @@ def test_real_stack_lockstep_within_limits(cfg, real_stack_run):
     p = core.pipeline
     assert p.scorer.name == "anomaly_model" and p.predictor.name == "intention_model"
     assert type(p.source).__name__ == "PolicyAssist" and spec.models == "trained"
+    assert p.source.ref.qd_window == cfg.imu_qd_window_s > 0  # the hw config's q̇_h window, not the sim's
     # IMU frames at 5, 10, .., 295 ms, the first only seeds the spike filter: samples at 10..295 ms (58), refiner
     # steps at 10, 20, .., 290 ms (29)
     assert lane.samples == 58 and lane.results == 29 and samples[0][0] == pytest.approx(0.01)
@@ -412,3 +413,25 @@ def test_policy_assist_refuses_a_reference_without_a_policy():
         PolicyAssist(None)
     with pytest.raises(ValueError, match="needs a policy"):
         PolicyAssist(TorqueReference(None))
+
+
+def test_hw_run_gives_the_policy_the_hw_configs_qd_window(cfg, tmp_path):
+    """hw.run's policy source takes configs/hw.yaml ``imu_qd_window_s`` (the real IMU's noise), not the
+    simulations' configs/pipeline.yaml ``qd_window_s``; a bad value is one line."""
+    import argparse
+
+    import yaml
+
+    from atp_warp.config import load_config
+    from atp_warp.hw.run import _assist_spec
+    from atp_warp.hw.stack import build_source
+    from atp_warp.tasks.policy_io import SHIPPED_POLICY
+
+    spec = _assist_spec(argparse.Namespace(assist="policy", policy=str(SHIPPED_POLICY)), cfg)
+    assert spec.qd_window_s == cfg.imu_qd_window_s == 0.04 != load_config("pipeline")["qd_window_s"]
+    assert build_source(spec).ref.qd_window == 0.04
+    d = yaml.safe_load(open("configs/hw.yaml"))
+    d["imu_qd_window_s"] = -0.01
+    (tmp_path / "hw.yaml").write_text(yaml.safe_dump(d))
+    with pytest.raises(BadInput, match="imu_qd_window_s must be a non-negative number"):
+        load_hw(tmp_path / "hw.yaml")

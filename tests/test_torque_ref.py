@@ -175,3 +175,77 @@ def test_without_a_policy_observes_but_refuses_to_act():
     assert np.isfinite(tr.observation(np.zeros(4), np.zeros(4))).all()
     with pytest.raises(RuntimeError, match="without a policy"):
         tr.control_step(np.zeros(4), np.zeros(4))
+
+
+def _stream_qd(tr, t, q):
+    """tr.update over the samples (t [n], q [n, 4]); the q̇_h estimate after each sample after the first."""
+    tr.update(q[0], t[0])
+    out = []
+    for tk, qk in zip(t[1:], q[1:]):
+        tr.update(qk, tk)
+        out.append(tr.qd_h.copy())
+    return np.array(out)
+
+
+def test_qd_estimate_is_the_least_squares_line_of_the_window(jit_policy):
+    """q̇_h against numpy's polyfit of the samples within the window (a second implementation), on jittered
+    sample times with a dropped sample and a gap longer than the window; a ramp's slope is exact."""
+    rng = np.random.default_rng(3)
+    dt = np.full(60, 0.005) + rng.uniform(-0.001, 0.001, 60)
+    dt[20] = 0.010  # a dropped IMU sample
+    dt[40] = 0.100  # a gap longer than the window: the backward difference of the two samples
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    q = np.array([0.2, 0.6, 0.1, 1.0]) + 0.05 * rng.standard_normal((len(t), 4))
+    window = 0.04
+    got = _stream_qd(TorqueReference(jit_policy, qd_window=window), t, q)
+    for k in range(1, len(t)):
+        inside = [i for i in range(k + 1) if t[i] >= t[k] - window - 1e-9]
+        inside = inside if len(inside) >= 2 else [k - 1, k]
+        ref = np.polyfit(t[inside], q[inside], 1)[0]
+        np.testing.assert_allclose(got[k - 1], ref, rtol=1e-9, atol=1e-9)
+    assert len([i for i in range(41) if t[i] >= t[40] - window - 1e-9]) >= 8  # the window did hold 8+ samples
+    slope = np.array([0.3, -0.5, 1.0, 2.0])
+    ramp = _stream_qd(TorqueReference(jit_policy, qd_window=window), t, q[0] + np.outer(t, slope))
+    np.testing.assert_allclose(ramp, np.tile(slope, (len(t) - 1, 1)), rtol=1e-9, atol=1e-9)
+
+
+def test_qd_window_zero_is_the_backward_difference_and_time_going_back_restarts(jit_policy):
+    t = np.arange(12) * 0.005
+    q = np.array([0.2, 0.6, 0.1, 1.0]) + np.random.default_rng(0).standard_normal((12, 4)) * 0.01
+    got = _stream_qd(TorqueReference(jit_policy, qd_window=0.0), t, q)
+    assert np.array_equal(got, (q[1:] - q[:-1]) / (t[1:] - t[:-1]).reshape(-1, 1))  # bit for bit: the old estimator
+    tr = TorqueReference(jit_policy, qd_window=0.04)
+    _stream_qd(tr, t, q)
+    tr.update(q[0], t[-1])  # the same time again: q̇_h = 0, and the history restarts at this sample
+    assert np.array_equal(tr.qd_h, np.zeros(4))
+    tr.update(q[1], t[-1] + 0.005)
+    np.testing.assert_allclose(tr.qd_h, (q[1] - q[0]) / 0.005, rtol=1e-12)
+
+
+def test_qd_window_cuts_white_noise_as_the_regression_formula_says(jit_policy):
+    """On a still pose with N(0, σ²) noise at 200 Hz, the slope over n = 9 samples has std σ / (dt √Σk²), Σk² = 60
+    (k = −4 … 4), against σ √2 / dt for the backward difference."""
+    sigma, dt, n = 1e-3, 0.005, 1200
+    t = np.arange(n) * dt
+    q = np.array([0.2, 0.6, 0.1, 1.0]) + sigma * np.random.default_rng(7).standard_normal((n, 4))
+    est = _stream_qd(TorqueReference(jit_policy, qd_window=0.04), t, q)[20:]
+    np.testing.assert_allclose(est.std(0), sigma / (dt * math.sqrt(60.0)), rtol=0.1)
+    raw = _stream_qd(TorqueReference(jit_policy, qd_window=0.0), t, q)[20:]
+    np.testing.assert_allclose(raw.std(0), sigma * math.sqrt(2.0) / dt, rtol=0.1)
+
+
+@pytest.mark.parametrize("bad", [-0.01, float("nan"), "forty ms", None])
+def test_bad_qd_window_is_one_clear_error(bad, jit_policy, monkeypatch):
+    from atp_warp.config import BadInput
+    from atp_warp.control import torque_ref
+
+    if bad is None:  # a bad value in configs/pipeline.yaml
+        monkeypatch.setattr(torque_ref, "load_config", lambda name: {"qd_window_s": -1})
+    with pytest.raises(BadInput, match="qd_window_s must be a number of seconds >= 0"):
+        TorqueReference(jit_policy, qd_window=bad)
+
+
+def test_qd_window_default_is_the_pipeline_config(jit_policy):
+    from atp_warp.config import load_config
+
+    assert TorqueReference(jit_policy).qd_window == float(load_config("pipeline")["qd_window_s"])

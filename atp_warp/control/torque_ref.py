@@ -2,8 +2,9 @@
 
 ``TorqueReference`` owns one MyoArm-24 on mujoco C and the exported muscle-controller policy evaluated in
 numpy (the TorchScript's normaliser and MLP weights, read once). Each ``update(q_h, t)`` takes one measured
-pose of the 4 independent coordinates at the IMU rate (200 Hz in the paper), estimates q̇_h by a first-order
-difference of the last two samples, advances the musculoskeletal simulation by whole control periods up to
+pose of the 4 independent coordinates at the IMU rate (200 Hz in the paper), estimates q̇_h as the least-squares
+slope of the samples of the last ``qd_window_s`` (configs/pipeline.yaml; 0: the backward difference of the last
+two samples; see :func:`lsq_slope`), advances the musculoskeletal simulation by whole control periods up to
 ``t`` with that pose as the reference p_r = G q_h, and returns τ_h = Gᵀ qfrc_actuator [4] (muscle torque on
 the independent coordinates). The observation is built by the same ``fill_observation`` as training.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from atp_warp.config import BadInput, load_config
 from atp_warp.sim import myoarm
 from atp_warp.sim.backends import BackendConfig, SingleBackend
 from atp_warp.tasks.imitation import OBS_DIM, TaskConfig, fill_observation
@@ -56,12 +58,37 @@ def single_thread_blas() -> None:
     threadpool_limits(limits=1, user_api="blas")
 
 
+def lsq_slope(t: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Least-squares slope dq/dt [4] of the samples (t [n], q [n, 4]), n ≥ 2: the velocity of the line through them,
+    which for evenly spaced samples is the velocity at the window's centre (a lag of half the window). Two samples
+    give the backward difference exactly."""
+    if len(t) == 2:
+        return (q[1] - q[0]) / (t[1] - t[0])
+    dt = t - t.mean()
+    return dt @ (q - q.mean(0)) / (dt @ dt)
+
+
+def qd_window_s(value=None) -> float:
+    """The q̇_h estimator's window [s]: ``value``, else configs/pipeline.yaml ``qd_window_s``; must be ≥ 0."""
+    w = load_config("pipeline").get("qd_window_s", 0.0) if value is None else value
+    try:
+        w = float(w)
+    except (TypeError, ValueError):
+        raise BadInput(f"qd_window_s must be a number of seconds >= 0, got {w!r}") from None
+    if not np.isfinite(w) or w < 0.0:
+        raise BadInput(f"qd_window_s must be a number of seconds >= 0, got {w!r}")
+    return w
+
+
 class TorqueReference:
     """Streaming τ_h from q_h (see module docstring)."""
 
-    def __init__(self, policy, task_cfg: TaskConfig | None = None):
+    def __init__(self, policy, task_cfg: TaskConfig | None = None, qd_window: float | None = None):
         """``policy``: TorchScript or :class:`NumpyPolicy`; None builds the simulation and observation alone (the
-        DAgger expert's episodes, ``atp_warp.tasks.distill``) until ``self.policy`` is set."""
+        DAgger expert's episodes, ``atp_warp.tasks.distill``) until ``self.policy`` is set. ``qd_window``: the
+        q̇_h estimator's window in seconds (default configs/pipeline.yaml ``qd_window_s``; 0: backward
+        difference)."""
+        self.qd_window = qd_window_s(qd_window)
         single_thread_blas()
         self.cfg = task_cfg or TaskConfig.from_yaml()
         self.policy = policy if policy is None or isinstance(policy, NumpyPolicy) else NumpyPolicy(policy)
@@ -72,16 +99,18 @@ class TorqueReference:
         self.inv_fmax = 1.0 / self.sim.mjm.actuator_gainprm[:, 2].copy()
         self.obs = np.zeros((1, OBS_DIM))
         self.tau_h = np.zeros(4)
+        self.qd_h = np.zeros(4)  # the last q̇_h estimate of update()
         self.t_sim = None
-        self._last = None  # (t, q_h) of the previous sample
+        self._t, self._q = [], []  # the samples (t, q_h) that the next q̇_h estimate can use, oldest first
 
     def reset(self, q_h, qd_h=None, t: float = 0.0) -> None:
         """Start at pose q_h (rest, zero activation) at time t."""
         q_h = np.asarray(q_h, dtype=np.float64)
         qd_h = np.zeros(4) if qd_h is None else np.asarray(qd_h, dtype=np.float64)
         self.sim.reset(qpos=self.G @ q_h, qvel=self.G @ qd_h)
-        self.t_sim, self._last = t, (t, q_h.copy())
+        self.t_sim, self._t, self._q = t, [t], [q_h.copy()]
         self.tau_h[:] = 0.0
+        self.qd_h[:] = qd_h
 
     def observation(self, q_ref, qd_ref) -> np.ndarray:
         """The policy's observation [1, 162] (``self.obs``, overwritten) of the current state and the reference
@@ -113,16 +142,28 @@ class TorqueReference:
     def update(self, q_h, t: float) -> np.ndarray:
         """New measurement q_h [4] at time t [s]; returns τ_h [4] in Nm (a copy)."""
         q_h = np.asarray(q_h, dtype=np.float64)
-        if self._last is None:
+        if not self._t:
             self.reset(q_h, t=t)
             return self.tau_h.copy()
-        t_prev, q_prev = self._last
-        qd_h = (q_h - q_prev) / (t - t_prev) if t > t_prev else np.zeros(4)
-        self._last = (t, q_h.copy())
+        self.qd_h[:] = qd_h = self._estimate_qd(q_h, t)
         while self.t_sim + self.cfg.control_dt <= t + 1e-9:
             self.control_step(q_h, qd_h)
             self.t_sim += self.cfg.control_dt
         return self.tau_h.copy()
+
+    def _estimate_qd(self, q_h: np.ndarray, t: float) -> np.ndarray:
+        """Take the sample (t, q_h) and return q̇_h: the least-squares slope of the samples within ``qd_window`` s
+        of t, and always of the previous one (so a gap in the stream falls back to the backward difference). A
+        sample not later than the previous one restarts the history with q̇_h = 0."""
+        if t <= self._t[-1]:
+            self._t, self._q = [t], [q_h.copy()]
+            return np.zeros(4)
+        self._t.append(t)
+        self._q.append(q_h.copy())
+        first = next(i for i, ti in enumerate(self._t) if ti >= t - self.qd_window - 1e-9)
+        first = min(first, len(self._t) - 2)
+        del self._t[:first], self._q[:first]
+        return lsq_slope(np.asarray(self._t), np.asarray(self._q))
 
     @property
     def q_h(self) -> np.ndarray:

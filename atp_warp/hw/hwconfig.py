@@ -110,6 +110,7 @@ class HwConfig:
     tau_e_step_nm: float
     q_h_step_rad: float
     velocity_cutoff_hz: float
+    imu_qd_window_s: float  # the torque reference's q̇_h window (TorqueReference qd_window)
     calibration_file: Path
     calibration: Calibration | None
     estop_bus: str
@@ -341,6 +342,7 @@ def load_hw(config: str | Path | None = None) -> HwConfig:
         tau_e_step_nm=_num(pl, "tau_e_step_nm", f"{src}: plausibility"),
         q_h_step_rad=_num(pl, "q_h_step_rad", f"{src}: plausibility"),
         velocity_cutoff_hz=_num(d, "encoder_velocity_cutoff_hz", src, positive=False),
+        imu_qd_window_s=_num(d, "imu_qd_window_s", src, positive=False),
         calibration_file=cal_file, calibration=load_calibration(cal_file),
         estop_bus=_bus_name(estop, f"{src}: estop", buses), estop_id=_can_id(estop, "id", f"{src}: estop"),
         ak80_bus=_bus_name(ak, ak_src, buses), ak80_reply_id=_can_id(ak, "reply_id", ak_src),

@@ -83,8 +83,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     return a
 
 
-def _assist_spec(a):
-    """The τ_h source of the flags."""
+def _assist_spec(a, cfg):
+    """The τ_h source of the flags; a policy's q̇_h window is the hw config's (``imu_qd_window_s``)."""
     from .stack import AssistSpec
 
     kind, path = a.assist, a.policy
@@ -93,7 +93,7 @@ def _assist_spec(a):
 
         p = Path(path) if path else SHIPPED_POLICY
         if p.is_file():
-            return AssistSpec("policy", str(p))
+            return AssistSpec("policy", str(p), qd_window_s=cfg.imu_qd_window_s)
         if kind == "policy" or path:
             raise BadInput(f"{p}: policy file not found")
         kind = "gravity"
@@ -113,7 +113,7 @@ def run(a) -> dict:
     cfg = load_hw(a.config)
     startup = startup_checks(cfg)  # refuses to start with one line (BadInput)
     single_thread_blas()  # one-core path: a multi-threaded BLAS only spins on 5x5 matrices
-    spec = StackSpec(_assist_spec(a), models=a.models or cfg.models, guidance=cfg.guidance,
+    spec = StackSpec(_assist_spec(a, cfg), models=a.models or cfg.models, guidance=cfg.guidance,
                      predict_points=int(load_config("pipeline").get("predict_points", 3)),
                      imu_pose=cfg.imu is not None)
     require_models(spec)  # before any bus or process: one line, exit 2

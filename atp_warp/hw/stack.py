@@ -114,6 +114,7 @@ class AssistSpec:
 
     kind: str = "zero"
     policy_path: str | None = None
+    qd_window_s: float | None = None  # policy: TorqueReference's q̇_h window (None: configs/pipeline.yaml)
 
     def label(self) -> str:
         return f"policy ({self.policy_path})" if self.kind == "policy" else self.kind
@@ -152,10 +153,12 @@ class GravityAssist:
 class PolicyAssist:
     """τ_h from :class:`TorqueReference` (MyoArm-24 + a TorchScript policy, or a built reference)."""
 
-    def __init__(self, policy_or_ref):
+    def __init__(self, policy_or_ref, qd_window: float | None = None):
+        """``qd_window``: the q̇_h window of a TorqueReference built here (None: configs/pipeline.yaml)."""
         from atp_warp.control.torque_ref import TorqueReference
 
-        self.ref = policy_or_ref if isinstance(policy_or_ref, TorqueReference) else TorqueReference(policy_or_ref)
+        self.ref = (policy_or_ref if isinstance(policy_or_ref, TorqueReference)
+                    else TorqueReference(policy_or_ref, qd_window=qd_window))
         if self.ref.policy is None:  # TorqueReference(None) observes only: never a torque source for a motor
             raise ValueError("PolicyAssist needs a policy (or a TorqueReference with one), not None")
         self._km = None
@@ -180,7 +183,7 @@ def build_source(spec: AssistSpec):
     if spec.kind == "policy":
         from atp_warp.tasks.policy_io import load_policy
 
-        return PolicyAssist(load_policy(spec.policy_path))
+        return PolicyAssist(load_policy(spec.policy_path), qd_window=spec.qd_window_s)
     raise BadInput(f"unknown assist kind {spec.kind!r} (policy | gravity | zero)")
 
 
