@@ -64,9 +64,13 @@ def main(argv=None) -> int:
     ap.add_argument("--checkpoint", default=None, help="policy (default: the shipped one)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
-    if (args.seconds <= 0 or args.seeds < 1 or args.imu_rate <= 0 or min(args.noise) < 0 or min(args.windows) < 0
-            or not np.isfinite(args.noise + args.windows).all()):
-        print("error: --seconds, --seeds and --imu-rate must be positive; --noise and --windows >= 0", file=sys.stderr)
+    from atp_warp.control.torque_ref import QD_WINDOW_MAX_S
+
+    if (not np.isfinite([args.seconds, args.imu_rate] + args.noise + args.windows).all() or args.seeds < 1
+            or args.seconds * args.imu_rate < 1 or args.imu_rate <= 0 or min(args.noise) < 0
+            or not 0 <= min(args.windows) <= max(args.windows) <= QD_WINDOW_MAX_S):
+        print("error: --seconds (at least one IMU period), --seeds and --imu-rate must be positive and finite; "
+              f"--noise >= 0; --windows in [0, {QD_WINDOW_MAX_S}] s", file=sys.stderr)
         return 2
     from tqdm import tqdm
 

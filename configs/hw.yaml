@@ -81,7 +81,7 @@ plausibility:               # a value farther than this from the last accepted o
 encoder_velocity_cutoff_hz: 0
 # The wearer's q_h-dot for the torque reference: least-squares slope over the IMU samples of this window [s]
 # (0: backward difference; the simulations use configs/pipeline.yaml qd_window_s, 0, with their ideal pose). With
-# IMU pose noise of 1e-3 rad at 200 Hz the backward difference moves tau_h by 6-9 N m RMS, 0.04 s by 1-3.5 N m
+# white IMU pose noise of 1e-3 rad at 200 Hz the backward difference moves tau_h by 2.8-8.7 N m RMS, 0.04 s by 1-3.5
 # (bench/qd_estimator.py, docs/benchmarks.md "q̇_h estimator"); its cost is a lag of half the window.
 imu_qd_window_s: 0.04
 

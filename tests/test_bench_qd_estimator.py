@@ -46,7 +46,8 @@ def test_rows_are_torque_reference_runs_and_the_window_cuts_noise(tmp_path, caps
     assert max(d["rows"][0]["tau_err_nm"]) < max(d["rows"][2]["tau_err_nm"])
 
 
-@pytest.mark.parametrize("flags", [["--noise=-1e-3"], ["--windows=-0.1"], ["--seconds", "0"], ["--seeds", "0"],
+@pytest.mark.parametrize("flags", [["--noise=-1e-3"], ["--windows=-0.1"], ["--windows", "0.5"], ["--seconds", "0"], ["--seconds", "nan"],
+                                   ["--seconds", "0.001"], ["--imu-rate", "inf"], ["--seeds", "0"],
                                    ["--motions", "no/such_clip"]])
 def test_bad_flags_exit_2(flags, tmp_path, capsys):
     out = tmp_path / "qd.json"

@@ -431,7 +431,12 @@ def test_hw_run_gives_the_policy_the_hw_configs_qd_window(cfg, tmp_path):
     assert spec.qd_window_s == cfg.imu_qd_window_s == 0.04 != load_config("pipeline")["qd_window_s"]
     assert build_source(spec).ref.qd_window == 0.04
     d = yaml.safe_load(open("configs/hw.yaml"))
-    d["imu_qd_window_s"] = -0.01
-    (tmp_path / "hw.yaml").write_text(yaml.safe_dump(d))
-    with pytest.raises(BadInput, match="imu_qd_window_s must be a non-negative number"):
-        load_hw(tmp_path / "hw.yaml")
+    for bad, msg in ((-0.01, "imu_qd_window_s must be a non-negative number"), (40, "imu_qd_window_s must be at most 0.2 s")):
+        d["imu_qd_window_s"] = bad
+        (tmp_path / "hw.yaml").write_text(yaml.safe_dump(d))
+        with pytest.raises(BadInput, match=msg):
+            load_hw(tmp_path / "hw.yaml")
+    from atp_warp.hw.stack import PolicyAssist
+
+    with pytest.raises(ValueError, match="has its own qd_window"):
+        PolicyAssist(build_source(spec).ref, qd_window=0.04)

@@ -234,14 +234,14 @@ def test_qd_window_cuts_white_noise_as_the_regression_formula_says(jit_policy):
     np.testing.assert_allclose(raw.std(0), sigma * math.sqrt(2.0) / dt, rtol=0.1)
 
 
-@pytest.mark.parametrize("bad", [-0.01, float("nan"), "forty ms", None])
+@pytest.mark.parametrize("bad", [-0.01, float("nan"), "forty ms", 40.0, None])
 def test_bad_qd_window_is_one_clear_error(bad, jit_policy, monkeypatch):
     from atp_warp.config import BadInput
     from atp_warp.control import torque_ref
 
     if bad is None:  # a bad value in configs/pipeline.yaml
         monkeypatch.setattr(torque_ref, "load_config", lambda name: {"qd_window_s": -1})
-    with pytest.raises(BadInput, match="qd_window_s must be a number of seconds >= 0"):
+    with pytest.raises(BadInput, match=r"qd_window_s must be a number of seconds in \[0, 0.2\]"):
         TorqueReference(jit_policy, qd_window=bad)
 
 

@@ -68,15 +68,20 @@ def lsq_slope(t: np.ndarray, q: np.ndarray) -> np.ndarray:
     return dt @ (q - q.mean(0)) / (dt @ dt)
 
 
+QD_WINDOW_MAX_S = 0.2  # a longer window lags q̇_h by > 0.1 s (and "40" meant as ms would be 40 s)
+
+
 def qd_window_s(value=None) -> float:
-    """The q̇_h estimator's window [s]: ``value``, else configs/pipeline.yaml ``qd_window_s``; must be ≥ 0."""
+    """The q̇_h estimator's window [s]: ``value``, else configs/pipeline.yaml ``qd_window_s``; in
+    [0, QD_WINDOW_MAX_S]."""
     w = load_config("pipeline").get("qd_window_s", 0.0) if value is None else value
+    msg = f"qd_window_s must be a number of seconds in [0, {QD_WINDOW_MAX_S}], got {w!r}"
     try:
         w = float(w)
     except (TypeError, ValueError):
-        raise BadInput(f"qd_window_s must be a number of seconds >= 0, got {w!r}") from None
-    if not np.isfinite(w) or w < 0.0:
-        raise BadInput(f"qd_window_s must be a number of seconds >= 0, got {w!r}")
+        raise BadInput(msg) from None
+    if not 0.0 <= w <= QD_WINDOW_MAX_S:  # NaN fails too
+        raise BadInput(msg)
     return w
 
 
@@ -160,7 +165,7 @@ class TorqueReference:
             return np.zeros(4)
         self._t.append(t)
         self._q.append(q_h.copy())
-        first = next(i for i, ti in enumerate(self._t) if ti >= t - self.qd_window - 1e-9)
+        first = next((i for i, ti in enumerate(self._t) if ti >= t - self.qd_window - 1e-9), len(self._t) - 1)
         first = min(first, len(self._t) - 2)
         del self._t[:first], self._q[:first]
         return lsq_slope(np.asarray(self._t), np.asarray(self._q))

@@ -159,6 +159,16 @@ def _num(d: dict, key: str, src: str, positive: bool = True, allow_none: bool = 
     return float(v)
 
 
+def _window(d: dict, src: str) -> float:
+    """``imu_qd_window_s``: the torque reference's q̇_h window, in [0, QD_WINDOW_MAX_S] seconds."""
+    from atp_warp.control.torque_ref import QD_WINDOW_MAX_S
+
+    w = _num(d, "imu_qd_window_s", src, positive=False)
+    if w > QD_WINDOW_MAX_S:
+        raise BadInput(f"{src}: imu_qd_window_s must be at most {QD_WINDOW_MAX_S} s (a lag of half of it), got {w!r}")
+    return w
+
+
 def _int_opt(d: dict, key: str, src: str, lo: int, hi: int | None, default, none_ok: bool = True):
     """``loop.<key>``: an integer in [lo, hi] (hi None: no upper bound), or null where ``none_ok``."""
     v = d.get(key, default)
@@ -342,7 +352,7 @@ def load_hw(config: str | Path | None = None) -> HwConfig:
         tau_e_step_nm=_num(pl, "tau_e_step_nm", f"{src}: plausibility"),
         q_h_step_rad=_num(pl, "q_h_step_rad", f"{src}: plausibility"),
         velocity_cutoff_hz=_num(d, "encoder_velocity_cutoff_hz", src, positive=False),
-        imu_qd_window_s=_num(d, "imu_qd_window_s", src, positive=False),
+        imu_qd_window_s=_window(d, src),
         calibration_file=cal_file, calibration=load_calibration(cal_file),
         estop_bus=_bus_name(estop, f"{src}: estop", buses), estop_id=_can_id(estop, "id", f"{src}: estop"),
         ak80_bus=_bus_name(ak, ak_src, buses), ak80_reply_id=_can_id(ak, "reply_id", ak_src),

@@ -154,9 +154,12 @@ class PolicyAssist:
     """τ_h from :class:`TorqueReference` (MyoArm-24 + a TorchScript policy, or a built reference)."""
 
     def __init__(self, policy_or_ref, qd_window: float | None = None):
-        """``qd_window``: the q̇_h window of a TorqueReference built here (None: configs/pipeline.yaml)."""
+        """``qd_window``: the q̇_h window of a TorqueReference built here (None: configs/pipeline.yaml); a built
+        reference keeps its own, so passing both is refused."""
         from atp_warp.control.torque_ref import TorqueReference
 
+        if isinstance(policy_or_ref, TorqueReference) and qd_window is not None:
+            raise ValueError("PolicyAssist: a built TorqueReference has its own qd_window; pass one or the other")
         self.ref = (policy_or_ref if isinstance(policy_or_ref, TorqueReference)
                     else TorqueReference(policy_or_ref, qd_window=qd_window))
         if self.ref.policy is None:  # TorqueReference(None) observes only: never a torque source for a motor
