@@ -27,16 +27,6 @@ import numpy as np
 from _common import cpu_name, emit
 
 
-def imu_quantum() -> float:
-    """The IMU codec's pose quantum [rad] (configs/hw.yaml ``imu.fields``: one scale for the 4 coordinates)."""
-    from atp_warp.config import load_config
-
-    scales = {f["scale"] for f in load_config("hw")["imu"]["fields"].values()}
-    if len(scales) != 1:
-        raise ValueError(f"configs/hw.yaml imu fields have different scales {sorted(scales)}")
-    return float(scales.pop())
-
-
 def stream(policy, q_imu: np.ndarray, qd0: np.ndarray, rate: float, window: float, qd_true: np.ndarray) -> dict:
     """``TorqueReference.update`` over the samples q_imu [n, 4] at ``rate`` Hz (started at q_imu[0] with velocity
     qd0); τ_h and the MyoArm pose after every sample, and the q̇_h estimate's RMS error against qd_true [n, 4]."""
@@ -76,6 +66,7 @@ def main(argv=None) -> int:
 
     from atp_warp.config import BadInput
     from atp_warp.control.torque_ref import NumpyPolicy
+    from atp_warp.hw.hwconfig import imu_quantum_rad
     from atp_warp.tasks.motions import resolve_motions
     from atp_warp.tasks.policy_io import load_policy
 
@@ -85,7 +76,7 @@ def main(argv=None) -> int:
     except (BadInput, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    quantum = imu_quantum()
+    quantum = imu_quantum_rad()
     n_of = {c.name: min(c.num_frames, int(round(args.seconds * args.imu_rate)) + 1) for c in clips}
     runs = [(s, w) for s in args.noise for w in args.windows]
     bar = tqdm(total=len(clips) * (1 + sum(1 if s == 0 else args.seeds for s, _ in runs)), desc="streams")

@@ -238,6 +238,16 @@ def load_calibration(path: Path) -> Calibration | None:
     return Calibration(path=path, **out)
 
 
+def imu_quantum_rad() -> float:
+    """The IMU codec's pose quantum [rad]: the one scale of configs/hw.yaml ``imu.fields`` (the 4 coordinates)."""
+    from atp_warp.config import load_config
+
+    scales = {f["scale"] for f in load_config("hw")["imu"]["fields"].values()}
+    if len(scales) != 1:
+        raise BadInput(f"configs/hw.yaml imu fields have different scales {sorted(scales)}")
+    return float(scales.pop())
+
+
 def load_hw(config: str | Path | None = None) -> HwConfig:
     """Load ``configs/hw.yaml`` (default), a name under ``configs/`` or a path."""
     if config is None:
