@@ -7,8 +7,9 @@
 source: policy              # tau_h: policy (assets/policy/policy.pt) | gravity | zero
 controller_set: exo         # gain set of configs/controller.yaml
 imu_hz: 200.0               # tau_h / tau_r update rate (paper: IMU 200 Hz); the refiner runs at 1/dt_s of refiner.yaml
-imu_noise_rad: 0.0          # simulated IMU pose noise (std, rad) on q_h in the exo loop (ExoLoop; rounded to the
-                            # IMU codec's quantum of configs/hw.yaml when > 0); 0: the exact pose
+imu_noise_rad: 0.0          # simulated IMU pose noise (std, rad, white) on the q_h the EMG study's exo and open-loop
+                            # conditions pass to the pipeline (SimulatedImu; rounded to the IMU codec's quantum of
+                            # configs/hw.yaml when > 0); 0: the exact pose. The scenarios use f^-1(q_m), no IMU
 qd_window_s: 0.0           # TorqueReference's q_h-dot: least-squares slope over the IMU samples of this window [s]
                             # (0: backward difference of the last two: the simulated pose is exact; the hardware's
                             # noisy IMU uses configs/hw.yaml imu_qd_window_s; docs/benchmarks.md "q̇_h estimator")

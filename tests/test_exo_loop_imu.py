@@ -55,3 +55,57 @@ def test_noisy_reading_is_on_the_codec_grid_with_the_configured_std():
 def test_bad_imu_noise_is_one_error(bad):
     with pytest.raises(BadInput, match="imu_noise_rad must be a std in rad"):
         ExoLoop({**load_config("pipeline"), "imu_noise_rad": bad}, _Recorder(), np.zeros(5))
+
+
+def test_emg_trials_draw_their_own_imu_noise_and_conditions_share_it():
+    """Each trial (seed, task, repetition) seeds its own noise; the conditions of one trial get the same seed
+    (run_trial's imu_seed), so paired trials differ by the condition, not by the draw."""
+    from types import SimpleNamespace
+
+    from atp_warp.studies.emg import trial_imu_seed
+
+    trials = [SimpleNamespace(seed=s, task=t, rep=r) for s in (0, 1) for t in ("task1", "task2") for r in (0, 1)]
+    seeds = [trial_imu_seed(t) for t in trials]
+    assert len(set(seeds)) == len(trials)
+    assert seeds == [trial_imu_seed(SimpleNamespace(**vars(t))) for t in trials]  # deterministic
+
+
+def test_open_loop_condition_reads_the_simulated_imu(monkeypatch):
+    """The open-loop condition's τ_r source gets the SimulatedImu reading, not the exact pose."""
+    from atp_warp.control import exo_loop
+    from atp_warp.studies import wearer as W
+
+    seen = []
+    real = exo_loop.SimulatedImu
+
+    class Spy(real):
+        def __call__(self, q_h):
+            out = super().__call__(q_h)
+            seen.append((np.array(q_h), out))
+            return out
+
+    monkeypatch.setattr(exo_loop, "SimulatedImu", Spy)
+    src_q = []
+    assist = SimpleAssist({**load_config("pipeline"), "imu_noise_rad": 1e-3}, lambda t, q: src_q.append(q) or np.zeros(5))
+    wr = SimpleWearer()
+    step = W._open_loop(wr, assist, np.zeros(4), 1.0, 7)
+    step(0.0)
+    assert seen and src_q and np.array_equal(src_q[0], seen[0][1]) and not np.array_equal(seen[0][1], seen[0][0])
+
+
+class SimpleAssist:
+    def __init__(self, cfg, src):
+        self.pipeline_cfg, self._src = cfg, src
+
+    def source(self, kind, q_h0):
+        return self._src
+
+
+class SimpleWearer:
+    """A still wearer stand-in for the open-loop stepper."""
+
+    q_h = np.array([0.3, 0.8, 0.1, 1.1])
+    cfg = type("C", (), {"physics_dt": 0.002, "nsubsteps": 5})()
+
+    def physics_step(self, tau_h):
+        pass

@@ -41,12 +41,39 @@ class PlantState:
         return np.concatenate([self.q, self.qd, self.theta, self.theta_dot, self.tau_e])
 
 
+class SimulatedImu:
+    """The IMUs' reading of the wearer's pose q_h [4] in simulation: with ``imu_noise_rad`` σ > 0 (the pipeline
+    config) q_h + N(0, σ²) (white, independent per sample and coordinate, drawn from ``seed``) rounded to the IMU
+    codec's quantum (configs/hw.yaml ``imu``); with σ = 0 the exact pose (the default)."""
+
+    def __init__(self, cfg: dict, seed: int = 0):
+        from atp_warp.config import BadInput
+
+        raw = cfg.get("imu_noise_rad", 0.0)
+        try:
+            self.sigma = float(raw)
+        except (TypeError, ValueError):
+            self.sigma = float("nan")
+        if isinstance(raw, bool) or not 0.0 <= self.sigma < 0.1:  # NaN fails too
+            raise BadInput(f"imu_noise_rad must be a std in rad in [0, 0.1), got {raw!r}")
+        if self.sigma > 0.0:
+            from atp_warp.hw.hwconfig import imu_quantum_rad
+
+            self._rng, self._quantum = np.random.default_rng(seed), imu_quantum_rad()
+
+    def __call__(self, q_h: np.ndarray) -> np.ndarray:
+        if self.sigma == 0.0:
+            return q_h
+        noisy = np.asarray(q_h, float) + self.sigma * self._rng.standard_normal(4)
+        return np.round(noisy / self._quantum) * self._quantum
+
+
 class ExoLoop:
     """The 1 kHz loop (module doc) around one pipeline; ``q0`` [5] the exo's start pose (at rest, SEAs unloaded),
     ``alpha`` the fraction of the pipeline's τ_d the controller tracks."""
 
     def __init__(self, cfg: dict, pipeline, q0: np.ndarray, alpha: float = 1.0, imu_seed: int = 0):
-        """``imu_seed``: the seed of the simulated IMU noise (``cfg["imu_noise_rad"]``; 0 or absent: none)."""
+        """``imu_seed``: the seed of the :class:`SimulatedImu` noise on q_h (``cfg["imu_noise_rad"]``)."""
         from atp_warp.control.passivity.gains import load_gains, load_tanks
         from atp_warp.hw.stack import FastController, TauSchedule
         from atp_warp.sim.exo.dynamics_warp import ExoBatch
@@ -67,15 +94,7 @@ class ExoLoop:
         self.sched = TauSchedule(pipeline.dt)
         self.imu_every = max(1, round(1.0 / (float(cfg.get("imu_hz", 200.0)) * self.dt)))
         self.model_friction = bool(cfg.get("model_friction", True))
-        self.imu_noise = float(cfg.get("imu_noise_rad", 0.0))  # simulated IMU pose noise std [rad]
-        if not 0.0 <= self.imu_noise < 0.1:  # NaN fails too
-            from atp_warp.config import BadInput
-
-            raise BadInput(f"imu_noise_rad must be a std in rad in [0, 0.1), got {cfg.get('imu_noise_rad')!r}")
-        if self.imu_noise > 0.0:
-            from atp_warp.hw.hwconfig import imu_quantum_rad
-
-            self._imu_rng, self._imu_quantum = np.random.default_rng(imu_seed), imu_quantum_rad()
+        self.imu = SimulatedImu(cfg, imu_seed)
         self.k = 0  # samples done
         self._refined = 0
 
@@ -92,11 +111,6 @@ class ExoLoop:
     def qd(self) -> np.ndarray:
         return self._x[1][0].astype(float)
 
-    def imu_measure(self, q_h: np.ndarray) -> np.ndarray:
-        """The simulated IMU's reading of the pose q_h [4]: + N(0, imu_noise_rad²), rounded to the codec's quantum."""
-        noisy = np.asarray(q_h, float) + self.imu_noise * self._imu_rng.standard_normal(4)
-        return np.round(noisy / self._imu_quantum) * self._imu_quantum
-
     def cuff_torque(self, q_w: np.ndarray, qd_w: np.ndarray) -> np.ndarray:
         """τ_e = K_c (q_w − q) + D_c (q̇_w − q̇) at the current exo state (robot side)."""
         return self.K_c * (q_w - self.q) + self.D_c * (qd_w - self.qd)
@@ -108,8 +122,8 @@ class ExoLoop:
         st = PlantState(q, qd, th, thd, np.asarray(tau_e, float))
         t, p, fresh = self.t, self.pipeline, None
         if self.k % self.imu_every == 0:
-            if q_h is not None and self.imu_noise > 0.0:
-                q_h = self.imu_measure(q_h)
+            if q_h is not None:
+                q_h = self.imu(q_h)
             p.step(t, st.q, st.qd, st.theta, st.theta_dot, st.tau_e, q_h=q_h)
             if p.refined > self._refined:  # a refiner step: ramp to the new look-ahead τ_d
                 self._refined = p.refined

@@ -295,7 +295,7 @@ def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool 
     for tr in trials:
         for c in conds:
             bar.set_description(f"{tr.task} s{tr.seed} r{tr.rep} {c}")
-            log = run_trial(c, wearer, tr.clip, assist, alphas[c])
+            log = run_trial(c, wearer, tr.clip, assist, alphas[c], imu_seed=trial_imu_seed(tr))
             sig = log.act if proxy.signal == "act" else log.ctrl
             sel = (log.t >= tr.window_s[0] - 1e-9) & (log.t <= tr.window_s[1] + 1e-9)
             lv = trial_levels(proxy, sig, log.t, tr.window_s)
@@ -312,8 +312,18 @@ def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool 
     bar.close()
     meta = {"assistance_fraction": alpha, "assistance_applies_to": sorted(assisted_conditions(cfg) & set(conds)),
             "sim_s": sim_s, "wall_s": time.perf_counter() - t_start, "proxy": proxy,
-            "scorer": getattr(assist.scorer, "name", None), "predictor": getattr(assist.predictor, "name", None)}
+            "scorer": getattr(assist.scorer, "name", None), "predictor": getattr(assist.predictor, "name", None),
+            "imu_noise_rad": float(assist.pipeline_cfg.get("imu_noise_rad", 0.0)),
+            "qd_window_s": float(assist.pipeline_cfg.get("qd_window_s", 0.0))}
     return rows, meta
+
+
+def trial_imu_seed(trial) -> int:
+    """The simulated IMU noise's seed of one trial: its own per (seed, task, repetition), the same in every
+    condition (paired trials see the same noise)."""
+    import zlib
+
+    return int(np.random.SeedSequence([trial.seed, trial.rep, zlib.crc32(trial.task.encode())]).generate_state(1)[0])
 
 
 # ------------------------------------------------------------------------------------------ tables

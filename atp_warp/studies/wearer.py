@@ -196,10 +196,12 @@ class Assistance:
 
 
 def run_trial(condition: str, wearer: Wearer, clip, assist: Assistance | None = None, alpha: float = 1.0,
-              probe=None) -> TrialLog:
+              probe=None, imu_seed: int = 0) -> TrialLog:
     """Track ``clip`` (at the policy rate) from its first frame under one condition (module docstring), the
     exoskeleton delivering the fraction ``alpha`` of the pipeline's torque. ``probe(k, step)``, if given, is called
-    after control period k with the condition's stepper (``step.loop``: the :class:`ExoLoop` of an exo condition)."""
+    after control period k with the condition's stepper (``step.loop``: the :class:`ExoLoop` of an exo condition).
+    ``imu_seed``: the seed of the simulated IMU noise on the pipeline's q_h (``imu_noise_rad`` of the pipeline
+    config; :class:`~atp_warp.control.exo_loop.SimulatedImu`)."""
     if condition not in CONDITIONS:
         raise ValueError(f"unknown condition {condition!r}")
     cfg = wearer.cfg
@@ -210,7 +212,7 @@ def run_trial(condition: str, wearer: Wearer, clip, assist: Assistance | None = 
     wearer.reset(q_all[0], qd_all[0])
     log = TrialLog(np.arange(1, n + 1) * cfg.control_dt, np.empty((n, myoarm.NU)), np.empty((n, myoarm.NU)),
                    np.empty((n, 4)), q_all[1:n + 1].copy(), np.zeros((n, 4)))
-    step = _STEPPERS[condition](wearer, assist, q_all[0], float(alpha))
+    step = _STEPPERS[condition](wearer, assist, q_all[0], float(alpha), int(imu_seed))
     for k in range(n):
         wearer.act(q_all[k + 1], qd_all[k + 1])
         log.tau_h[k] = step(k * cfg.control_dt)
@@ -220,7 +222,7 @@ def run_trial(condition: str, wearer: Wearer, clip, assist: Assistance | None = 
     return log
 
 
-def _no_exo(wearer: Wearer, assist, q_h0, alpha):
+def _no_exo(wearer: Wearer, assist, q_h0, alpha, imu_seed):
     def step(t0: float) -> np.ndarray:
         for _ in range(wearer.cfg.nsubsteps):
             wearer.physics_step(None)
@@ -229,13 +231,15 @@ def _no_exo(wearer: Wearer, assist, q_h0, alpha):
     return step
 
 
-def _open_loop(wearer: Wearer, assist: Assistance, q_h0, alpha: float):
+def _open_loop(wearer: Wearer, assist: Assistance, q_h0, alpha: float, imu_seed: int):
+    from atp_warp.control.exo_loop import SimulatedImu
     from atp_warp.sim.exo.kinmap import default_kinmap
 
     km = default_kinmap()
     src = assist.source("policy", q_h0)  # the pipeline's τ_r source: τ_r = J⁻ᵀ(q_h) τ_h (PolicyAssist)
     dt = wearer.cfg.physics_dt
     imu_dt = 1.0 / float(assist.pipeline_cfg.get("imu_hz", 200.0))
+    imu = SimulatedImu(assist.pipeline_cfg, imu_seed)
     state = {"t_imu": 0.0, "tau_m": np.zeros(5)}
 
     def step(t0: float) -> np.ndarray:
@@ -244,7 +248,7 @@ def _open_loop(wearer: Wearer, assist: Assistance, q_h0, alpha: float):
         for s in range(wearer.cfg.nsubsteps):
             t = t0 + s * dt
             if t + 1e-9 >= state["t_imu"]:  # an IMU sample of the wearer's pose (f⁻¹(f(q_h)) = q_h exactly)
-                state["tau_m"] = alpha * src(t, wearer.q_h)
+                state["tau_m"] = alpha * src(t, imu(wearer.q_h))
                 state["t_imu"] += imu_dt
             tau_h = J.T @ state["tau_m"]  # stage 1 (exo_to_qh) with the period's J
             wearer.physics_step(tau_h)
@@ -255,13 +259,13 @@ def _open_loop(wearer: Wearer, assist: Assistance, q_h0, alpha: float):
 
 
 def _exo(kind: str):
-    def make(wearer: Wearer, assist: Assistance, q_h0, alpha: float):
+    def make(wearer: Wearer, assist: Assistance, q_h0, alpha: float, imu_seed: int):
         from atp_warp.control.exo_loop import ExoLoop
         from atp_warp.sim.exo.kinmap import default_kinmap
 
         pipe = assist.pipeline(kind, q_h0)
         cuff = CuffPose(default_kinmap(), q_h0)
-        loop = ExoLoop(assist.pipeline_cfg, pipe, cuff.q_m.copy(), alpha)
+        loop = ExoLoop(assist.pipeline_cfg, pipe, cuff.q_m.copy(), alpha, imu_seed=imu_seed)
         dt_e = loop.dt
         ratio = round(wearer.cfg.physics_dt / dt_e)
         if ratio < 1 or abs(ratio * dt_e - wearer.cfg.physics_dt) > 1e-12:
