@@ -28,7 +28,7 @@ from _common import emit
 def trial(policy_path: str | None, task: str, wearer_path) -> dict:
     from atp_warp.config import load_config
     from atp_warp.control.torque_ref import NumpyPolicy
-    from atp_warp.studies.emg import condition_alpha, plan, study_assistance
+    from atp_warp.studies.emg import condition_alpha, plan, study_assistance, trial_imu_seed
     from atp_warp.studies.wearer import Wearer, run_trial
     from atp_warp.tasks.policy_io import load_policy
 
@@ -46,8 +46,9 @@ def trial(policy_path: str | None, task: str, wearer_path) -> dict:
         energy.append(c.H_f)
         loops[:] = [step.loop]
 
-    log = run_trial("atp", wearer, tr.clip, assist, condition_alpha(cfg, "atp"), probe=probe)
-    free = run_trial("no_exo", wearer, tr.clip, assist, 1.0)
+    seed = trial_imu_seed(tr)  # as the EMG study (matters only with the pipeline config's imu_noise_rad > 0)
+    log = run_trial("atp", wearer, tr.clip, assist, condition_alpha(cfg, "atp"), probe=probe, imu_seed=seed)
+    free = run_trial("no_exo", wearer, tr.clip, assist, 1.0, imu_seed=seed)
     lo, hi = tr.window_s
     sel = (log.t >= lo - 1e-9) & (log.t <= hi + 1e-9)
     rec = loops[0].pipeline.records  # the refiner steps (200 Hz)

@@ -330,7 +330,10 @@ def test_study_levels_use_the_trial_window(monkeypatch):
     windows["task4"] = (float(p["dynamic_lead_s"]), trials[1].clip.duration)
     tau_in = np.array([1.0, 2.0, 3.0, 4.0])
 
-    def fake_run_trial(condition, wearer, clip, assist=None, alpha=1.0):
+    imu_seeds = {}
+
+    def fake_run_trial(condition, wearer, clip, assist=None, alpha=1.0, imu_seed=0):
+        imu_seeds[(clip.name, condition)] = imu_seed
         n = clip.num_frames - 1
         t = np.arange(1, n + 1) / clip.fps  # sample k: the end of control period k (frame k + 1)
         t0, t1 = windows[clip.name.split("_")[1]]
@@ -343,6 +346,10 @@ def test_study_levels_use_the_trial_window(monkeypatch):
     monkeypatch.setattr(wearer_mod, "run_trial", fake_run_trial)
     rows, meta = study.run_study(cfg, tasks, ["no_exo", "atp"], trials, progress=False)
     assert len(rows) == 4
+    # the simulated IMU's noise: one seed per trial, the same in both conditions (paired trials)
+    per_trial = {c: {imu_seeds[(c, k)] for k in ("no_exo", "atp")} for c in {n for n, _ in imu_seeds}}
+    assert all(len(s) == 1 for s in per_trial.values()) and len(set.union(*per_trial.values())) == 2
+    assert meta["imu_noise_rad"] == 0.0 and meta["qd_window_s"] == 0.0
     for r in rows:
         t0, t1 = windows[r["task"]]
         assert r["window_s"] == pytest.approx([t0, t1])
@@ -392,7 +399,7 @@ def test_the_wearer_is_the_configs_fixed_policy_and_the_policy_under_study_is_th
     assert not np.array_equal(*first.values())  # two different controllers
     seen = []
 
-    def fake_run_trial(condition, wearer, clip, assist=None, alpha=1.0):
+    def fake_run_trial(condition, wearer, clip, assist=None, alpha=1.0, imu_seed=0):
         seen.append((wearer.tr.policy.layers[0][0], assist.policy.layers[0][0]))
         n = clip.num_frames - 1
         z = np.zeros((n, myoarm.NU))

@@ -51,7 +51,7 @@ def test_noisy_reading_is_on_the_codec_grid_with_the_configured_std():
     assert not np.array_equal(_readings(1e-3, n=20, seed=1)[1], got[:4])  # the seed draws the noise
 
 
-@pytest.mark.parametrize("bad", [-1e-3, float("nan"), 0.5])
+@pytest.mark.parametrize("bad", [-1e-3, float("nan"), 0.5, "abc", None, True])
 def test_bad_imu_noise_is_one_error(bad):
     with pytest.raises(BadInput, match="imu_noise_rad must be a std in rad"):
         ExoLoop({**load_config("pipeline"), "imu_noise_rad": bad}, _Recorder(), np.zeros(5))

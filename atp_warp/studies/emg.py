@@ -287,6 +287,9 @@ def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool 
     proxy = EMGProxy.from_config(cfg.get("emg", {}) or {}, info.muscle_names, wearer.m.actuator_gainprm[:, 2].copy())
     alpha = assistance_fraction(cfg)
     assist = study_assistance(cfg, policy)  # sources, scorer, predictor: built once
+    from atp_warp.control.exo_loop import SimulatedImu
+    from atp_warp.control.torque_ref import qd_window_s
+
     alphas = {c: condition_alpha(cfg, c) for c in conds}
     rows = []
     total = len(trials) * len(conds)
@@ -313,8 +316,8 @@ def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool 
     meta = {"assistance_fraction": alpha, "assistance_applies_to": sorted(assisted_conditions(cfg) & set(conds)),
             "sim_s": sim_s, "wall_s": time.perf_counter() - t_start, "proxy": proxy,
             "scorer": getattr(assist.scorer, "name", None), "predictor": getattr(assist.predictor, "name", None),
-            "imu_noise_rad": float(assist.pipeline_cfg.get("imu_noise_rad", 0.0)),
-            "qd_window_s": float(assist.pipeline_cfg.get("qd_window_s", 0.0))}
+            "imu_noise_rad": SimulatedImu(assist.pipeline_cfg).sigma,
+            "qd_window_s": qd_window_s(assist.pipeline_cfg.get("qd_window_s", 0.0))}
     return rows, meta
 
 
