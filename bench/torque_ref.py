@@ -23,10 +23,20 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds to stream")
     ap.add_argument("--imu-rate", type=float, default=200.0, help="measurement rate in Hz (paper: 200)")
     ap.add_argument("--checkpoint", default=None, help="policy (default: the shipped one)")
+    ap.add_argument("--qd-window", type=float, default=None,
+                    help="q̇_h window [s] (default configs/pipeline.yaml qd_window_s; the hardware: 0.04)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     if args.seconds <= 0 or args.imu_rate <= 0:
         print("error: --seconds and --imu-rate must be positive", file=sys.stderr)
+        return 2
+    from atp_warp.config import BadInput
+    from atp_warp.control.torque_ref import qd_window_s
+
+    try:
+        window = qd_window_s(args.qd_window)
+    except BadInput as e:
+        print(f"error: --qd-window: {e}", file=sys.stderr)
         return 2
     import torch
 
@@ -37,7 +47,7 @@ def main(argv=None) -> int:
 
     clip = resolve_motions(args.motion)[0].resample(args.imu_rate)
     n = min(clip.num_frames, int(args.seconds * args.imu_rate) + 1)
-    tr = TorqueReference(load_policy(args.checkpoint))
+    tr = TorqueReference(load_policy(args.checkpoint), qd_window=window)
     tr.update(clip.qpos[0], 0.0)
     t0 = time.perf_counter()
     for k in range(1, n):
@@ -52,7 +62,7 @@ def main(argv=None) -> int:
         mujoco.mj_step(m, d)
     wall_phys = time.perf_counter() - t0
     res = {"bench": "torque_ref", "cpu": cpu_name(), "cpu_count": os.cpu_count(), "motion": args.motion,
-           "imu_rate_hz": args.imu_rate, "control_dt_s": tr.cfg.control_dt, "sim_seconds": sim_s,
+           "imu_rate_hz": args.imu_rate, "qd_window_s": window, "control_dt_s": tr.cfg.control_dt, "sim_seconds": sim_s,
            "realtime_factor": sim_s / wall, "us_per_imu_update": 1e6 * wall / (n - 1),
            "physics_only_realtime_factor": sim_s / wall_phys, "ratio_vs_physics_only": wall_phys / wall,
            "tau_h_finite": bool(np.isfinite(tr.tau_h).all())}

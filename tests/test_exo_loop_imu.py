@@ -109,3 +109,21 @@ class SimpleWearer:
 
     def physics_step(self, tau_h):
         pass
+
+
+def test_a_pipeline_configs_qd_window_reaches_its_policy_source():
+    """The window comes from the pipeline config a simulation runs with (scenarios, the EMG study), not from the
+    file on disk; None there falls back to the file (configs/pipeline.yaml qd_window_s)."""
+    from atp_warp.control import scenarios as S
+    from atp_warp.control.pipeline import ZeroScorer
+    from atp_warp.control.torque_ref import NumpyPolicy
+    from atp_warp.studies.wearer import Assistance
+    from atp_warp.tasks.policy_io import load_policy
+
+    cfg = {**load_config("pipeline"), "qd_window_s": 0.02}
+    assert S.build_pipeline(cfg, guidance=False, scorer=ZeroScorer()).source.ref.qd_window == 0.02
+    src = Assistance(cfg, NumpyPolicy(load_policy())).source("policy", np.array([0.3, 0.8, 0.1, 1.1]))
+    assert src.ref.qd_window == 0.02
+    no_key = {k: v for k, v in cfg.items() if k != "qd_window_s"}
+    assert S.build_pipeline(no_key, guidance=False, scorer=ZeroScorer()).source.ref.qd_window == float(
+        load_config("pipeline")["qd_window_s"])

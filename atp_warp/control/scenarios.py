@@ -60,7 +60,8 @@ def build_pipeline(cfg: dict, guidance: bool = True, scorer=None, predictor=None
     if policy_path is not None and (source is not None or kind != "policy"):
         raise ValueError(f"build_pipeline: policy_path is the policy source's file; it would be ignored with "
                          f"{'source=' if source is not None else 'source: ' + kind}")
-    spec = StackSpec(assist=AssistSpec(kind=kind, policy_path=None if policy_path is None else str(policy_path)),
+    spec = StackSpec(assist=AssistSpec(kind=kind, policy_path=None if policy_path is None else str(policy_path),
+                                       qd_window_s=cfg.get("qd_window_s")),  # this config's window (None: the file's)
                      guidance=guidance,
                      predict_points=int(cfg.get("predict_points", 3)))
     return build(spec, source=source, scorer=scorer, predictor=predictor)

@@ -163,12 +163,15 @@ class TorqueReference:
         if t <= self._t[-1]:
             self._t, self._q = [t], [q_h.copy()]
             return np.zeros(4)
-        self._t.append(t)
-        self._q.append(q_h.copy())
-        first = next((i for i, ti in enumerate(self._t) if ti >= t - self.qd_window - 1e-9), len(self._t) - 1)
-        first = min(first, len(self._t) - 2)
-        del self._t[:first], self._q[:first]
-        return lsq_slope(np.asarray(self._t), np.asarray(self._q))
+        ts, qs = self._t, self._q
+        ts.append(t)
+        qs.append(q_h.copy())
+        start = t - self.qd_window - 1e-9
+        while len(ts) > 2 and ts[0] < start:  # time-ordered: drop what left the window (always keep two)
+            del ts[0], qs[0]
+        if len(ts) == 2:  # the backward difference (the window-0 path, and after a gap)
+            return (qs[1] - qs[0]) / (ts[1] - ts[0])
+        return lsq_slope(np.asarray(ts), np.asarray(qs))
 
     @property
     def q_h(self) -> np.ndarray:

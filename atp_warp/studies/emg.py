@@ -317,7 +317,7 @@ def run_study(cfg: dict, tasks, conds, trials, policy_path=None, progress: bool 
             "sim_s": sim_s, "wall_s": time.perf_counter() - t_start, "proxy": proxy,
             "scorer": getattr(assist.scorer, "name", None), "predictor": getattr(assist.predictor, "name", None),
             "imu_noise_rad": SimulatedImu(assist.pipeline_cfg).sigma,
-            "qd_window_s": qd_window_s(assist.pipeline_cfg.get("qd_window_s", 0.0))}
+            "qd_window_s": qd_window_s(assist.pipeline_cfg.get("qd_window_s"))}  # as Assistance.source reads it
     return rows, meta
 
 

@@ -180,7 +180,8 @@ class Assistance:
         from atp_warp.hw.stack import GravityAssist, PolicyAssist
 
         if kind not in self._sources:
-            self._sources[kind] = PolicyAssist(TorqueReference(self.policy)) if kind == "policy" else GravityAssist()
+            self._sources[kind] = (PolicyAssist(self.policy, qd_window=self.pipeline_cfg.get("qd_window_s"))
+                                   if kind == "policy" else GravityAssist())
         src = self._sources[kind]
         if kind == "policy":
             src.ref.reset(q_h0)
