@@ -24,11 +24,12 @@
 #                                       # NUM_ENVS, T4_JOINT: the shipped policy unless "train", T4_TIMEOUT);
 #                                       # resumable on the warm machine: repeat until table4.json comes back
 # Order for a session (after the three bundle calls; the env bench was run in session 13, H200, env / raw 0.93 at
-# 1 024 worlds, so it can be skipped): `chunk` with the A settings of docs/design.md and a fixed learning rate
-# (TRAIN_ARGS="--set algorithm.num_learning_epochs=1 --set algorithm.schedule=fixed --set
-# algorithm.learning_rate=3e-4 --task-set rsi_noise_rad=0.1 --task-set rsi_clip_weight=duration --task-set
-# sigma_p_min=0.005 --task-set sigma_v_min=0.5"; session 13's A run with the adaptive rate, 828 s from scratch:
-# held-out 0.122, its rate down to 5.9e-5), SCORE=1, repeated back to back while device time lasts; each chunk's
+# 1 024 worlds, so it can be skipped): `chunk` with a recipe from docs/design.md's "what is left to try" (session
+# 19 ran the A settings with a fixed rate, TRAIN_ARGS="--set algorithm.num_learning_epochs=1 --set
+# algorithm.schedule=fixed --set algorithm.learning_rate=3e-4 --task-set rsi_noise_rad=0.1 --task-set
+# rsi_clip_weight=duration --task-set sigma_p_min=0.005 --task-set sigma_v_min=0.5", three chunks of 360 / 440 /
+# 480 s: held-out 0.164-0.225, worse than the adaptive rate's 0.122), SCORE=1, repeated back to back while device
+# time lasts (session 19 scored on the dev box instead: play.py on the 9 held-out clips takes ~2 min); each chunk's
 # score.json (bench/score_policy.py on the host's cores: held-out RMSE, free_motion_00's worst 10-s window, the
 # elbow recovery rows, against the shipped policy, `verdict.ship`) says whether its checkpoint would ship; the
 # dev box re-scores a candidate before it goes into assets/; `table4` if time is left.

@@ -32,3 +32,16 @@ def test_bad_history_exits_2(tmp_path, capsys):
     assert training_plot.main([str(bad), "--out", str(tmp_path / "x.png")]) == 2
     assert "not a train.py history.json" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
+
+
+def _table(means):
+    return [{"iter": i, "mean": m, "wall_s": float(i)} for i, m in enumerate(means)]
+
+
+def test_a_resumes_single_low_row_is_not_the_crossing():
+    # the first iteration after a resume scores low (fresh episodes); the run crosses for good at iteration 30
+    means = [0.15] * 10 + [0.09] + [0.15] * 19 + [0.095] * 25
+    assert training_plot.first_sustained(_table(means))["iter"] == 30
+    assert training_plot.first_sustained(_table([0.2] * 5 + [0.09] * 20))["iter"] == 5
+    assert training_plot.first_sustained(_table([0.2] * 5 + [0.09] * 19)) is None  # ends before it holds
+    assert training_plot.first_sustained(_table([0.15, 0.09] * 30)) is None

@@ -20,6 +20,7 @@ from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput, atomic_write
 from atp_warp.sim import myoarm
 
+SUSTAIN_ITERS = 20  # a crossing of the RMSE target counts once it holds this many iterations
 CSV_FIELDS = ["iter", "samples", "wall_s", "Sh1", "Sh2", "Sh3", "Elb", "mean", "reward", "steps_per_s", "lr", "std"]
 
 
@@ -49,6 +50,20 @@ def rows(history: list[dict]) -> list[dict]:
                     **dict(zip(myoarm.PAPER_LABELS, r["rmse_rad"])), "mean": r["rmse_mean_rad"],
                     "reward": r["reward"], "steps_per_s": r["steps_per_s"], "lr": r["lr"], "std": r["std"]})
     return out
+
+
+def first_sustained(table: list[dict], target: float = 0.1, sustain: int = SUSTAIN_ITERS) -> dict | None:
+    """The first row from which the mean RMSE stays ≤ ``target`` for ``sustain`` rows (None if none does).
+
+    A single row does not count: the first iteration after a ``--resume`` starts every episode afresh on the
+    reference, so its short episodes score far below the run's level (session 13's "first at iteration 1 294" and
+    session 19's "1 044" were such rows, docs/design.md).
+    """
+    for i, r in enumerate(table):
+        window = table[i:i + sustain]
+        if len(window) == sustain and all(q["mean"] <= target for q in window):
+            return r
+    return None
 
 
 def plot(table: list[dict], title: str = "") -> bytes:
@@ -100,10 +115,11 @@ def main(argv=None) -> int:
     atomic_write(a.out, plot(table, a.title))
     if a.csv:
         atomic_write(a.csv, to_csv(table))
-    first = next((r for r in table if r["mean"] <= 0.1), None)
+    first = first_sustained(table)
     print(f"{len(table)} iterations, {table[-1]['samples'] / 1e6:.1f} M control steps, "
           f"{table[-1]['wall_s'] / 60:.1f} min; last mean RMSE {table[-1]['mean']:.3f} rad; "
-          + (f"≤ 0.1 rad first at iteration {first['iter']} ({first['wall_s']:.0f} s)" if first else "never ≤ 0.1 rad"))
+          + (f"≤ 0.1 rad from iteration {first['iter']} ({first['wall_s']:.0f} s) for {SUSTAIN_ITERS} iterations"
+             if first else f"never ≤ 0.1 rad for {SUSTAIN_ITERS} iterations"))
     return 0
 
 
