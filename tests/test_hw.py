@@ -181,7 +181,7 @@ def test_router_decodes_calibrated_sensors(cfg):
     msg = _msg(e.frame.can_id, counts.to_bytes(4, "big"))
     for k in range(2):  # the first frame after start only seeds the spike filter
         r.ingest("sensors", msg, 0.001 * k)
-        r.end_cycle(0.001)
+        r.end_cycle(0.001 * k)
     assert r.state.q[3] == pytest.approx(q, abs=2 * math.pi / 262144) and r.seeding == 1
     assert wrap_angle(3 * math.pi) == pytest.approx(math.pi) and wrap_angle(-0.5) == -0.5
     s = cfg.torque_sensors[0]

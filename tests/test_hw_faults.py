@@ -186,9 +186,13 @@ def test_estop_frame(cfg):
     rig = run_rig(cfg, 0.3, setup=setup)
     assert rig.mode_at(0.15) == "RUN" and rig.modes[-1][1] == "ESTOP"
     after = [f for f in rig.monitor.frames if f.t > 0.1505]
-    # one cycle of zero commands, then exit / disable frames, then silence (the monitor reads bus by bus)
-    assert [f.kind for f in after] == ["mit"] * 3 + ["special"] * 3 + ["dd"] * 2 + ["dd_raw"] * 2
-    assert len({f.t for f in after}) == 1
+    # zero commands, then exit / disable frames, for OFF_MIN_CYCLES cycles (nothing failed to send), then silence
+    # (the monitor reads bus by bus)
+    from atp_warp.hw.safety import OFF_MIN_CYCLES
+
+    burst = ["mit"] * 3 + ["special"] * 3 + ["dd"] * 2 + ["dd_raw"] * 2
+    assert [f.kind for f in after] == burst * OFF_MIN_CYCLES
+    assert len({f.t for f in after}) == OFF_MIN_CYCLES
     assert all(f.data == ak80.EXIT for f in after if f.kind == "special")
     assert all(f.torque_nm == pytest.approx(ZERO_T) for f in after if f.kind == "mit")
     assert rig.driver.safety.faults[0].kind == "estop"
@@ -207,7 +211,7 @@ class Absurd:
     def step(self, st, tau_d):
         self.k += 1
         k = self.k
-        if k % 50 == 0:
+        if k == 150:  # once: the safety layer goes SAFE on it (below)
             return np.array([np.nan, np.inf, -np.inf, 1.0, np.nan])
         if k < 100:  # sustained: the torque ramps into the limit
             return np.array([1e6, -1e6, 1e6, -1e6, 1e6])
@@ -218,13 +222,22 @@ class Absurd:
 
 def test_absurd_commands_are_limited_at_the_last_stage(cfg):
     ctl = Absurd()
-    rig = run_rig(cfg, 0.2, controller=ctl)
+    rig = run_rig(cfg, 0.3, controller=ctl)
     sf = rig.driver.safety
-    assert ctl.k > 150 and sf.nonfinite == ctl.k // 50  # every NaN/Inf command became a finite one
+    assert ctl.k > 150 and sf.nonfinite == 1
     np.testing.assert_allclose(sf.max_sent_nm, cfg.torque_limit_nm, atol=ak80.T_LSB)
+    # the non-finite command: SAFE in that cycle, zero torque on every joint (not only the NaN ones), an
+    # unlatched fault, RUN again after recover_s with the controller reset
+    t_nan = next(t for (t, m), (_, m0) in zip(rig.modes[1:], rig.modes) if m == "SAFE" and m0 == "RUN")
+    assert all(f.torque_nm == 0.0 or abs(f.torque_nm - ZERO_T) < 1e-9 for f in rig.monitor.frames
+               if abs(f.t - t_nan) < 1e-9)
+    fault = next(f for f in sf.faults if f.kind == "nonfinite_command")
+    assert not fault.latched and fault.t == pytest.approx(t_nan)
+    assert rig.mode_at(t_nan + cfg.recover_s + 0.01) == "RUN" and sf.recover_epoch == 1
     tq = rig.monitor.torque("J1")
-    run = [b for (t, b) in tq if rig.mode_at(t) == "RUN"]
-    steps = np.array([abs(b - a) for a, b in zip(run[:-1], run[1:]) if b != 0.0])  # a drop to 0 is exempt
+    steps = np.array([abs(b - a) for (t0, a), (t1, b) in zip(tq[:-1], tq[1:])  # consecutive RUN cycles
+                      if rig.mode_at(t0) == rig.mode_at(t1) == "RUN" and t1 - t0 < 1.5 * cfg.period_s
+                      and b != 0.0])  # a drop to 0 is exempt
     assert steps.max() <= cfg.rate_limit_nm_s[0] * cfg.period_s + 1e-9 and steps.max() > 3.9  # 4 N m per ms
     assert_limits_on_wire(rig)
 

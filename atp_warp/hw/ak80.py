@@ -39,7 +39,8 @@ reply ID is configurable in ``configs/hw.yaml``)::
     DATA[6] = motor temperature  DATA[7] = error code
 
 p. 49 states "DLC: 6 bytes" above a table with 8 data fields (firmware differs); :func:`unpack_reply` accepts
-DLC 6 (no temperature/error) and DLC 8. The manual gives no scale for the temperature byte; the servo-mode
+DLC 6 (no temperature/error) and DLC 8; the router turns a 6-byte reply into the latched fault
+``NO_ERROR_BYTE`` (the safety layer cannot see that motor's faults: run only firmware that sends 8). The manual gives no scale for the temperature byte; the servo-mode
 routine (§5.2, p. 40) reads ``Data[6]`` directly as °C, so we read it as a signed byte in °C. Any non-zero error
 byte is a motor fault; :data:`FAULT_NAMES` are the manual's fault enum (§5.2, p. 42 — V1.0.8 lists no separate
 MIT-mode codes). The reply carries torque (the table's "current") on the ±144 N m range, like the command.
@@ -69,7 +70,9 @@ FAULT_NAMES = {
     0: "none", 1: "over_voltage", 2: "under_voltage", 3: "drv", 4: "abs_over_current", 5: "over_temp_fet",
     6: "over_temp_motor", 7: "gate_driver_over_voltage", 8: "gate_driver_under_voltage", 9: "mcu_under_voltage",
     10: "booting_from_watchdog_reset",
+    -1: "no_error_byte (a 6-byte reply: its faults cannot be seen)",  # NO_ERROR_BYTE, set by the router
 }
+NO_ERROR_BYTE = -1
 
 
 def float_to_uint(x: float, x_min: float, x_max: float, bits: int) -> int:

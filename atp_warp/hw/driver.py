@@ -201,7 +201,7 @@ class Driver:
                 if msg is None:
                     break
                 ingest(name, msg, now)
-        self.router.end_cycle(self.cfg.period_s)
+        self.router.end_cycle(now)
 
     def update(self, now: float) -> None:
         st = self.router.state

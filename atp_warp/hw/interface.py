@@ -15,8 +15,11 @@ counted by reason in :attr:`FrameRouter.rejected`:
 
 Duplicates (same source, same bytes, same cycle) are counted in :attr:`FrameRouter.duplicates` and are harmless
 (the latest value wins). Joint rates of J3..J5 come from the encoder angles by a dirty derivative
-(``encoder_velocity_cutoff_hz``; 0 = backward difference); J1/J2 rates from the direct-drive replies; θ̇ from
-the AK80 replies.
+(``encoder_velocity_cutoff_hz``; 0 = backward difference) over the loop time that really passed between the
+cycles in which an encoder delivered a new angle: a cycle without one holds the rate (a dropped frame is not a
+stop), and after a stall the angle change is divided by the stall's length, not by one period. J1/J2 rates come
+from the direct-drive replies; θ̇ from the AK80 replies. The e-stop identifier is honoured in any frame on its
+bus, remote frames included.
 """
 
 from __future__ import annotations
@@ -133,8 +136,10 @@ class FrameRouter:
         self.estop_requested = False
         # encoder-rate dirty derivative
         fc = cfg.velocity_cutoff_hz
-        self._omega = 1.0 / dt if fc <= 0 else min(2.0 * math.pi * fc, 1.0 / dt)
-        self._w = np.zeros(3)  # dirty-derivative state per encoder (seeded by its first accepted value)
+        self._omega = math.inf if fc <= 0 else 2.0 * math.pi * fc
+        self._q_last = np.zeros(3)  # per encoder: the angle at its last rate update
+        self._t_last = np.full(3, math.nan)  # and that cycle's time (NaN: no angle yet)
+        self._enc_new = np.zeros(3, dtype=bool)  # a new angle arrived this cycle
 
     # ------------------------------------------------------------------------------------------------------
     def ingest(self, bus: str, msg, now: float) -> bool:
@@ -158,12 +163,14 @@ class FrameRouter:
 
     def _ingest(self, bus: str, msg, now: float) -> bool:
         self.rx += 1
-        if getattr(msg, "is_error_frame", False) or getattr(msg, "is_remote_frame", False):
+        if getattr(msg, "is_error_frame", False):
             return self._reject("bad_content")
         key = (bus, msg.arbitration_id)
-        if key == self._estop_key:
+        if key == self._estop_key:  # whatever its content or kind: an e-stop button may send a remote frame
             self.estop_requested = True
             return True
+        if getattr(msg, "is_remote_frame", False):
+            return self._reject("bad_content")
         entry = self._dispatch.get(key)
         if entry is None:
             return self._reject("unknown_id")
@@ -213,6 +220,8 @@ class FrameRouter:
         if r.temperature_c is not None:
             st.motor_temp_c[i] = r.temperature_c
             st.motor_error[i] = r.error
+        else:  # a reply without the error byte: a motor fault could never be seen, so it counts as one (latched)
+            st.motor_error[i] = ak80.NO_ERROR_BYTE
         self._last_bytes[src] = (self.cycle, data)
         st.last_rx[src] = now
         return True
@@ -262,9 +271,12 @@ class FrameRouter:
         if got is None:
             return False
         q = got[1]
+        i = e.index - 2
         self.state.q[e.index] = q
         if fresh_start:  # first accepted value: the rate starts from 0, not q/dt
-            self._w[e.index - 2] = q
+            self._q_last[i], self._t_last[i] = q, now
+        else:
+            self._enc_new[i] = True
         return True
 
     def _imu(self, entry, data: bytes, now: float) -> bool:
@@ -282,12 +294,19 @@ class FrameRouter:
         return True
 
     # ------------------------------------------------------------------------------------------------------
-    def end_cycle(self, dt: float) -> None:
-        """After all frames of a cycle: joint rates of J3..J5 from the encoder angles (dirty derivative)."""
-        q = self.state.q[2:]
-        qd = self._omega * (q - self._w)
-        self._w += dt * qd
-        self.state.qd[2:] = qd
+    def end_cycle(self, now: float) -> None:
+        """After all frames of the cycle at loop time ``now``: the rates of the J3..J5 encoders that delivered a
+        new angle, q̇ ← q̇ + a·((q − q_last)/Δt − q̇) with Δt the loop time since their last update and
+        a = min(1, ω·Δt) (the dirty derivative ω·s/(s + ω) at a fixed step; a = 1 is the backward difference)."""
+        for i in np.flatnonzero(self._enc_new):
+            dt = now - self._t_last[i]
+            if not dt > 0.0:  # the same cycle's time again (a frame ingested twice): nothing elapsed
+                continue
+            q = self.state.q[2 + i]
+            a = min(1.0, self._omega * dt)
+            self.state.qd[2 + i] += a * ((q - self._q_last[i]) / dt - self.state.qd[2 + i])
+            self._q_last[i], self._t_last[i] = q, now
+        self._enc_new[:] = False
         self.cycle += 1
 
     def counters(self) -> dict:

@@ -10,6 +10,7 @@ enable/disable) and the decoded joint-side feed-forward torque (AK80: sign · τ
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -60,11 +61,12 @@ class Monitor:
                 d = self._dd.get((name, msg.arbitration_id))
                 if d is None:
                     continue  # a device frame
-                vals, _ = d.command.decode(data)
-                if vals is None:
+                if any(f is not None and (msg.arbitration_id, data) == (f[0], bytes(f[1])) for f in (d.enable, d.disable)):
                     out.append(SentFrame(t, d.joint, "dd_raw", 0.0, data=data))
-                else:
-                    out.append(SentFrame(t, d.joint, "dd", d.sign * vals["torque_nm"], data=data))
+                elif len(data) != d.command.dlc:  # neither a command nor enable / disable: fails every limit check
+                    out.append(SentFrame(t, d.joint, "dd", math.inf, data=data))
+                else:  # the torque as the module reads it, outside its field's range too (a limit check sees it)
+                    out.append(SentFrame(t, d.joint, "dd", d.sign * d.command.field("torque_nm").decode(data), data=data))
         self.frames += out
         return out
 

@@ -4,29 +4,36 @@
 :class:`~atp_warp.config.BadInput` line (exit 2) when: the passivity gain set violates equ:con1–3 or k_g > ζ
 (:func:`atp_warp.control.passivity.conditions.require`); the calibration file is missing or lacks a device; a
 torque limit is ≤ 0, above ``configs/exo.yaml`` ``torque_limit_nm`` or above what the device's frame can carry;
-a rate limit is ≤ 0; the rates do not divide the control rate or disagree with the refiner/controller configs;
-the watchdog timeout is shorter than two periods or longer than 50 ms; the assistance lane's timeout is shorter
+a rate limit is ≤ 0 or so large that one period spans the torque limit; ``safe_mode.ak80_kd`` is outside the
+MIT command's Kd range; ``imu_timeout_s`` or ``recover_s`` is outside its bounds; the rates do not divide the
+control rate or disagree with the refiner/controller configs; the watchdog timeout is shorter than two periods or longer than 50 ms; the assistance lane's timeout is shorter
 than two refiner periods or longer than 0.5 s; two frames share an identifier on a bus;
 a bus's worst-case load exceeds ``max_load``.
 
 **Modes** (:class:`Mode`), advanced once per cycle by :meth:`SafetyLayer.supervise`:
 
 * ``INIT``  zero commands (they poll the AK80s, which only reply to commands) until every source is fresh →
-  ``RUN``; a source still silent after ``startup_timeout_s`` → ``SAFE`` (latched).
+  ``RUN``; a source still silent after ``startup_timeout_s`` → ``SAFE`` (latched); a latched fault seen during
+  ``INIT`` (an AK80 error byte, a direct-drive status) → ``SAFE``, even once the byte clears.
 * ``RUN``   the controller's command, limited (below). A source without a fresh frame for more than
   ``watchdog.timeout_s`` → ``SAFE`` in that same cycle, i.e. zero torque at most one period after the timeout
-  (the 2 ms requirement); an AK80 error byte or a direct-drive status ≠ 0 → ``SAFE`` latched.
+  (the 2 ms requirement); so does a loop whose previous cycle started more than ``watchdog.timeout_s`` ago
+  (a stall: the frames that piled up would look fresh and the rates would span the gap); an AK80 error byte or
+  a direct-drive status ≠ 0 → ``SAFE`` latched; a non-finite controller command → ``SAFE`` in that cycle
+  (zero torque on every joint; unlatched, the controller restarts on recovery).
 * ``SAFE``  zero assistance: AK80 MIT command p = v = Kp = τ = 0 with Kd = ``safe_mode.ak80_kd``, direct-drive
   torque 0, sent every cycle (the motors keep answering, so recovery is observable). Unlatched watchdog
   faults return to ``RUN`` after ``recover_s`` of continuously fresh data (``recover_epoch`` increments: the
   driver re-initialises the controller, and the rate limit ramps the torque up from 0).
-* ``ESTOP`` (e-stop frame, :meth:`SafetyLayer.estop`, SIGINT): one cycle of zero commands, then the AK80 exit
-  frames and the direct-drive disable frames; nothing after that. Latched.
-* ``STOPPED`` after :meth:`SafetyLayer.shutdown` (end of a run): same frames as ``ESTOP``.
+* ``ESTOP`` (e-stop frame, :meth:`SafetyLayer.estop`, SIGINT): zero commands, then the AK80 exit frames and the
+  direct-drive disable frames, every cycle until ``OFF_MIN_CYCLES`` such bursts went out without a send error (a
+  frame lost to a full queue is sent again); nothing after that. Latched.
+* ``STOPPED`` after :meth:`SafetyLayer.shutdown` (end of a run): same frames as ``ESTOP``, retried up to
+  ``SHUTDOWN_TRIES`` times one period apart; a burst that never went out whole is a latched ``tx_error`` fault.
 
 **Limits at the last stage** (:meth:`SafetyLayer.write`): in ``RUN`` each joint command is clamped to
 ±``limits.torque_nm`` and to ``limits.rate_nm_s``·period from the previously *sent* value; a drop to zero (any
-fault) is exempt from the rate limit. Non-finite commands become 0. Every frame is then decoded back and its
+fault) is exempt from the rate limit. Non-finite commands become 0 (and the mode ``SAFE``). Every frame is then decoded back and its
 torque checked against the limit: AK80 torque codes are chosen so that the quantised value (truncating 12-bit
 code) lies inside the limit, direct-drive raw values likewise. :attr:`SafetyLayer.max_sent_nm` is the largest
 decoded |torque| per joint over everything sent.
@@ -37,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import time
 
 import can
 import numpy as np
@@ -66,6 +74,13 @@ class Fault:
     def as_dict(self) -> dict:
         t = round(self.t, 6) if math.isfinite(self.t) else None  # None: outside a cycle (shutdown, tx)
         return {"t": t, "kind": self.kind, "detail": self.detail, "latched": self.latched}
+
+
+IMU_TIMEOUT_MAX_S = 0.5  # assistance computed from a wearer pose older than this is not assistance
+RECOVER_MIN_S, RECOVER_MAX_S = 0.02, 10.0  # shorter: SAFE flaps back to RUN on a flickering source
+SHUTDOWN_TRIES = 50  # shutdown() sends the burst up to this many times, one period apart
+OFF_MIN_CYCLES = 3  # ESTOP / STOPPED: the zero + motors-off burst is sent every cycle until this many bursts have
+# gone out without a send error
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -108,6 +123,12 @@ def startup_checks(cfg: HwConfig, gains=None, check_gains: bool = True) -> dict:
             raise BadInput(f"{src}: limits.torque_nm of {d.joint} exceeds its command field limits [{f.lo}, {f.hi}]")
     if np.any(cfg.rate_limit_nm_s <= 0):
         raise BadInput(f"{src}: limits.rate_nm_s must be > 0, got {cfg.rate_limit_nm_s.tolist()}")
+    if np.any(cfg.rate_limit_nm_s * cfg.period_s > tl):  # a step that spans the limit in one period limits nothing
+        raise BadInput(f"{src}: limits.rate_nm_s {cfg.rate_limit_nm_s.tolist()} x one period must not exceed "
+                       f"limits.torque_nm {tl.tolist()} (it would allow the whole range in one cycle)")
+    if not ak80.KD_MIN <= cfg.safe_ak80_kd <= ak80.KD_MAX:
+        raise BadInput(f"{src}: safe_mode.ak80_kd = {cfg.safe_ak80_kd} must lie in [{ak80.KD_MIN}, {ak80.KD_MAX}] "
+                       "N m s/rad (the MIT command's Kd range)")
 
     f = cfg.control_hz
     for name, r in (("imu_hz", cfg.imu_hz), ("refiner_hz", cfg.refiner_hz)):
@@ -124,8 +145,12 @@ def startup_checks(cfg: HwConfig, gains=None, check_gains: bool = True) -> dict:
         raise BadInput(f"{src}: rates.control_hz = {f} but configs/{cfg.controller_config}.yaml control_dt_s = {cdt}")
     if not 2.0 / f <= cfg.watchdog_timeout_s <= 0.05:
         raise BadInput(f"{src}: watchdog.timeout_s = {cfg.watchdog_timeout_s} must lie in [2 periods, 0.05 s]")
-    if cfg.imu is not None and cfg.imu_timeout_s < 2.0 / cfg.imu_hz:
-        raise BadInput(f"{src}: watchdog.imu_timeout_s must be at least two IMU periods")
+    if cfg.imu is not None and not 2.0 / cfg.imu_hz <= cfg.imu_timeout_s <= IMU_TIMEOUT_MAX_S:
+        raise BadInput(f"{src}: watchdog.imu_timeout_s = {cfg.imu_timeout_s} must lie in [two IMU periods, "
+                       f"{IMU_TIMEOUT_MAX_S} s]")
+    if cfg.recover_s is not None and not RECOVER_MIN_S <= cfg.recover_s <= RECOVER_MAX_S:
+        raise BadInput(f"{src}: watchdog.recover_s = {cfg.recover_s} must lie in [{RECOVER_MIN_S}, {RECOVER_MAX_S}] s "
+                       "(or null: stay latched)")
     if not 2.0 / cfg.refiner_hz <= cfg.lane_timeout_s <= 0.5:
         raise BadInput(f"{src}: watchdog.lane_timeout_s = {cfg.lane_timeout_s} must lie in [2 refiner periods, 0.5 s]")
 
@@ -192,7 +217,10 @@ class SafetyLayer:
         self._fresh_since: float | None = None
         self._latched = False
         self._estop_reason: str | None = None
-        self._off_sent = False
+        self._off_sent = False  # a whole zero + motors-off burst went out without a send error
+        self._off_bursts = 0
+        self._nonfinite_now = False
+        self._last_now: float | None = None  # the previous cycle's time (the loop's own watchdog)
         self._mit_head: dict[float, tuple[int, ...]] = {}
         self._t_zero = ak80.float_to_uint(0.0, ak80.T_MIN, ak80.T_MAX, 12)
         self.fault_to_zero_s: list[float] = []  # delays from a watchdog timeout to the first zero command
@@ -228,15 +256,26 @@ class SafetyLayer:
             self._fault(now, "motor_error", "; ".join(err), True)
         if dd:
             self._fault(now, "dd_status", "; ".join(dd), True)
+        loop_gap = None if self._last_now is None else now - self._last_now
+        self._last_now = now
         if self.mode == Mode.INIT:
-            if not stale and not err and not dd:
+            if self._latched:  # a motor / drive fault seen at start stays a fault once its byte clears
+                self.mode = Mode.SAFE
+            elif not stale and not err and not dd:
                 self.mode = Mode.RUN
             elif now - self._t0 > self.cfg.startup_timeout_s:
                 self._fault(now, "startup", f"no frames within {self.cfg.startup_timeout_s} s from "
                             f"{', '.join(stale) or 'none'}", True)
                 self.mode = Mode.SAFE
         elif self.mode == Mode.RUN:
-            if stale:
+            if loop_gap is not None and loop_gap > timeout:
+                # the loop itself stalled: frames that piled up look fresh, the rates span the gap and the
+                # controller's state is old, so stop as for a stale source (the controller restarts on recovery)
+                self._fault(now, "watchdog", f"loop stalled {1e3 * loop_gap:.1f} ms", self.cfg.recover_s is None)
+                self.fault_to_zero_s.append(loop_gap - timeout)
+                self.mode = Mode.SAFE
+                self._fresh_since = None
+            elif stale:
                 age = max(now - st.last_rx[self.sources.index(s)] for s in stale)
                 self._fault(now, "watchdog", f"stale {', '.join(stale)} ({1e3 * age:.1f} ms)",
                             self.cfg.recover_s is None)
@@ -246,7 +285,7 @@ class SafetyLayer:
             elif err or dd:
                 self.mode = Mode.SAFE
         elif self.mode == Mode.SAFE and not self._latched:
-            if stale or err or dd:
+            if stale or err or dd or (loop_gap is not None and loop_gap > timeout):
                 self._fresh_since = None
             else:
                 self._fresh_since = now if self._fresh_since is None else self._fresh_since
@@ -271,6 +310,7 @@ class SafetyLayer:
         if not np.all(np.isfinite(u)):
             self.nonfinite += 1
             u = np.where(np.isfinite(u), u, 0.0)
+            self._nonfinite_now = True
         lim = np.clip(u, -self.limit, self.limit)
         self.clipped += lim != u
         lo, hi = self.u_sent - self.rate_step, self.u_sent + self.rate_step
@@ -283,16 +323,17 @@ class SafetyLayer:
         decoded joint torques sent (zeros when the mode sends none)."""
         self.mode_cycles[self.mode.name] += 1
         if self.mode in (Mode.ESTOP, Mode.STOPPED):
-            if not self._off_sent:
-                self._send_zero()
-                self._send_off()
-                self._off_sent = True
+            self._send_off_burst()
             self.u_sent = np.zeros(5)
             return self.u_sent
+        cmd = np.zeros(5)
         if self.mode == Mode.RUN and u is not None:
+            self._nonfinite_now = False
             cmd = self.limit_command(u)
-        else:
-            cmd = np.zeros(5)
+            if self._nonfinite_now:  # the controller's state is broken: zero torque on every joint, SAFE
+                self._fault(now, "nonfinite_command", f"controller command {np.asarray(u).tolist()}",
+                            self.cfg.recover_s is None)
+                self.mode, self._fresh_since, cmd = Mode.SAFE, None, np.zeros(5)
         self.u_sent = self._send_torques(cmd, kd=0.0 if self.mode == Mode.RUN else self.cfg.safe_ak80_kd)
         return self.u_sent
 
@@ -337,6 +378,18 @@ class SafetyLayer:
     def _send_off(self) -> None:
         self._send_mode(ak80.EXIT, "disable")
 
+    def _send_off_burst(self) -> bool:
+        """Zero commands, then motors off, until OFF_MIN_CYCLES bursts have gone out whole (a frame lost to a full
+        queue is sent again next time). True once done."""
+        if self._off_sent:
+            return True
+        errors = self.tx_errors
+        self._send_zero()
+        self._send_off()
+        self._off_bursts += self.tx_errors == errors  # bursts that went out whole
+        self._off_sent = self._off_bursts >= OFF_MIN_CYCLES
+        return self._off_sent
+
     def enter(self) -> None:
         """Start-up frames: AK80 enter-motor-control-mode, direct-drive enable (then INIT's zero commands)."""
         self._send_mode(ak80.ENTER, "enable")
@@ -347,10 +400,13 @@ class SafetyLayer:
         if self._estop_reason is not None and self.mode != Mode.ESTOP:
             self._fault(math.nan, "estop", self._estop_reason, True)
             self.mode = Mode.ESTOP
-        if not self._off_sent:
-            self._send_zero()
-            self._send_off()
-            self._off_sent = True
+        for _ in range(SHUTDOWN_TRIES):
+            if self._send_off_burst():
+                break
+            time.sleep(self.cfg.period_s)
+        else:
+            self._fault(math.nan, "tx_error", f"zero / motors-off frames not all sent in {SHUTDOWN_TRIES} tries: "
+                        "check the drives are off", True)
         if self.mode != Mode.ESTOP:
             self.mode = Mode.STOPPED
         self.u_sent = np.zeros(5)
