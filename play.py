@@ -10,9 +10,10 @@ Writes CONTRACTS §2 JSON with --json; prints a table of RMSE per joint (Sh1, Sh
 
 import argparse
 import json
+import math
 import sys
 
-from atp_warp.cli import Parser, guarded
+from atp_warp.cli import Parser, guarded, out_file
 from atp_warp.config import BadInput, atomic_write
 
 
@@ -28,8 +29,9 @@ def main(argv=None):
     ap.add_argument("--rrd", default=None, help="write a rerun recording of the first clip here")
     ap.add_argument("--clip-to-range", action="store_true", help="clip out-of-range angles instead of rejecting")
     args = ap.parse_args(argv)
-    if args.seconds is not None and args.seconds <= 0:
-        raise BadInput("--seconds must be positive")
+    if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
+        raise BadInput(f"--seconds must be a finite number > 0, got {args.seconds}")
+    out_file(args.json, "--json")
     import torch
 
     torch.set_num_threads(1)

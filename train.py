@@ -11,9 +11,10 @@ LOG_DIR/model_latest.pt and the exported actor LOG_DIR/exported/policy.{pt,onnx}
 """
 
 import argparse
+import math
 import sys
 
-from atp_warp.cli import Parser, guarded, parse_key_values
+from atp_warp.cli import Parser, guarded, out_dir, parse_key_values, torch_device
 from atp_warp.config import BadInput
 
 
@@ -22,7 +23,7 @@ def main(argv=None):
     ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--motions", default="synthetic", help="clip file, folder of clips, or library name")
     ap.add_argument("--num-envs", type=int, default=64)
-    ap.add_argument("--device", default="cpu", help="cpu or cuda (cuda:N)")
+    ap.add_argument("--device", type=torch_device, default="cpu", help="cpu or cuda (cuda:N)")
     ap.add_argument("--physics", choices=["batched", "loop"], default=None,
                     help="batched = mujoco-warp; loop = mujoco C worlds in a loop (default: batched on cuda, loop on cpu)")
     ap.add_argument("--max-iterations", type=int, default=100)
@@ -51,8 +52,11 @@ def main(argv=None):
         raise BadInput("--num-envs and --max-iterations must be >= 1")
     if args.critic_warmup < 0 or (args.critic_warmup_lr is not None and not args.critic_warmup_lr > 0):
         raise BadInput("--critic-warmup must be >= 0 and --critic-warmup-lr > 0")
-    if not (args.device == "cpu" or args.device.startswith("cuda")):
-        raise BadInput(f"--device {args.device!r}: expected cpu or cuda")
+    if args.threads < 1:
+        raise BadInput(f"--threads must be >= 1, got {args.threads}")
+    if args.max_minutes is not None and not (math.isfinite(args.max_minutes) and args.max_minutes > 0):
+        raise BadInput(f"--max-minutes must be a finite number > 0, got {args.max_minutes}")
+    out_dir(args.log_dir, "--log-dir")
     import torch
 
     torch.set_num_threads(args.threads)

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import functools
+import math
 import sys
+from pathlib import Path
 from typing import Callable
 
 from atp_warp.config import BadInput
@@ -49,3 +51,46 @@ def parse_key_values(items, flag: str) -> dict:
                 pass
         out[k] = value
     return out
+
+
+def positive_number(text: str) -> float:
+    """argparse ``type=``: a finite number > 0 (NaN, inf, 0 and negatives are a usage error)."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return x
+
+
+def positive_int(text: str) -> int:
+    """argparse ``type=``: an integer >= 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
+    return n
+
+
+def out_file(path, flag: str) -> None:
+    """Refuse an output *file* path that is an existing folder (checked before any work, so nothing is done for a
+    result that cannot be written)."""
+    if path is not None and Path(path).is_dir():
+        raise BadInput(f"{flag} {path}: is a folder; give a file path")
+
+
+def out_dir(path, flag: str) -> None:
+    """Refuse an output *folder* path that is an existing file."""
+    if path is not None and Path(path).exists() and not Path(path).is_dir():
+        raise BadInput(f"{flag} {path}: is a file; give a folder")
+
+
+def torch_device(text: str) -> str:
+    """argparse ``type=``: ``cpu``, ``cuda`` or ``cuda:N`` (a typo such as ``gpu`` would otherwise run on the CPU)."""
+    head, _, index = text.partition(":")
+    if text == "cpu" or (head == "cuda" and (not _ or index.isdigit())):
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r}: expected cpu, cuda or cuda:N")

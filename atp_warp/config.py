@@ -37,6 +37,9 @@ def load_yaml(path: str | os.PathLike) -> dict[str, Any]:
 
 def load_config(name: str) -> dict[str, Any]:
     """``configs/<name>.yaml`` as a dict (name may contain a sub-folder, e.g. ``sweeps/paper``)."""
+    if Path(name).suffix:  # a file name given where a config name is expected
+        raise BadInput(f"config {name!r}: expected a config name under configs/ (e.g. {Path(name).stem!r}), "
+                       "not a file")
     return load_yaml(CONFIGS / f"{name}.yaml")
 
 

@@ -11,11 +11,12 @@ Prints one JSON object (median / p90 / p99 in µs, and the share of the 10 ms bu
 
 from __future__ import annotations
 
-import argparse
+import sys
 import time
 
 import numpy as np
 from _common import cpu_name, emit
+from atp_warp.cli import Parser, guarded
 
 
 def _time(fn, n: int, warm: int = 50) -> dict:
@@ -31,8 +32,9 @@ def _time(fn, n: int, warm: int = 50) -> dict:
             "p99_us": round(float(np.quantile(us, 0.99)), 1), "calls": n}
 
 
+@guarded
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("--n", type=int, default=2000, help="timed calls per case")
     p.add_argument("--out", default=None)
     args = p.parse_args()
@@ -92,4 +94,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

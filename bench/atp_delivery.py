@@ -23,6 +23,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from _common import emit
+from atp_warp.cli import Parser, guarded
 
 
 def trial(policy_path: str | None, task: str, wearer_path) -> dict:
@@ -65,8 +66,9 @@ def trial(policy_path: str | None, task: str, wearer_path) -> dict:
             "sum_activation": {"atp": float(log.act[sel].sum(1).mean()), "no_exo": float(free.act[sel].sum(1).mean())}}
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", action="append", default=[], help="a policy (repeatable; default: the shipped one)")
     ap.add_argument("--wearer-policy", default=None,
                     help="the simulated wearer's policy (default: the study's; 'same': each policy itself)")
@@ -99,6 +101,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from atp_warp.cli import guarded
-
-    sys.exit(guarded(main)())
+    sys.exit(main())

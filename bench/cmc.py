@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 from _common import cpu_name, emit, worst_window
+from atp_warp.cli import Parser, guarded
 
 
 def run_cmc(ctl, clip, seconds: float | None, dt: float) -> tuple[np.ndarray, float]:
@@ -48,8 +49,9 @@ def row(err: np.ndarray, lost_rad: float, s_per_step: float, window: int) -> dic
             "worst_window_rad": worst_window(err, window), "ms_per_step": 1e3 * s_per_step}
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--motions", default="synthetic:heldout")
     ap.add_argument("--omega", type=float, nargs="+", default=[20.0], help="CMC error bandwidths ω, rad/s")
     ap.add_argument("--effort", type=float, default=1e-3, help="CMC effort weight ε, Nm²")
@@ -99,6 +101,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from atp_warp.cli import guarded
-
-    sys.exit(guarded(main)())
+    sys.exit(main())

@@ -17,7 +17,6 @@ passivity controller (configs/controller.yaml ``exo``, configs/tanks.yaml) compu
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
@@ -27,6 +26,7 @@ from _common import cpu_name, emit
 
 from atp_warp.sim.exo import dynamics_warp as dw
 from atp_warp.sim.exo.dynamics_warp import mat55, vec5
+from atp_warp.cli import Parser, guarded
 
 Q0 = np.array([0.4, 0.6, 0.2, 1.0, 0.0])
 K_H, B_H = np.array([20.0, 20.0, 5.0, 10.0, 2.0]), np.array([1.0, 1.0, 0.2, 0.5, 0.1])
@@ -138,8 +138,9 @@ def bench_batched(nworld: int, steps: int, device) -> dict:
             "finite_state": bool(np.all(np.isfinite(exo.q.numpy())))}
 
 
+@guarded
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = Parser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--nworld", type=int, nargs="+", default=[1, 64, 1024], help="batched world counts")
     ap.add_argument("--steps", type=int, default=300, help="timed pair-steps per world count")
     ap.add_argument("--single-steps", type=int, default=300, help="timed steps of the single-instance path")

@@ -23,6 +23,7 @@ import sys
 import numpy as np
 
 from _common import emit
+from atp_warp.cli import Parser, guarded
 
 SECONDS, SKIP_S = 3.0, 1.0  # CMC's hold, as static_hold's defaults
 
@@ -70,8 +71,9 @@ def _change(none: float, supported: float) -> dict:
     return {"none": none, "supported": supported, "change": supported / none - 1.0}
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", action="append", default=[], help="a policy to measure (repeatable)")
     ap.add_argument("--out", help="JSON file (default: stdout)")
     a = ap.parse_args(argv)
@@ -101,6 +103,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from atp_warp.cli import guarded
-
-    sys.exit(guarded(main)())
+    sys.exit(main())

@@ -14,6 +14,7 @@ import argparse
 import sys
 
 from _common import emit
+from atp_warp.cli import Parser, guarded
 
 
 def count(steps: int, nworld: int, task_set: dict) -> dict:
@@ -82,8 +83,9 @@ def wrapper_cost_us(nworld: int, calls: int = 2000, rounds: int = 5) -> float:
     return sorted(res)[rounds // 2]
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--nworld", type=int, default=8)
     ap.add_argument("--out", default=None)

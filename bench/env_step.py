@@ -15,6 +15,7 @@ import sys
 import time
 
 from _common import emit, save
+from atp_warp.cli import Parser, guarded
 
 
 def _sync(device):
@@ -124,8 +125,9 @@ def bench_train(nworld: int, iters: int, device: str, clips, overrides: dict) ->
             "collect_s": sum(r["collect_s"] for r in h) / len(h), "learn_s": sum(r["learn_s"] for r in h) / len(h)}
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--nworld", type=int, nargs="+", default=[8, 32])
     ap.add_argument("--steps", type=int, default=20, help="control steps per measurement")
     ap.add_argument("--device", default=None, help="Warp/torch device, e.g. cuda:0 (default: cpu)")

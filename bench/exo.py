@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 from _common import cpu_name, emit
+from atp_warp.cli import Parser, guarded
 
 
 def _inputs(n: int, seed: int = 0):
@@ -119,8 +120,9 @@ def bench_eval(params, nworld: int, reps: int, device, newton: bool) -> dict:
     return res
 
 
+@guarded
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+    ap = Parser(description=__doc__.splitlines()[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     ap.add_argument("--nworld", type=int, nargs="+", default=[1024, 4096, 16384],
                     help="world counts of the batched path (default: a CPU-sized list; use up to 65536 on a GPU)")

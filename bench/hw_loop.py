@@ -29,6 +29,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import cpu_name, emit
+from atp_warp.cli import Parser, guarded
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -165,8 +166,9 @@ def _spawn(tree: Path, seconds: float, run_args: list[str]) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+@guarded
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=5.0)
     p.add_argument("--repeats", type=int, default=1)
     p.add_argument("--run-args", default="", help="extra flags for atp_warp.hw.run (one string)")

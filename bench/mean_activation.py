@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from _common import cpu_name, emit, worst_window
+from atp_warp.cli import Parser, guarded
 
 
 def _pair(policy_path: str | None, std: float | None):
@@ -119,8 +120,9 @@ def compare(policy_path: str | None, std: float | None, motions: str, seconds: f
             "mean_over_clips_rad": mean, "policy_call_us": call_us, "cpu": cpu_name(), "clips": rows}
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", default=None, help="policy file (default: the shipped one)")
     ap.add_argument("--std", type=float, default=None, help="action std for a policy file without a head")
     ap.add_argument("--motions", default="synthetic:heldout")
@@ -134,6 +136,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from atp_warp.cli import guarded
-
-    sys.exit(guarded(main)())
+    sys.exit(main())

@@ -21,6 +21,7 @@ import sys
 import numpy as np
 
 from _common import emit
+from atp_warp.cli import Parser, guarded
 
 
 class Capacity:
@@ -72,8 +73,9 @@ def clip_feasibility(cap: Capacity, clip, every: int, tol: float, err: np.ndarra
     return row
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--motions", default="synthetic:heldout")
     ap.add_argument("--every", type=int, default=10, help="test every n-th frame of each clip (at the control rate)")
     ap.add_argument("--tol", type=float, default=0.01, help="infeasible: least total residual above this (Nm)")
@@ -109,6 +111,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from atp_warp.cli import guarded
-
-    sys.exit(guarded(main)())
+    sys.exit(main())

@@ -18,6 +18,7 @@ import time
 import mujoco
 import numpy as np
 from _common import cpu_name, emit
+from atp_warp.cli import Parser, guarded
 
 
 def bench_single(steps: int) -> float:
@@ -73,8 +74,9 @@ def bench_batched(nworld: int, steps: int, device: str | None) -> dict:
             "graph": b._graph is not None, "finite": bool(torch.isfinite(b.qpos).all())}
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--nworld", type=int, nargs="+", default=[16, 64], help="batched world counts")
     ap.add_argument("--steps", type=int, default=50, help="physics steps per batched measurement")
     ap.add_argument("--single-steps", type=int, default=2000, help="steps of the single-instance loop")

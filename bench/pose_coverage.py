@@ -18,6 +18,7 @@ import sys
 import numpy as np
 
 from _common import emit
+from atp_warp.cli import Parser, guarded
 
 
 def coverage(train_spec: str, heldout_spec: str, every: int = 5) -> dict:
@@ -44,8 +45,9 @@ def lengthen_free_motion(seconds: float) -> None:
     lib._build.cache_clear()  # the clips built so far are of the library's length
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--train", default="synthetic:train")
     ap.add_argument("--heldout", default="synthetic:heldout")
     ap.add_argument("--every", type=int, default=5, help="use every n-th frame of the held-out clips")
@@ -65,6 +67,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from atp_warp.cli import guarded
-
-    sys.exit(guarded(main)())
+    sys.exit(main())

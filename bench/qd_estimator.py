@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 from _common import cpu_name, emit
+from atp_warp.cli import Parser, guarded
 
 
 def stream(policy, q_imu: np.ndarray, qd0: np.ndarray, rate: float, window: float, qd_true: np.ndarray) -> dict:
@@ -43,8 +44,9 @@ def stream(policy, q_imu: np.ndarray, qd0: np.ndarray, rate: float, window: floa
     return {"tau": tau, "q": q, "qd_err": qd - qd_true[1:]}
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--motions", default="synthetic:heldout")
     ap.add_argument("--seconds", type=float, default=8.0, help="first seconds of every clip")
     ap.add_argument("--noise", type=float, nargs="+", default=[0.0, 1e-3, 3e-3], help="pose noise std [rad]")

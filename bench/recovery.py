@@ -24,6 +24,7 @@ import sys
 import numpy as np
 
 from _common import cpu_name, emit
+from atp_warp.cli import Parser, guarded
 
 
 def trial(tr, q_ref, qd_ref, k0: int, delta: float, j: int, n: int, range_h) -> tuple[np.ndarray, float]:
@@ -131,8 +132,9 @@ def run(policy: str | None, motions: str, offsets: list[float], joint: str, star
             "by_offset": merge(per_clip, deltas, j, tol, cfg.control_dt)}
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", default=None, help="policy file (default: the shipped one)")
     ap.add_argument("--motions", default="synthetic:heldout")
     ap.add_argument("--offsets", default="-1.0,-0.45,0.45,1.0", help="start offsets δ in rad, comma-separated")
@@ -156,6 +158,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from atp_warp.cli import guarded
-
-    sys.exit(guarded(main)())
+    sys.exit(main())

@@ -32,6 +32,7 @@ import numpy as np
 from _common import cpu_name, emit
 
 from atp_warp.control.refiner import RefinerConfig, TorqueRefiner
+from atp_warp.cli import Parser, guarded
 
 
 def trajectory(cfg: RefinerConfig, steps: int, seed: int = 0, amp_of_t: float = 0.7):
@@ -198,8 +199,9 @@ def check_warp(cfg: RefinerConfig, nworld: int, device: str | None, seed: int = 
     return {"device": str(br.device), "nworld": nworld, "worst_relative_error": worst}
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
+    ap = Parser(
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=__doc__.split("\n\n", 1)[1],

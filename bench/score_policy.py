@@ -40,6 +40,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from _common import cpu_name, emit, worst_window
+from atp_warp.cli import Parser, guarded
 
 RECOVERY_OFFSETS = (-1.0, -0.45, 0.45, 1.0)  # bench/recovery.py's defaults, on the elbow
 RECOVERY = dict(joint="elbow_flexion", starts=6, horizon=4.0, tol=0.2)
@@ -188,8 +189,9 @@ def verdict(cand: dict, base: dict) -> dict:
     return {"ship": all(v is True for v in checks.values()), **checks}
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--policy", required=True, help="candidate: policy.pt (TorchScript) or a train.py model_*.pt")
     ap.add_argument("--baseline", default="shipped", help="policy to compare with ('shipped', a file, or 'none')")
     ap.add_argument("--motions", default="synthetic:heldout")
@@ -259,6 +261,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    from atp_warp.cli import guarded
-
-    sys.exit(guarded(main)())
+    sys.exit(main())

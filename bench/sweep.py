@@ -22,10 +22,12 @@ import sys
 import time
 
 from _common import cpu_name, emit
+from atp_warp.cli import Parser, guarded
 
 
+@guarded
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+    ap = Parser(description=__doc__.splitlines()[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     ap.add_argument("--nworld", type=int, nargs="+", default=[64, 512], help="pairs per batch (default CPU-sized)")
     ap.add_argument("--steps", type=int, default=500, help="timed control samples of the batched path")

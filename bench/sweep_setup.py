@@ -14,6 +14,7 @@ import sys
 import time
 
 from _common import cpu_name, emit
+from atp_warp.cli import Parser, guarded
 
 
 def _ms_per(fn, items) -> tuple[float, list]:
@@ -22,8 +23,9 @@ def _ms_per(fn, items) -> tuple[float, list]:
     return 1e3 * (time.perf_counter() - t) / len(items), out
 
 
+@guarded
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+    ap = Parser(description=__doc__.splitlines()[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     ap.add_argument("--config", default="configs/sweeps/population.yaml", help="sweep config to plan")
     ap.add_argument("--pairs", type=int, default=2000, help="pairs to plan and batch")

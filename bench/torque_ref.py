@@ -15,10 +15,12 @@ import time
 import mujoco
 import numpy as np
 from _common import cpu_name, emit
+from atp_warp.cli import Parser, guarded
 
 
+@guarded
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--motion", default="synthetic/free_motion_00")
     ap.add_argument("--seconds", type=float, default=30.0, help="simulated seconds to stream")
     ap.add_argument("--imu-rate", type=float, default=200.0, help="measurement rate in Hz (paper: 200)")

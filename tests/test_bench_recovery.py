@@ -72,6 +72,6 @@ def test_bad_run_arguments(kw):
 
 
 @pytest.mark.parametrize("offsets", ["0.5,x", "0.5,nan", "inf", "0.5,0.5"])
-def test_bad_offsets(offsets):
-    with pytest.raises(BadInput):
-        recovery.main(["--offsets", offsets, "--motions", "synthetic/elbow_flexion_00"])
+def test_bad_offsets(offsets, capsys):
+    assert recovery.main(["--offsets", offsets, "--motions", "synthetic/elbow_flexion_00"]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1

@@ -15,7 +15,7 @@ import recovery  # noqa: E402
 from _common import worst_window  # noqa: E402
 import score_policy  # noqa: E402
 
-from atp_warp.config import BadInput, load_config
+from atp_warp.config import load_config
 from atp_warp.control import scenarios as S
 from atp_warp.control.torque_ref import NumpyPolicy, TorqueReference
 from atp_warp.studies.emg import primary_changes
@@ -186,6 +186,6 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
                                   ["--baseline", "no_such_policy.pt"],
                                   ["--motions", "synthetic/elbow_flexion_00"],  # --long not among the clips
                                   ["--emg-tasks", "task9"], ["--emg-tasks", ","]])
-def test_bad_input(argv):
-    with pytest.raises(BadInput):
-        score_policy.main(["--policy", SHIPPED, *argv])
+def test_bad_input(argv, capsys):
+    assert score_policy.main(["--policy", SHIPPED, *argv]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1

@@ -376,6 +376,4 @@ def test_bench_times_other_tolerances_on_both_trajectories():
     t = np.abs(np.array(bench.trajectory(CFG, 100, amp_of_t=1.5)[0]))
     assert (t > CFG.tau_max).mean() > 0.3 > (np.abs(np.array(bench.trajectory(CFG, 100)[0])) > CFG.tau_max).mean()
     for bad in (["0"], ["1e-10", "1e-10"]):
-        with pytest.raises(SystemExit) as e:
-            bench.main(["--skip-warp", "--eps-abs", *bad])
-        assert e.value.code == 2
+        assert bench.main(["--skip-warp", "--eps-abs", *bad]) == 2

@@ -254,7 +254,9 @@ def load_hw(config: str | Path | None = None) -> HwConfig:
         path = CONFIGS / "hw.yaml"
     else:
         path = Path(config)
-        if path.suffix not in (".yaml", ".yml"):
+        if path.suffix and path.suffix not in (".yaml", ".yml"):
+            raise BadInput(f"hw config {config}: expected a name under configs/ or a .yaml file")
+        if not path.suffix:
             path = CONFIGS / f"{config}.yaml"
     d = load_yaml(path)
     src = str(path)

@@ -19,6 +19,7 @@ Every trial is checked against the MyoArm joint ranges (CONTRACTS §1).
 from __future__ import annotations
 
 import dataclasses
+import math
 import zlib
 
 import numpy as np
@@ -100,7 +101,7 @@ def parse_tasks(cfg: dict, groups: dict) -> list[TaskSpec]:
                 cycles, move_s, hold_s = int(t["cycles"]), float(t["move_s"]), float(t["hold_s"])
             except (KeyError, TypeError, ValueError) as e:
                 raise BadInput(f"{where}: dynamic tasks need cycles, move_s, hold_s ({e})") from None
-            if cycles < 1 or not move_s > 0 or hold_s < 0:
+            if cycles < 1 or not math.isfinite(move_s + hold_s) or not move_s > 0 or hold_s < 0:
                 raise BadInput(f"{where}: need cycles >= 1, move_s > 0, hold_s >= 0")
             out.append(TaskSpec(key, str(t.get("label", key)), kind, primary, low=_vec4(f"{where}.low", t.get("low")),
                                 high=_vec4(f"{where}.high", t.get("high")), cycles=cycles, move_s=move_s,
@@ -117,6 +118,9 @@ def parse_protocol(cfg: dict) -> Protocol:
                       float(p.get("timing_jitter", 0.0)), float(p.get("dynamic_lead_s", 0.5)))
     except (TypeError, ValueError) as e:
         raise BadInput(f"emg config: protocol: {e}") from None
+    times = (pr.static_settle_s, pr.static_hold_s, pr.pose_jitter_rad, pr.sway_rad, pr.timing_jitter, pr.dynamic_lead_s)
+    if not all(math.isfinite(x) for x in times):
+        raise BadInput(f"emg config: protocol values must be finite numbers, got {times}")
     if not pr.seeds or pr.repetitions < 1 or pr.static_hold_s <= 0 or pr.static_settle_s < 0:
         raise BadInput("emg config: protocol needs >= 1 seed, repetitions >= 1, static_hold_s > 0, static_settle_s >= 0")
     if not 0 <= pr.timing_jitter < 0.5 or pr.pose_jitter_rad < 0 or pr.sway_rad < 0 or pr.dynamic_lead_s < 0:

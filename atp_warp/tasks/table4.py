@@ -1,4 +1,4 @@
-"""The paper's Table IV (tab:performance): one policy trained jointly on the whole library against policies
+r"""The paper's Table IV (tab:performance): one policy trained jointly on the whole library against policies
 trained separately per clip family; RMSE per joint per family and their ratio.
 
     python -m atp_warp.tasks.table4 --out runs/table4                      # small CPU scale (minutes)
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from atp_warp.cli import Parser, guarded, parse_key_values
+from atp_warp.cli import Parser, guarded, parse_key_values, torch_device
 from atp_warp.config import BadInput, atomic_write, file_sha256
 from atp_warp.sim import myoarm
 from atp_warp.tasks.motions import FAMILIES, resolve_motions
@@ -161,7 +161,7 @@ def main(argv=None) -> int:
     ap.add_argument("--families", nargs="+", default=list(FAMILIES), help="clip families (default: all)")
     ap.add_argument("--iterations", type=int, default=3, help="PPO iterations per policy")
     ap.add_argument("--num-envs", type=int, default=8)
-    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--device", type=torch_device, default="cpu", help="cpu, cuda or cuda:N")
     ap.add_argument("--eval-seconds", type=float, default=2.0, help="evaluate the first seconds of every clip")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--minutes-per-policy", type=float, default=None,

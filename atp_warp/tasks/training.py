@@ -69,8 +69,13 @@ def ppo_config(overrides: dict | None = None) -> dict:
         if isinstance(node[last], (int, float)) and not isinstance(node[last], bool) and (
                 isinstance(value, bool) or not isinstance(value, (int, float))):
             raise BadInput(f"--set {key}={value!r}: expected a number like {node[last]!r}")
+        if last in PPO_POSITIVE_INTS and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise BadInput(f"--set {key}={value!r}: expected an integer >= 1")
         node[last] = value
     return cfg
+
+
+PPO_POSITIVE_INTS = ("num_learning_epochs", "num_mini_batches", "num_steps_per_env", "save_interval")
 
 
 def _atomic_torch_save(obj, path: Path) -> None:

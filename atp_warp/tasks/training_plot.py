@@ -16,11 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from atp_warp.cli import Parser, guarded
+from atp_warp.cli import Parser, guarded, out_file
 from atp_warp.config import BadInput, atomic_write
 from atp_warp.sim import myoarm
 
 SUSTAIN_ITERS = 20  # a crossing of the RMSE target counts once it holds this many iterations
+RECORD_KEYS = ("iter", "wall_s", "steps_per_s", "collect_s", "learn_s", "rmse_rad", "rmse_mean_rad", "reward", "lr",
+               "std")  # what rows() reads of each history record
 CSV_FIELDS = ["iter", "samples", "wall_s", "Sh1", "Sh2", "Sh3", "Elb", "mean", "reward", "steps_per_s", "lr", "std"]
 
 
@@ -35,6 +37,9 @@ def load_histories(paths) -> list[dict]:
             raise BadInput(f"{p}: not a train.py history.json ({e})") from None
         if not isinstance(recs, list) or not recs or not all(isinstance(r, dict) and "iter" in r for r in recs):
             raise BadInput(f"{p}: not a train.py history.json (expected a list of per-iteration records)")
+        missing = sorted({k for r in recs for k in RECORD_KEYS if k not in r})
+        if missing:
+            raise BadInput(f"{p}: history records lack {missing} (not a train.py history.json of this version)")
         for r in recs:
             by_iter[int(r["iter"])] = dict(r, wall_s=wall0 + float(r["wall_s"]))
         wall0 = max(r["wall_s"] for r in by_iter.values())
@@ -111,6 +116,8 @@ def main(argv=None) -> int:
     ap.add_argument("--csv", default=None, help="also write the per-iteration table as CSV")
     ap.add_argument("--title", default="")
     a = ap.parse_args(argv)
+    out_file(a.out, "--out")
+    out_file(a.csv, "--csv")
     table = rows(load_histories(a.history))
     atomic_write(a.out, plot(table, a.title))
     if a.csv:

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from atp_warp.cli import Parser
+from atp_warp.cli import Parser, positive_int
 from atp_warp.config import BadInput, atomic_write, load_config
 
 from . import data as D
@@ -243,8 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default="anomaly", help="anomaly config name under configs/ (default: anomaly)")
     p.add_argument("--intention-config", default="intention", help="intention config name (default: intention)")
     p.add_argument("--only", choices=("both", "anomaly", "intention"), default="both")
-    p.add_argument("--steps", type=int, default=None, help="anomaly training steps (default: config)")
-    p.add_argument("--intention-steps", type=int, default=None, help="intention training steps (default: config)")
+    p.add_argument("--steps", type=positive_int, default=None, help="anomaly training steps (default: config)")
+    p.add_argument("--intention-steps", type=positive_int, default=None, help="intention training steps (default: config)")
     p.add_argument("--cache", default=None, help="folder keeping the simulated recordings between runs")
     return p
 

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from atp_warp.cli import Parser, guarded, parse_key_values
+from atp_warp.cli import Parser, guarded, out_dir, parse_key_values, positive_number
 from atp_warp.config import BadInput, atomic_write, load_config
 
 from . import conditions
@@ -401,7 +401,7 @@ def main(argv: list[str] | None = None) -> int:
         "activated), ablation (with/without tanks, net work per cycle). Writes DIR/sea1d.json and DIR/<scenario>.png."))
     ap.add_argument("--out", required=True, help="output folder (created)")
     ap.add_argument("--scenario", action="append", choices=SCENARIOS, help="run only these (repeatable)")
-    ap.add_argument("--duration", type=float, default=None, help="seconds per run (default: the config's)")
+    ap.add_argument("--duration", type=positive_number, default=None, help="seconds per run (default: the config's)")
     ap.add_argument("--config", default="sea1d", help="study config under configs/ (default sea1d)")
     ap.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE",
                     help="override a gain of the set, e.g. K_v=2.0 (checked against the conditions)")
@@ -410,6 +410,7 @@ def main(argv: list[str] | None = None) -> int:
         args = ap.parse_args(argv)
     except SystemExit as e:  # argparse: --help is 0, bad flags are 2 (CONTRACTS §4)
         return int(e.code or 0)
+    out_dir(args.out, "--out")
     res = run_study(args.out, tuple(args.scenario or SCENARIOS), args.duration, args.config, args.gain,
                     not args.no_plots)
     brief = {n: (s["with_tanks"]["torque_rmse_nm"], s["without_tanks"]["torque_rmse_nm"]) if n == "ablation"

@@ -23,13 +23,16 @@ from atp_warp.tasks.motions.importers import load_motion_file
 from atp_warp.tasks.motions.resolve import HELDOUT_FRACTION, resolve_motions
 
 
+FPS_MAX = 10_000.0
+
+
 def _positive_fps(s: str) -> float:
     try:
         v = float(s)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number: {s!r}") from None
-    if not v >= 10:
-        raise argparse.ArgumentTypeError(f"fps must be >= 10, got {s}")
+    if not 10 <= v <= FPS_MAX:  # NaN fails too; above FPS_MAX a 5-minute clip would not fit in memory
+        raise argparse.ArgumentTypeError(f"fps must lie in [10, {FPS_MAX:g}], got {s}")
     return v
 
 

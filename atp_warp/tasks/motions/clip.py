@@ -34,7 +34,7 @@ MIN_FPS = 10.0
 SG_WINDOW_S = 0.1
 SG_POLYORDER = 3
 RANGE_TOL = 1e-9  # rad of slack on the range check (floating-point round trips)
-CLIP_HINT = "pass --clip-to-range (clip_to_range=True) to clip instead"
+CLIP_HINT = "clip it to the range first (atp-motions convert --clip-to-range, or clip_to_range=True)"
 
 
 def derive_velocity(qpos: np.ndarray, fps: float, window_s: float = SG_WINDOW_S) -> np.ndarray:
