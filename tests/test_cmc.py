@@ -132,8 +132,7 @@ def test_bench_rows_and_bad_input(tmp_path, capsys):
     assert r["worst_window_rad"] == pytest.approx(np.sqrt(0.09 / 2))  # steps 0-1, coordinate 1
     assert r["rmse_rad"][1] == pytest.approx(np.sqrt(0.09 / 4))
     for bad in (["--omega", "0"], ["--seconds", "0"], ["--lost-rad", "nan"], ["--effort", "inf"]):
-        with pytest.raises(BadInput):
-            cmc_bench.main([*bad, "--motions", "synthetic/elbow_flexion_00"])
+        assert cmc_bench.main([*bad, "--motions", "synthetic/elbow_flexion_00"]) == 2
 
 
 def test_energy_weight_is_optimal_in_the_inertia_metric():

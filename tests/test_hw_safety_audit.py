@@ -24,10 +24,11 @@ class Bus:
     """A bus that records what is sent, or raises python-can's full-queue error while ``fail``."""
 
     def __init__(self):
-        self.sent, self.fail = [], False
+        self.sent, self.fail, self.fail_next = [], False, 0
 
     def send(self, msg):
-        if self.fail:
+        if self.fail or self.fail_next > 0:
+            self.fail_next -= 1
             raise can.CanOperationError("Transmit buffer full [Error Code 105]")
         self.sent.append(msg)
 
@@ -61,7 +62,7 @@ def test_a_loop_stall_goes_safe_and_the_rates_span_it(cfg):
     try:
         d.safety.enter()
         t, T, rates = 0.0, cfg.period_s, []
-        for k in range(400):
+        for k in range(430):
             if k == 300:
                 t += 0.020
             dev.advance_to(t)
@@ -70,12 +71,15 @@ def test_a_loop_stall_goes_safe_and_the_rates_span_it(cfg):
                 rates = (d.router.state.qd[2:].copy(), dev.true_state()["qd"][2:])
                 mode_after = d.safety.mode
             t += T
+        mode_end = d.safety.mode  # before shutdown() stops it
     finally:
         d.shutdown()
         rig.close()
     assert mode_after == Mode.SAFE
     fault = next(f for f in d.safety.faults if f.kind == "watchdog")
     assert "loop stalled 21.0 ms" in fault.detail and not fault.latched
+    assert d.safety.loop_stalls == 1 and not d.safety.fault_to_zero_s  # not a source timeout's reaction time
+    assert mode_end == Mode.RUN and d.safety.recover_epoch == 1  # recovered after recover_s of regular cycles
     est, true = rates
     # over the gap the estimate is the mean rate of those 21 ms (the true rate at its end differs by the
     # acceleration over the gap); the old per-period division made it ~20x the true rate
@@ -136,11 +140,13 @@ def test_shutdown_that_cannot_send_is_a_latched_fault(cfg, monkeypatch):
     sf.shutdown()
     f = sf.faults[-1]
     assert f.kind == "tx_error" and f.latched and "not all sent" in f.detail
-    for b in buses.values():  # a queue that frees up during the retries: done, no fault
-        b.fail = False
-    sf2, _, _ = _layer(cfg)
+    monkeypatch.setattr(S, "SHUTDOWN_TRIES", 10)
+    sf2, buses2, _ = _layer(cfg)  # a queue that frees up during the retries (its first 2 sends fail): no fault
+    for b in buses2.values():
+        b.fail_next = 2
     sf2.shutdown()
-    assert not any(f.latched for f in sf2.faults)
+    assert sf2.tx_errors > 0 and not any(f.latched for f in sf2.faults)
+    assert sum(m.data == ak80.EXIT for b in buses2.values() for m in b.sent) >= len(cfg.motors) * OFF_MIN_CYCLES
 
 
 def test_a_fault_seen_during_init_keeps_it_out_of_run(cfg):

@@ -356,6 +356,7 @@ class Driver:
                        "watchdog_reaction_ms": {
                            "max": round(1e3 * max(sf.fault_to_zero_s), 4) if sf.fault_to_zero_s else None,
                            "trips": len(sf.fault_to_zero_s)},
+                       "loop_stalls": sf.loop_stalls,
                        "faults": [f.as_dict() for f in sf.faults[:50]], "faults_total": len(sf.faults)},
         }
         return out

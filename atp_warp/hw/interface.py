@@ -15,8 +15,8 @@ counted by reason in :attr:`FrameRouter.rejected`:
 
 Duplicates (same source, same bytes, same cycle) are counted in :attr:`FrameRouter.duplicates` and are harmless
 (the latest value wins). Joint rates of J3..J5 come from the encoder angles by a dirty derivative
-(``encoder_velocity_cutoff_hz``; 0 = backward difference) over the loop time that really passed between the
-cycles in which an encoder delivered a new angle: a cycle without one holds the rate (a dropped frame is not a
+(``encoder_velocity_cutoff_hz``; 0 = backward difference) over the loop time, in whole periods, that passed
+between the cycles in which an encoder delivered a new angle: a cycle without one holds the rate (a dropped frame is not a
 stop), and after a stall the angle change is divided by the stall's length, not by one period. J1/J2 rates come
 from the direct-drive replies; θ̇ from the AK80 replies. The e-stop identifier is honoured in any frame on its
 bus, remote frames included.
@@ -296,12 +296,13 @@ class FrameRouter:
     # ------------------------------------------------------------------------------------------------------
     def end_cycle(self, now: float) -> None:
         """After all frames of the cycle at loop time ``now``: the rates of the J3..J5 encoders that delivered a
-        new angle, q̇ ← q̇ + a·((q − q_last)/Δt − q̇) with Δt the loop time since their last update and
-        a = min(1, ω·Δt) (the dirty derivative ω·s/(s + ω) at a fixed step; a = 1 is the backward difference)."""
+        new angle, q̇ ← q̇ + a·((q − q_last)/Δt − q̇) with Δt the loop time since their last update in whole
+        periods (at least one) and a = min(1, ω·Δt) (the dirty derivative ω·s/(s + ω) at a fixed step; a = 1 is
+        the backward difference). A regular 1 kHz stream gives exactly the fixed-step filter."""
+        T = self.cfg.period_s
         for i in np.flatnonzero(self._enc_new):
-            dt = now - self._t_last[i]
-            if not dt > 0.0:  # the same cycle's time again (a frame ingested twice): nothing elapsed
-                continue
+            # whole periods: the angles were sampled on the encoder's clock, so a late cycle start is not rate
+            dt = T * max(1.0, round((now - self._t_last[i]) / T))
             q = self.state.q[2 + i]
             a = min(1.0, self._omega * dt)
             self.state.qd[2 + i] += a * ((q - self._q_last[i]) / dt - self.state.qd[2 + i])

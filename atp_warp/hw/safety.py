@@ -17,8 +17,11 @@ a bus's worst-case load exceeds ``max_load``.
   ``INIT`` (an AK80 error byte, a direct-drive status) → ``SAFE``, even once the byte clears.
 * ``RUN``   the controller's command, limited (below). A source without a fresh frame for more than
   ``watchdog.timeout_s`` → ``SAFE`` in that same cycle, i.e. zero torque at most one period after the timeout
-  (the 2 ms requirement); so does a loop whose previous cycle started more than ``watchdog.timeout_s`` ago
-  (a stall: the frames that piled up would look fresh and the rates would span the gap); an AK80 error byte or
+  (the 2 ms requirement). A cycle that starts more than ``watchdog.timeout_s`` after the previous one → ``SAFE``
+  too (a stall: the frames that piled up would look fresh). A stalled loop sends nothing, so this is caught only
+  when the loop resumes: during the stall the drives hold the last command (a drive's own CAN timeout, where it
+  has one, is the only guard), and since ``Driver.run`` skips to the next grid slot after an overrun, a cycle whose work takes about
+  two periods already trips it. An AK80 error byte or
   a direct-drive status ≠ 0 → ``SAFE`` latched; a non-finite controller command → ``SAFE`` in that cycle
   (zero torque on every joint; unlatched, the controller restarts on recovery).
 * ``SAFE``  zero assistance: AK80 MIT command p = v = Kp = τ = 0 with Kd = ``safe_mode.ak80_kd``, direct-drive
@@ -221,6 +224,7 @@ class SafetyLayer:
         self._off_bursts = 0
         self._nonfinite_now = False
         self._last_now: float | None = None  # the previous cycle's time (the loop's own watchdog)
+        self.loop_stalls = 0
         self._mit_head: dict[float, tuple[int, ...]] = {}
         self._t_zero = ak80.float_to_uint(0.0, ak80.T_MIN, ak80.T_MAX, 12)
         self.fault_to_zero_s: list[float] = []  # delays from a watchdog timeout to the first zero command
@@ -261,7 +265,7 @@ class SafetyLayer:
         if self.mode == Mode.INIT:
             if self._latched:  # a motor / drive fault seen at start stays a fault once its byte clears
                 self.mode = Mode.SAFE
-            elif not stale and not err and not dd:
+            elif not stale and not err and not dd and not (loop_gap is not None and loop_gap > timeout):
                 self.mode = Mode.RUN
             elif now - self._t0 > self.cfg.startup_timeout_s:
                 self._fault(now, "startup", f"no frames within {self.cfg.startup_timeout_s} s from "
@@ -272,7 +276,7 @@ class SafetyLayer:
                 # the loop itself stalled: frames that piled up look fresh, the rates span the gap and the
                 # controller's state is old, so stop as for a stale source (the controller restarts on recovery)
                 self._fault(now, "watchdog", f"loop stalled {1e3 * loop_gap:.1f} ms", self.cfg.recover_s is None)
-                self.fault_to_zero_s.append(loop_gap - timeout)
+                self.loop_stalls += 1  # not a reaction time (fault_to_zero_s): nothing was sent during the stall
                 self.mode = Mode.SAFE
                 self._fresh_since = None
             elif stale:
