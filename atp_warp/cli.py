@@ -53,26 +53,25 @@ def parse_key_values(items, flag: str) -> dict:
     return out
 
 
+def _checked(text: str, kind, ok, what: str):
+    """``kind(text)`` if ``ok`` of it, else argparse's usage error saying it must be ``what``."""
+    try:
+        x = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+    if not ok(x):
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+    return x
+
+
 def positive_number(text: str) -> float:
     """argparse ``type=``: a finite number > 0 (NaN, inf, 0 and negatives are a usage error)."""
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(x) and x > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return x
+    return _checked(text, float, lambda x: math.isfinite(x) and x > 0, "a finite number > 0")
 
 
 def positive_int(text: str) -> int:
     """argparse ``type=``: an integer >= 1."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
-    return n
+    return _checked(text, int, lambda n: n >= 1, "an integer >= 1")
 
 
 def out_file(path, flag: str) -> None:
