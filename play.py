@@ -10,11 +10,10 @@ Writes CONTRACTS §2 JSON with --json; prints a table of RMSE per joint (Sh1, Sh
 
 import argparse
 import json
-import math
 import sys
 
-from atp_warp.cli import Parser, guarded, out_file
-from atp_warp.config import BadInput, atomic_write
+from atp_warp.cli import Parser, guarded, out_file, positive_number
+from atp_warp.config import atomic_write
 
 
 @guarded
@@ -24,13 +23,11 @@ def main(argv=None):
                     help="clip file, folder, or library name (default: the held-out 5-minute free-motion clip)")
     ap.add_argument("--checkpoint", default=None, help="policy.pt (TorchScript) or model_*.pt; default: assets/policy")
     ap.add_argument("--backend", choices=["cpu", "cuda"], default="cpu")
-    ap.add_argument("--seconds", type=float, default=None, help="track at most this long per clip")
+    ap.add_argument("--seconds", type=positive_number, default=None, help="track at most this long per clip")
     ap.add_argument("--json", default=None, help="write the CONTRACTS §2 JSON here (first clip)")
     ap.add_argument("--rrd", default=None, help="write a rerun recording of the first clip here")
     ap.add_argument("--clip-to-range", action="store_true", help="clip out-of-range angles instead of rejecting")
     args = ap.parse_args(argv)
-    if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
-        raise BadInput(f"--seconds must be a finite number > 0, got {args.seconds}")
     out_file(args.json, "--json")
     import torch
 

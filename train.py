@@ -11,10 +11,9 @@ LOG_DIR/model_latest.pt and the exported actor LOG_DIR/exported/policy.{pt,onnx}
 """
 
 import argparse
-import math
 import sys
 
-from atp_warp.cli import Parser, guarded, out_dir, parse_key_values, torch_device
+from atp_warp.cli import Parser, guarded, out_dir, parse_key_values, positive_int, positive_number, torch_device
 from atp_warp.config import BadInput
 
 
@@ -27,7 +26,7 @@ def main(argv=None):
     ap.add_argument("--physics", choices=["batched", "loop"], default=None,
                     help="batched = mujoco-warp; loop = mujoco C worlds in a loop (default: batched on cuda, loop on cpu)")
     ap.add_argument("--max-iterations", type=int, default=100)
-    ap.add_argument("--max-minutes", type=float, default=None, help="stop after this wall time (checkpoint + export)")
+    ap.add_argument("--max-minutes", type=positive_number, default=None, help="stop after this wall time (checkpoint + export)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", default=None,
                     help="checkpoint to continue from: model_latest.pt, or a train_state.pt (no optimizer state)")
@@ -43,7 +42,7 @@ def main(argv=None):
     ap.add_argument("--export-only", metavar="CKPT", default=None,
                     help="no training: export CKPT's actor to LOG_DIR/exported/policy.{pt,onnx} and its "
                          "resumable state without the optimizer to train_state.pt")
-    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 avoids oversubscription)")
+    ap.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads (1 avoids oversubscription)")
     ap.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="override configs/ppo.yaml, e.g. --set algorithm.num_learning_epochs=1")
     ap.add_argument("--task-set", action="append", metavar="KEY=VALUE", help="override configs/task.yaml fields")
@@ -52,10 +51,6 @@ def main(argv=None):
         raise BadInput("--num-envs and --max-iterations must be >= 1")
     if args.critic_warmup < 0 or (args.critic_warmup_lr is not None and not args.critic_warmup_lr > 0):
         raise BadInput("--critic-warmup must be >= 0 and --critic-warmup-lr > 0")
-    if args.threads < 1:
-        raise BadInput(f"--threads must be >= 1, got {args.threads}")
-    if args.max_minutes is not None and not (math.isfinite(args.max_minutes) and args.max_minutes > 0):
-        raise BadInput(f"--max-minutes must be a finite number > 0, got {args.max_minutes}")
     out_dir(args.log_dir, "--log-dir")
     import torch
 

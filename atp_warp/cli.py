@@ -89,7 +89,7 @@ def out_dir(path, flag: str) -> None:
 
 def torch_device(text: str) -> str:
     """argparse ``type=``: ``cpu``, ``cuda`` or ``cuda:N`` (a typo such as ``gpu`` would otherwise run on the CPU)."""
-    head, _, index = text.partition(":")
-    if text == "cpu" or (head == "cuda" and (not _ or index.isdigit())):
+    head, colon, index = text.partition(":")
+    if text == "cpu" or (head == "cuda" and (not colon or index.isdigit())):
         return text
     raise argparse.ArgumentTypeError(f"{text!r}: expected cpu, cuda or cuda:N")

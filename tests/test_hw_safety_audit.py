@@ -91,7 +91,6 @@ def test_a_dropped_encoder_frame_holds_the_rate(cfg):
     r = FrameRouter(cfg)
     e = cfg.encoders[2]  # J5
     zero = cfg.calibration.encoders_zero_rad["J5"]
-    res = 2 * math.pi / 2 ** 18 if "angle_rad" in [f.name for f in e.frame.fields] else None
 
     def frame(q):
         return can.Message(arbitration_id=e.frame.can_id, is_extended_id=False,
@@ -105,7 +104,7 @@ def test_a_dropped_encoder_frame_holds_the_rate(cfg):
         r.end_cycle(t)
         out.append(r.state.qd[4])
     # one angle LSB over one period is the estimate's resolution; the lost frame neither zeroes nor doubles it
-    tol = 2 * (res or 1e-4) / 1e-3
+    tol = 2 * e.frame.field("angle_rad").scale / 1e-3  # two angle codes over one period (0 or 2x would be 1 rad/s off)
     np.testing.assert_allclose(out[2:], qd_true, atol=tol)
 
 

@@ -222,7 +222,6 @@ class SafetyLayer:
         self._estop_reason: str | None = None
         self._off_sent = False  # a whole zero + motors-off burst went out without a send error
         self._off_bursts = 0
-        self._nonfinite_now = False
         self._last_now: float | None = None  # the previous cycle's time (the loop's own watchdog)
         self.loop_stalls = 0
         self._mit_head: dict[float, tuple[int, ...]] = {}
@@ -314,7 +313,6 @@ class SafetyLayer:
         if not np.all(np.isfinite(u)):
             self.nonfinite += 1
             u = np.where(np.isfinite(u), u, 0.0)
-            self._nonfinite_now = True
         lim = np.clip(u, -self.limit, self.limit)
         self.clipped += lim != u
         lo, hi = self.u_sent - self.rate_step, self.u_sent + self.rate_step
@@ -332,9 +330,9 @@ class SafetyLayer:
             return self.u_sent
         cmd = np.zeros(5)
         if self.mode == Mode.RUN and u is not None:
-            self._nonfinite_now = False
+            seen = self.nonfinite
             cmd = self.limit_command(u)
-            if self._nonfinite_now:  # the controller's state is broken: zero torque on every joint, SAFE
+            if self.nonfinite != seen:  # the controller's state is broken: zero torque on every joint, SAFE
                 self._fault(now, "nonfinite_command", f"controller command {np.asarray(u).tolist()}",
                             self.cfg.recover_s is None)
                 self.mode, self._fresh_since, cmd = Mode.SAFE, None, np.zeros(5)
