@@ -74,11 +74,16 @@ def positive_int(text: str) -> int:
     return _checked(text, int, lambda n: n >= 1, "an integer >= 1")
 
 
-def out_file(path, flag: str) -> None:
-    """Refuse an output *file* path that is an existing folder (checked before any work, so nothing is done for a
-    result that cannot be written)."""
-    if path is not None and Path(path).is_dir():
+def out_file(path, flag: str, suffix: str | None = None) -> None:
+    """Refuse an output *file* path that is an existing folder, or (``suffix``, e.g. ``".png"``) one whose name does
+    not end in the format that will be written (checked before any work, so nothing is done for a result that
+    cannot be written)."""
+    if path is None:
+        return
+    if Path(path).is_dir():
         raise BadInput(f"{flag} {path}: is a folder; give a file path")
+    if suffix is not None and Path(path).suffix.lower() != suffix:
+        raise BadInput(f"{flag} {path}: writes {suffix[1:].upper()}; give a file name ending in {suffix}")
 
 
 def out_dir(path, flag: str) -> None:

@@ -32,6 +32,11 @@ def test_bad_history_exits_2(tmp_path, capsys):
     assert training_plot.main([str(bad), "--out", str(tmp_path / "x.png")]) == 2
     assert "not a train.py history.json" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
+    one = tmp_path / "one.json"
+    one.write_text(json.dumps(_hist([0])))
+    assert training_plot.main([str(one), "--out", str(tmp_path / "x.png")]) == 2  # no curve from one point
+    assert training_plot.main([str(one), "--out", str(tmp_path / "x.txt")]) == 2  # it would write a PNG there
+    assert "at least two" in capsys.readouterr().err and not list(tmp_path.glob("x.*"))
 
 
 def _table(means):

@@ -116,9 +116,11 @@ def main(argv=None) -> int:
     ap.add_argument("--csv", default=None, help="also write the per-iteration table as CSV")
     ap.add_argument("--title", default="")
     a = ap.parse_args(argv)
-    out_file(a.out, "--out")
-    out_file(a.csv, "--csv")
+    out_file(a.out, "--out", suffix=".png")
+    out_file(a.csv, "--csv", suffix=".csv")
     table = rows(load_histories(a.history))
+    if len(table) < 2 or table[-1]["samples"] <= table[0]["samples"]:
+        raise BadInput(f"{len(table)} iteration(s) with steps: a training curve needs at least two")
     atomic_write(a.out, plot(table, a.title))
     if a.csv:
         atomic_write(a.csv, to_csv(table))
