@@ -111,3 +111,15 @@ def test_a_bench_scripts_usage_error_is_one_line():
                        text=True, cwd=ROOT)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1 and "unrecognized arguments: --bogus-flag" in lines[0], r.stderr
+
+
+def test_hw_run_refuses_a_file_that_is_no_policy_before_warp_starts(tmp_path):
+    # before: Warp initialised and compiled the exo kernels (10 s, its banner on stdout), then the error line
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "atp_warp.hw.run", "--virtual", "--sim-clock", "--seconds", "0.1",
+                        "--policy", str(ROOT / "README.md"), "--out", str(out)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and r.stdout == "", (r.stdout, r.stderr)
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and "README.md" in err[0] and "checkpoint" in err[0], err
+    assert not out.exists()

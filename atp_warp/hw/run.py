@@ -89,10 +89,11 @@ def _assist_spec(a, cfg):
 
     kind, path = a.assist, a.policy
     if kind in ("auto", "policy"):
-        from atp_warp.tasks.policy_io import SHIPPED_POLICY
+        from atp_warp.tasks.policy_io import SHIPPED_POLICY, load_policy
 
         p = Path(path) if path else SHIPPED_POLICY
         if p.is_file():
+            load_policy(p)  # a file that is no policy: one line before Warp or any bus starts (BadInput)
             return AssistSpec("policy", str(p), qd_window_s=cfg.imu_qd_window_s)
         if kind == "policy" or path:
             raise BadInput(f"{p}: policy file not found")
