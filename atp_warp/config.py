@@ -43,6 +43,16 @@ def load_config(name: str) -> dict[str, Any]:
     return load_yaml(CONFIGS / f"{name}.yaml")
 
 
+def repo_relative(path: str | os.PathLike) -> str:
+    """``path`` as results record it: relative to the repository root when inside it (so a JSON names the same
+    file on every clone), else as given."""
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(ROOT))
+    except ValueError:
+        return str(p)
+
+
 def file_sha256(path: str | os.PathLike) -> str:
     """sha256 hex digest of a file (the fingerprint results record of the policies they used)."""
     import hashlib

@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     ap.add_argument("--tasks", default=None, help="comma-separated tasks (default: the static ones)")
     ap.add_argument("--out", help="JSON file (default: stdout)")
     a = ap.parse_args(argv)
-    from atp_warp.config import file_sha256, load_config
+    from atp_warp.config import file_sha256, load_config, repo_relative
     from atp_warp.studies.emg import select_tasks, static_tasks, wearer_policy
     from atp_warp.tasks.policy_io import SHIPPED_POLICY, load_policy
 
@@ -92,7 +92,7 @@ def main(argv=None) -> int:
     def sha(p):
         return file_sha256(p or SHIPPED_POLICY)
 
-    res = {p or "shipped": {"sha256": sha(p), "wearer": str(p or SHIPPED_POLICY) if same else str(fixed),
+    res = {p or "shipped": {"sha256": sha(p), "wearer": repo_relative((p or SHIPPED_POLICY) if same else fixed),
                             "wearer_sha256": sha(p) if same else sha(fixed),
                             **{k: trial(p, k, p if same else fixed) for k in tasks}} for p in policies}
     emit({"bench": "atp delivery", "policies": res, "command": "python bench/atp_delivery.py " + " ".join(sys.argv[1:])},

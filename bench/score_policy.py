@@ -228,7 +228,7 @@ def main(argv=None) -> int:
         short = [c.name for c in clips if recovery.too_short(c, RECOVERY["horizon"], dt)]
         if short:
             raise BadInput(f"--recovery: {', '.join(short)} shorter than the recovery horizon {RECOVERY['horizon']} s")
-    from atp_warp.config import file_sha256, load_config
+    from atp_warp.config import file_sha256, load_config, repo_relative
     from atp_warp.studies.emg import select_tasks, wearer_policy
 
     emg_tasks = select_tasks(load_config("emg"), args.emg_tasks, "--emg-tasks")
@@ -251,7 +251,7 @@ def main(argv=None) -> int:
               + (f" recovered {r['recovered']}" if "recovered" in r else ""), file=sys.stderr, flush=True)
     result = {"bench": "score_policy", "motions": args.motions, "seconds": args.seconds, "long": args.long,
               "window_s": args.window, "emg_tasks": emg_tasks,
-              "emg_wearer_policy": str(wearer), "emg_wearer_policy_sha256": file_sha256(wearer),
+              "emg_wearer_policy": repo_relative(wearer), "emg_wearer_policy_sha256": file_sha256(wearer),
               "cpu": cpu_name(), "workers": args.workers, **res}
     if "baseline" in res:
         result["verdict"] = verdict(res["candidate"], res["baseline"])

@@ -173,7 +173,7 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
             assert r["singularity"]["mean_bias_along_conditioning_gradient_same_motion"] > S.SINGULARITY_MIN_BIAS
         rec = recovery.run(path, clip, list(score_policy.RECOVERY_OFFSETS), **score_policy.RECOVERY)["by_offset"]
         assert r["recovered"] == {k: v["recovered"] for k, v in rec.items()}
-    assert res["emg_wearer_policy"] == str(ROOT / "assets" / "wearer" / "policy.pt")
+    assert res["emg_wearer_policy"] == "assets/wearer/policy.pt"  # repo-relative: the same on every clone
     import hashlib
 
     assert res["emg_wearer_policy_sha256"] == hashlib.sha256((ROOT / "assets" / "wearer" / "policy.pt").read_bytes()).hexdigest()

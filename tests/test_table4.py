@@ -65,7 +65,7 @@ def test_table4_takes_a_given_policy_as_the_joint_one(tmp_path, capsys):
     argv = [*ARGS[:2], *ARGS[3:], "--joint", str(POLICY), "--out", str(out)]  # elbow_flexion only
     assert table4.main(argv) == 0
     res = json.loads((out / "table4.json").read_text())
-    assert list(res["families"]) == ["elbow_flexion"] and res["policies"]["joint"]["policy"] == str(POLICY)
+    assert list(res["families"]) == ["elbow_flexion"] and res["policies"]["joint"]["policy"] == "assets/policy/policy.pt"
     assert res["policies"]["joint"]["sha256"] == __import__("hashlib").sha256(Path(POLICY).read_bytes()).hexdigest()
     assert not (out / "joint").exists() and "joint policy: " in capsys.readouterr().out
     # its row is the shipped policy's own numbers on the family's clips

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from atp_warp.cli import Parser, guarded
-from atp_warp.config import BadInput, atomic_write, file_sha256, load_config, load_yaml
+from atp_warp.config import BadInput, atomic_write, file_sha256, load_config, load_yaml, repo_relative
 
 from .emg_proxy import EMGProxy, level_summary, pct_change, trial_levels
 from .emg_tasks import make_trial, parse_protocol, parse_tasks
@@ -507,8 +507,8 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "study": "emg (paper fig:EMG) in simulation",
         "date": _dt.datetime.now().isoformat(timespec="seconds"), "machine": _machine(),
-        "config": a.config, "policy": str(a.policy or SHIPPED_POLICY), **_provenance(str(a.policy or SHIPPED_POLICY)),
-        "wearer_policy": str(wearer_path), "wearer_policy_sha256": file_sha256(wearer_path),
+        "config": a.config, "policy": repo_relative(a.policy or SHIPPED_POLICY), **_provenance(str(a.policy or SHIPPED_POLICY)),
+        "wearer_policy": repo_relative(wearer_path), "wearer_policy_sha256": file_sha256(wearer_path),
         "conditions": conds, "seeds": list(seeds), "repetitions": reps,
         **meta,
         "method": {"signal": proxy.signal, "groups": dict(zip(proxy.groups, ((cfg.get("emg") or {}).get("groups") or {}).values())),

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from atp_warp.cli import Parser, guarded, parse_key_values, torch_device
-from atp_warp.config import BadInput, atomic_write, file_sha256
+from atp_warp.config import BadInput, atomic_write, file_sha256, repo_relative
 from atp_warp.sim import myoarm
 from atp_warp.tasks.motions import FAMILIES, resolve_motions
 from atp_warp.tasks.playback import track
@@ -105,7 +105,7 @@ def run(families, iterations: int, num_envs: int, device: str, eval_seconds: flo
         joint_rec = _trained(out / "joint", all_clips, {**settings, "families": list(families)}, common, log)
         joint_pt = out / "joint" / "exported" / "policy.pt"
     else:
-        joint_pt, joint_rec = Path(joint), {"policy": str(joint)}
+        joint_pt, joint_rec = Path(joint), {"policy": repo_relative(joint)}
         log(f"joint policy: {joint}")
     recs = {}
     for f, clips in fam_clips.items():  # every training first (GPU), then every evaluation at once (CPU cores)
