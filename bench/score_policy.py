@@ -74,7 +74,9 @@ def _study(job: tuple) -> dict:
 
 
 ANOMALY_KEYS = {"collision": ("drop_ratio_same_motion", "mean_tau_d_norm_guided_nm",
-                               "mean_tau_d_norm_unguided_same_motion_nm", "peak_s"),
+                               "mean_tau_d_norm_unguided_same_motion_nm", "peak_s",
+                               "drop_ratio_obstacle_joint_same_motion", "mean_abs_tau_d_guided_nm",
+                               "mean_abs_tau_d_unguided_same_motion_nm"),
                 "singularity": ("mean_bias_along_conditioning_gradient_same_motion", "time_in_region_s",
                                 "mean_s_in_region", "mean_s_outside")}
 

@@ -150,4 +150,32 @@ def test_cli_bad_input_exit_2(tmp_path, capsys):
     assert S.main(["--scenario", "nope", "--out", str(tmp_path)]) == 2
     assert S.main(["--scenario", "collision", "--out", str(tmp_path), "--seconds", "-1"]) == 2
     assert S.main(["--scenario", "collision", "--out", str(tmp_path), "--config", "no_such_cfg"]) == 2
-    assert not (tmp_path / "scenarios.json").exists()
+    (tmp_path / "junk.pt").write_bytes(b"not a policy")
+    assert S.main(["--scenario", "collision", "--out", str(tmp_path), "--policy", str(tmp_path / "junk.pt")]) == 2
+    assert S.main(["--scenario", "collision", "--out", str(tmp_path), "--policy", str(tmp_path / "none.pt")]) == 2
+    assert not (tmp_path / "scenarios.json").exists() and not list(tmp_path.glob("*.png"))
+    capsys.readouterr()
+
+
+def test_cli_policy_needs_a_policy_source(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(S, "load_config", lambda name: {**load_config(name), "source": "gravity"})
+    assert S.main(["--scenario", "refinement", "--out", str(tmp_path), "--policy", "assets/policy/policy.pt"]) == 2
+    assert "--policy needs a config whose source is policy" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_records_the_policy_it_ran(tmp_path, capsys, monkeypatch):
+    """``--policy`` is the τ_h source of the run, and scenarios.json names it repo-relative with its sha256."""
+    import hashlib
+    import json
+
+    from atp_warp.config import ROOT
+
+    wearer, built, build = ROOT / "assets" / "wearer" / "policy.pt", [], S.build_pipeline
+    monkeypatch.setattr(S, "build_pipeline", lambda *a, **k: built.append(k["policy_path"]) or build(*a, **k))
+    assert S.main(["--scenario", "refinement", "--seconds", "0.5", "--out", str(tmp_path), "--policy", str(wearer)]) == 0
+    res = json.loads((tmp_path / "scenarios.json").read_text())["refinement"]
+    assert built == [str(wearer)] and res["policy"] == "assets/wearer/policy.pt"
+    assert res["policy_sha256"] == hashlib.sha256(wearer.read_bytes()).hexdigest()
+    assert (tmp_path / "refinement.png").stat().st_size > 1000
+    capsys.readouterr()

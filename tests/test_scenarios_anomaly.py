@@ -44,6 +44,15 @@ def test_collision_guidance_lowers_refined_torque(cfg):
     assert res["drop_ratio_same_motion"] < S.GUIDANCE_MAX_RATIO, res
     d = np.linalg.norm(g["tau_d"] - g["tau_d_unguided_same_motion"], axis=1)
     assert d[before].mean() < 0.1 and d[win].mean() > 2.0
+    # per joint: the guided refiner moves the wearer-side τ_d along the scorer's ∂s/∂τ_e (grad_sign −1, τ_e ≈ −τ_d),
+    # on every joint where the gradient is not small; the torque into the obstacle (J1) drops (measured 0.71)
+    shift, grad = (g["tau_d"] - g["tau_d_unguided_same_motion"])[win, :4].mean(axis=0), np.array(res["mean_grad_s"])
+    big = np.abs(grad) > 0.2 * np.abs(grad).max()
+    assert big.sum() >= 2 and (np.sign(shift[big]) == np.sign(grad[big])).all(), (shift, grad)
+    j = int(res["obstacle"]["joint"][1:]) - 1
+    by_hand = np.abs(g["tau_d"][win, j]).mean() / np.abs(g["tau_d_unguided_same_motion"][win, j]).mean()
+    assert res["drop_ratio_obstacle_joint_same_motion"] == pytest.approx(by_hand, rel=1e-12)
+    assert res["drop_ratio_obstacle_joint_same_motion"] < res["drop_ratio_same_motion"] < S.GUIDANCE_MAX_RATIO
 
 
 def test_singularity_guidance_biases_away_from_singularity(cfg):

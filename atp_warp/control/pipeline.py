@@ -339,11 +339,12 @@ class ATPPipeline:
         return -self.tau_d
 
     def record(self) -> dict[str, np.ndarray]:
-        """The refiner-rate log as arrays: t, q_h, tau_h, tau_r, tau_d, s, conditioning, flag."""
+        """The refiner-rate log as arrays: t, q_h, tau_h, tau_r, tau_d, s, grad_s, conditioning, flag."""
         r = self.records
         return {"t": np.array([x.t for x in r]), "q_h": np.array([x.q_h for x in r]).reshape(-1, 4),
                 "tau_h": np.array([x.tau_h for x in r]).reshape(-1, 4),
                 "tau_r": np.array([x.tau_r for x in r]).reshape(-1, 5),
                 "tau_d": np.array([x.tau_d for x in r]).reshape(-1, 5), "s": np.array([x.s for x in r]),
+                "grad_s": np.array([x.grad_s for x in r]).reshape(-1, 5),
                 "conditioning": np.array([x.conditioning for x in r]), "flag": np.array([x.flag for x in r])}
 

@@ -1,7 +1,8 @@
 """The paper's anatomical-assistance scenarios on the whole ATP pipeline, closed loop in simulation.
 
-``python -m atp_warp.control.scenarios --scenario collision|singularity|refinement|all --out DIR --seconds S``
-writes ``DIR/scenarios.json`` and one PNG per scenario (atomic writes); parameters in ``configs/pipeline.yaml``.
+``python -m atp_warp.control.scenarios --scenario collision|singularity|refinement|all --out DIR --seconds S
+[--policy P]`` writes ``DIR/scenarios.json`` (with the τ_h policy's repo-relative path and sha256) and one PNG per
+scenario (atomic writes); parameters in ``configs/pipeline.yaml``.
 
 Loop (:func:`run_closed_loop`, 1 kHz): the simulated exoskeleton (:class:`~atp_warp.sim.exo.dynamics_warp.
 ExoBatch`, one world on Warp's CPU) is coupled to a wearer by the cuffs, τ_e = K_c (q_w − q) + D_c (q̇_w − q̇)
@@ -16,7 +17,8 @@ wearer_from_qh`); the passivity controller (:class:`~atp_warp.hw.stack.FastContr
   (J1..J4) over the window after the reversal against the unguided refiner replayed along the same motion
   (``drop_ratio_same_motion``, :func:`replay_unguided`) and against a second, unguided closed-loop run
   (``drop_ratio``: the policy-driven loop is chaotic, so this one mixes the guidance with trajectory divergence),
-  and the score's peak.
+  the score's peak, and per joint (:func:`collision_per_joint`) mean |τ_d|, the score's gradient and the obstacle
+  joint's ratio.
 * **singularity** (fig:anom_sing) — the arm is lowered towards J1 = J2 = 0 (shoulder_elv → 0), swept there and
   raised; with and without guidance; metric: the corrective bias Δτ_d = τ_d,guided − τ_d,unguided inside the
   singular region (σ_min(E_h) < threshold) and its projection on ∂σ_min/∂q_m (> 0: towards better conditioning),
@@ -38,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from atp_warp.cli import Parser, guarded
-from atp_warp.config import BadInput, atomic_write, load_config
+from atp_warp.config import BadInput, atomic_write, file_sha256, load_config, repo_relative
 from atp_warp.control.exo_loop import ExoLoop
 
 SCENARIOS = ("collision", "singularity", "refinement")
@@ -250,8 +252,25 @@ def scenario_collision(cfg: dict, seconds: float, scorer=None, source=None, poli
            "drop_ratio_same_motion": float(ng / ns) if ns > 0 else None,
            "peak_s": float(runs[True]["s"].max()), "mean_s_before": float(runs[True]["s"][t < t0].mean()),
            "mean_tau_e_norm_guided_nm": float(_norm4(runs[True]["tau_e"])[win].mean()),
-           "mean_tau_e_norm_unguided_nm": float(_norm4(runs[False]["tau_e"])[win].mean())}
+           "mean_tau_e_norm_unguided_nm": float(_norm4(runs[False]["tau_e"])[win].mean()),
+           **collision_per_joint(runs[True], win, obstacle)}
     return res, runs
+
+
+def collision_per_joint(guided: dict, win: np.ndarray, obstacle: Obstacle | None) -> dict:
+    """Where the guidance moves τ_d over the window, J1..J4: mean |τ_d| guided and unguided along the same motion,
+    the scorer's mean ∂s/∂τ_e (robot side; the guided refiner moves the wearer-side τ_d along it, grad_sign −1),
+    and, with an obstacle, the guided / unguided mean |τ_d| on the obstacle's joint (the torque that pushes into
+    it). The 4-joint norm of ``drop_ratio_same_motion`` can rise while the obstacle joint's torque drops: the
+    learned gradient also has components on joints the obstacle does not touch (docs/anomaly.md)."""
+    g = np.abs(guided["tau_d"][win, :4]).mean(axis=0)
+    u = np.abs(guided["tau_d_unguided_same_motion"][win, :4]).mean(axis=0)
+    out = {"mean_abs_tau_d_guided_nm": g.tolist(), "mean_abs_tau_d_unguided_same_motion_nm": u.tolist(),
+           "mean_grad_s": guided["grad_s"][win, :4].mean(axis=0).tolist()}
+    if obstacle is not None and obstacle.joint < 4:
+        j = obstacle.joint
+        out["drop_ratio_obstacle_joint_same_motion"] = float(g[j] / u[j]) if u[j] > 0 else None
+    return out
 
 
 SINGULARITY_SECONDS = 4.0  # the singularity scenario's length for the test and bench/score_policy.py
@@ -290,7 +309,7 @@ def scenario_singularity(cfg: dict, seconds: float, scorer=None, source=None, po
     return res, runs
 
 
-def scenario_refinement(cfg: dict, seconds: float, scorer=None, source=None) -> tuple[dict, dict]:
+def scenario_refinement(cfg: dict, seconds: float, scorer=None, source=None, policy_path=None) -> tuple[dict, dict]:
     from atp_warp.sim.exo.gravity import MyoArmGravity
     from atp_warp.tasks.motions import resolve_motions
 
@@ -300,7 +319,7 @@ def scenario_refinement(cfg: dict, seconds: float, scorer=None, source=None) -> 
 
     clip = resample(clip, 100.0) if float(clip.fps) != 100.0 else clip
     qh = np.asarray(clip.qpos, float)[: int(round(seconds * 100.0)) + 1]
-    pipe = build_pipeline(cfg, guidance=True, scorer=scorer, source=source)
+    pipe = build_pipeline(cfg, guidance=True, scorer=scorer, source=source, policy_path=policy_path)
     run = run_closed_loop(cfg, qh, 100.0, pipe, seconds)
     grav = MyoArmGravity()
     run["tau_g"] = np.array([grav.compensation_exo(q) for q in run["q"]])
@@ -399,6 +418,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seconds", type=float, default=None,
                    help="simulated seconds per scenario (default: collision 3, singularity 5.5, refinement 8)")
     p.add_argument("--config", default="pipeline", help="config name under configs/ (default pipeline)")
+    p.add_argument("--policy", default=None,
+                   help="the τ_h source's policy file (TorchScript or train.py checkpoint; default: the shipped "
+                        "assets/policy/policy.pt); needs the config's source: policy")
     return p
 
 
@@ -419,14 +441,23 @@ def main(argv: list[str] | None = None) -> int:
         raise BadInput(f"config {a.config!r}: {e}".splitlines()[0]) from None
     from pathlib import Path
 
+    prov = {}
+    if str(cfg.get("source", "policy")) == "policy":  # checked before any loop runs: a bad file is one line
+        from atp_warp.tasks.policy_io import SHIPPED_POLICY, load_policy
+
+        path = a.policy or SHIPPED_POLICY
+        load_policy(path)
+        prov = {"policy": repo_relative(path), "policy_sha256": file_sha256(path)}
+    elif a.policy is not None:
+        raise BadInput(f"--policy needs a config whose source is policy; {a.config} has source: {cfg.get('source')}")
     out = Path(a.out)
     names = SCENARIOS if a.scenario == "all" else (a.scenario,)
     results = {}
     for name in names:
         sec = DEFAULT_S[name] if a.seconds is None else a.seconds
-        res, runs = RUNNERS[name](cfg, sec)
+        res, runs = RUNNERS[name](cfg, sec, policy_path=a.policy)
         atomic_write(out / f"{name}.png", plot(name, res, runs, cfg))
-        results[name] = res
+        results[name] = {**res, **prov}
         print(f"{name}: done", file=sys.stderr)
     atomic_write(out / "scenarios.json", json.dumps(results, indent=2) + "\n")
     print(json.dumps(results, indent=2))
