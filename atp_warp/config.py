@@ -44,13 +44,16 @@ def load_config(name: str) -> dict[str, Any]:
 
 
 def repo_relative(path: str | os.PathLike) -> str:
-    """``path`` as results record it: relative to the repository root when inside it (so a JSON names the same
-    file on every clone), else as given."""
-    p = Path(path)
-    try:
-        return str(p.resolve().relative_to(ROOT))
-    except ValueError:
-        return str(p)
+    """``path`` as results record it: a file inside the checkout relative to its root (a tracked file has that
+    name on every clone), as given (a link inside the checkout keeps its own name) or once links are resolved;
+    anything else as an absolute path, so the record does not depend on the directory it was run from."""
+    p = Path(path).absolute()
+    for q in (Path(os.path.normpath(p)), p.resolve()):
+        try:
+            return q.relative_to(ROOT).as_posix()
+        except ValueError:
+            pass
+    return str(p.resolve())
 
 
 def file_sha256(path: str | os.PathLike) -> str:

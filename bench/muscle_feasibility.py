@@ -22,6 +22,7 @@ import numpy as np
 
 from _common import emit
 from atp_warp.cli import Parser, guarded
+from atp_warp.config import repo_relative
 
 
 class Capacity:
@@ -106,7 +107,7 @@ def main(argv=None) -> int:
         rows[c.name] = clip_feasibility(cap, c, args.every, args.tol, err)
         print(f"{c.name:20s} infeasible {rows[c.name]['infeasible_share']:.3f}", file=sys.stderr, flush=True)
     emit({"bench": "muscle_feasibility", "motions": args.motions, "every": args.every, "tol_nm": args.tol,
-          "policy": args.policy, "clips": rows}, args.out)
+          "policy": repo_relative(args.policy) if args.policy else None, "clips": rows}, args.out)
     return 0
 
 

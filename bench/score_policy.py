@@ -21,7 +21,8 @@ refined torque in the collision scenario (fig:anom_coli, ``collision``: ``scenar
 as the τ_h source and the shipped anomaly model; guided / unguided ‖τ_d‖ on the same motion below
 GUIDANCE_MAX_RATIO, the bound of tests/test_scenarios_anomaly.py; student H passed everything else and failed
 this once swapped in, docs/design.md; a candidate that fails it with the shipped model may pass with a model
-retrained on its own loop, which this does not try), and that it still biases τ_d away from the singularity
+retrained on its own loop, which this does not try; the per-joint |τ_d| and the obstacle joint's ratio are
+recorded, not rated, docs/anomaly.md "Collision"), and that it still biases τ_d away from the singularity
 (fig:anom_sing, ``singularity``: mean guided − unguided τ_d along the conditioning gradient above
 SINGULARITY_MIN_BIAS, as the test asks). The study's wearer is its fixed human model
 (configs/emg.yaml ``wearer_policy``), so the study rates each policy as the pipeline's torque source only; the
@@ -120,9 +121,10 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
     ``rs`` (joint, starts, horizon, tol) are the recovery trials' settings; ``emg_tasks`` the EMG study's tasks
     (default: all of configs/emg.yaml)."""
     import recovery
-    from atp_warp.config import load_config
+    from atp_warp.config import file_sha256, load_config, repo_relative
     from atp_warp.sim import myoarm
     from atp_warp.studies.emg import task_keys
+    from atp_warp.tasks.policy_io import SHIPPED_POLICY
     from atp_warp.tasks.imitation import TaskConfig
 
     rs = rs or RECOVERY
@@ -149,7 +151,8 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
     for lab, path in policies.items():
         rows = sorted((r for l, r in played if l == lab), key=lambda r: order.index(r["motion"]))
         long_row = next((r for r in rows if r["motion"] == long_name), None)
-        res = {"policy": str(path or "shipped"), "clips": rows,
+        res = {"policy": repo_relative(path) if path else "shipped", "policy_sha256": file_sha256(path or SHIPPED_POLICY),
+               "clips": rows,
                "heldout_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows])),
                "short_mean_rad": (float(np.mean(short)) if (short := [r["rmse_mean_rad"] for r in rows
                                                                       if r["motion"] != long_name]) else None),

@@ -11,7 +11,7 @@ def pytest_configure(config):
     """Start Warp before any test, so every test sees one numeric environment whatever runs before it: Warp's
     start changes the last bits of some CPU arithmetic, which the chaotic closed loops of the scenario tests
     amplify (docs/anomaly.md: collision drop ratio 0.965 without, 0.987 with; since the refiner's torque grid of
-    session 16 both give the same ratio, 0.962 since session 17's grid, so this start is kept only as a guard)."""
+    session 16 both give the same ratio, 0.962 with session 17's grid, 0.968 on 2026-12-24, so this start is kept only as a guard)."""
     import warp as wp
 
     wp.config.quiet = True

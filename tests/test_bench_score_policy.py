@@ -176,6 +176,10 @@ def test_scored_run_is_play_and_recovery(tmp_path, capsys):
     assert res["emg_wearer_policy"] == "assets/wearer/policy.pt"  # repo-relative: the same on every clone
     import hashlib
 
+    assert res["candidate"]["policy"] == "assets/policy/policy.pt" and res["baseline"]["policy"] == str(Path(other).resolve())
+    for lab, path in (("candidate", SHIPPED), ("baseline", other)):
+        assert res[lab]["policy_sha256"] == hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
     assert res["emg_wearer_policy_sha256"] == hashlib.sha256((ROOT / "assets" / "wearer" / "policy.pt").read_bytes()).hexdigest()
     assert res["candidate"]["heldout_mean_rad"] != res["baseline"]["heldout_mean_rad"]  # the perturbation shows
     assert res["verdict"] == score_policy.verdict(res["candidate"], res["baseline"])

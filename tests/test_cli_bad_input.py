@@ -123,3 +123,13 @@ def test_hw_run_refuses_a_file_that_is_no_policy_before_warp_starts(tmp_path):
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and "README.md" in err[0] and "checkpoint" in err[0], err
     assert not out.exists()
+
+
+def test_hw_run_refuses_a_policy_that_its_assist_would_ignore(tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "atp_warp.hw.run", "--virtual", "--sim-clock", "--seconds", "0.1",
+                        "--assist", "gravity", "--policy", str(ROOT / "assets" / "policy" / "policy.pt"),
+                        "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    err = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and r.stdout == "" and len(err) == 1 and "--assist gravity would ignore it" in err[0], err
+    assert not out.exists()

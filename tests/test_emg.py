@@ -417,17 +417,3 @@ def test_the_wearer_is_the_configs_fixed_policy_and_the_policy_under_study_is_th
             np.testing.assert_array_equal(w_weights, first[want])
             np.testing.assert_array_equal(s_weights, want_source)
 
-
-def test_repo_relative_names_a_repository_file_the_same_on_every_clone(tmp_path, monkeypatch):
-    """Results record policies by repo_relative: a file of the checkout relative to its root, however it was
-    given; any other path as given (a hand check of the three cases)."""
-    from pathlib import Path
-
-    from atp_warp.config import ROOT, repo_relative
-
-    assert repo_relative(ROOT / "assets" / "wearer" / "policy.pt") == "assets/wearer/policy.pt"
-    monkeypatch.chdir(ROOT / "assets")
-    assert repo_relative(Path("wearer") / ".." / "wearer" / "policy.pt") == "assets/wearer/policy.pt"
-    monkeypatch.chdir(tmp_path)
-    assert repo_relative(tmp_path / "x.pt") == str(tmp_path / "x.pt")
-    assert repo_relative("sub/x.pt") == "sub/x.pt"

@@ -146,11 +146,13 @@ def test_nonfinite_sensor_gives_safe_decay():
     assert np.abs(pipe.tau_d).sum() < held
 
 
-def test_cli_bad_input_exit_2(tmp_path, capsys):
+def test_cli_bad_input_exit_2(tmp_path, capsys, monkeypatch):
     assert S.main(["--scenario", "nope", "--out", str(tmp_path)]) == 2
     assert S.main(["--scenario", "collision", "--out", str(tmp_path), "--seconds", "-1"]) == 2
     assert S.main(["--scenario", "collision", "--out", str(tmp_path), "--config", "no_such_cfg"]) == 2
+    monkeypatch.setattr(S, "run_closed_loop", lambda *a, **k: pytest.fail("a bad --policy must stop before any loop"))
     (tmp_path / "junk.pt").write_bytes(b"not a policy")
+    assert S.main(["--scenario", "collision", "--out", str(tmp_path), "--policy", " "]) == 2
     assert S.main(["--scenario", "collision", "--out", str(tmp_path), "--policy", str(tmp_path / "junk.pt")]) == 2
     assert S.main(["--scenario", "collision", "--out", str(tmp_path), "--policy", str(tmp_path / "none.pt")]) == 2
     assert not (tmp_path / "scenarios.json").exists() and not list(tmp_path.glob("*.png"))

@@ -39,7 +39,7 @@ def test_collision_guidance_lowers_refined_torque(cfg):
     before, win = (t > 0.5) & (t < t0), (t >= t0) & (t <= t0 + cfg["collision"]["window_s"])
     assert g["s"][before].max() < 1.0 and g["s"][win].max() > 10.0
     assert res["mean_tau_d_norm_unguided_same_motion_nm"] > 5.0
-    # measured 0.962 with the 2^-20 torque grid of session 17 (0.941 with session 16's 2^-30 grid, with or without
+    # measured 0.968 on 2026-12-24; 0.962 with the 2^-20 torque grid of session 17 (0.941 with session 16's 2^-30 grid, with or without
     # Warp initialised; 0.987 / 0.965 before any grid, 0.924 before the tank-scale smoothing of docs/passivity.md item 3); without guidance exactly 1
     assert res["drop_ratio_same_motion"] < S.GUIDANCE_MAX_RATIO, res
     d = np.linalg.norm(g["tau_d"] - g["tau_d_unguided_same_motion"], axis=1)

@@ -35,8 +35,13 @@ def test_bad_history_exits_2(tmp_path, capsys):
     one = tmp_path / "one.json"
     one.write_text(json.dumps(_hist([0])))
     assert training_plot.main([str(one), "--out", str(tmp_path / "x.png")]) == 2  # no curve from one point
-    assert training_plot.main([str(one), "--out", str(tmp_path / "x.txt")]) == 2  # it would write a PNG there
-    assert "at least two" in capsys.readouterr().err and not list(tmp_path.glob("x.*"))
+    assert "two iterations apart" in capsys.readouterr().err and not list(tmp_path.glob("x.*"))
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps(_hist(range(3))))
+    assert training_plot.main([str(good), "--out", str(tmp_path / "x.txt")]) == 2  # it would write a PNG there
+    assert "give a file name ending in .png" in capsys.readouterr().err
+    assert training_plot.main([str(good), "--out", str(tmp_path / "x.png"), "--csv", str(tmp_path / "x.txt")]) == 2
+    assert "give a file name ending in .csv" in capsys.readouterr().err and not list(tmp_path.glob("x.*"))
 
 
 def _table(means):

@@ -1,8 +1,8 @@
 """The paper's anatomical-assistance scenarios on the whole ATP pipeline, closed loop in simulation.
 
 ``python -m atp_warp.control.scenarios --scenario collision|singularity|refinement|all --out DIR --seconds S
-[--policy P]`` writes ``DIR/scenarios.json`` (with the τ_h policy's repo-relative path and sha256) and one PNG per
-scenario (atomic writes); parameters in ``configs/pipeline.yaml``.
+[--policy P]`` writes ``DIR/scenarios.json`` (with a policy τ_h source, as configs/pipeline.yaml has, the policy's
+repo-relative path and sha256) and one PNG per scenario (atomic writes); parameters in ``configs/pipeline.yaml``.
 
 Loop (:func:`run_closed_loop`, 1 kHz): the simulated exoskeleton (:class:`~atp_warp.sim.exo.dynamics_warp.
 ExoBatch`, one world on Warp's CPU) is coupled to a wearer by the cuffs, τ_e = K_c (q_w − q) + D_c (q̇_w − q̇)
@@ -259,17 +259,17 @@ def scenario_collision(cfg: dict, seconds: float, scorer=None, source=None, poli
 
 def collision_per_joint(guided: dict, win: np.ndarray, obstacle: Obstacle | None) -> dict:
     """Where the guidance moves τ_d over the window, J1..J4: mean |τ_d| guided and unguided along the same motion,
-    the scorer's mean ∂s/∂τ_e (robot side; the guided refiner moves the wearer-side τ_d along it, grad_sign −1),
-    and, with an obstacle, the guided / unguided mean |τ_d| on the obstacle's joint (the torque that pushes into
-    it). The 4-joint norm of ``drop_ratio_same_motion`` can rise while the obstacle joint's torque drops: the
+    the mean shift τ_d,guided − τ_d,unguided, the scorer's mean ∂s/∂τ_e (robot side; the guided refiner moves the
+    wearer-side τ_d along it, grad_sign −1), and the guided / unguided mean |τ_d| on the obstacle's joint (None
+    without an obstacle on J1..J4). The 4-joint norm of ``drop_ratio_same_motion`` can rise while the obstacle joint's torque drops: the
     learned gradient also has components on joints the obstacle does not touch (docs/anomaly.md)."""
-    g = np.abs(guided["tau_d"][win, :4]).mean(axis=0)
-    u = np.abs(guided["tau_d_unguided_same_motion"][win, :4]).mean(axis=0)
+    tg, tu = guided["tau_d"][win, :4], guided["tau_d_unguided_same_motion"][win, :4]
+    g, u = np.abs(tg).mean(axis=0), np.abs(tu).mean(axis=0)
     out = {"mean_abs_tau_d_guided_nm": g.tolist(), "mean_abs_tau_d_unguided_same_motion_nm": u.tolist(),
+           "mean_tau_d_shift_nm": (tg - tu).mean(axis=0).tolist(),
            "mean_grad_s": guided["grad_s"][win, :4].mean(axis=0).tolist()}
-    if obstacle is not None and obstacle.joint < 4:
-        j = obstacle.joint
-        out["drop_ratio_obstacle_joint_same_motion"] = float(g[j] / u[j]) if u[j] > 0 else None
+    j = None if obstacle is None or obstacle.joint >= 4 else obstacle.joint
+    out["drop_ratio_obstacle_joint_same_motion"] = float(g[j] / u[j]) if j is not None and u[j] > 0 else None
     return out
 
 
@@ -442,6 +442,8 @@ def main(argv: list[str] | None = None) -> int:
     from pathlib import Path
 
     prov = {}
+    if a.policy is not None and not a.policy.strip():
+        raise BadInput("--policy is empty: give a policy file")
     if str(cfg.get("source", "policy")) == "policy":  # checked before any loop runs: a bad file is one line
         from atp_warp.tasks.policy_io import SHIPPED_POLICY, load_policy
 

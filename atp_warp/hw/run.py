@@ -35,7 +35,7 @@ import time
 from pathlib import Path
 
 from atp_warp.cli import Parser, guarded
-from atp_warp.config import BadInput, atomic_write
+from atp_warp.config import BadInput, atomic_write, repo_relative
 
 from .hwconfig import load_hw
 from .safety import startup_checks
@@ -88,6 +88,8 @@ def _assist_spec(a, cfg):
     from .stack import AssistSpec
 
     kind, path = a.assist, a.policy
+    if path is not None and kind not in ("auto", "policy"):
+        raise BadInput(f"--policy is the policy source's file; --assist {kind} would ignore it")
     if kind in ("auto", "policy"):
         from atp_warp.tasks.policy_io import SHIPPED_POLICY, load_policy
 
@@ -161,7 +163,7 @@ def run(a) -> dict:
             device.stop()
         summary = {
             "virtual": bool(a.virtual), "clock": "sim" if a.sim_clock else "wall", "seconds": a.seconds,
-            "wall_s": round(wall, 3), "control_hz": cfg.control_hz, "config": str(cfg.path),
+            "wall_s": round(wall, 3), "control_hz": cfg.control_hz, "config": repo_relative(cfg.path),
             "virtual_device_runs": ("lockstep" if a.sim_clock else a.device) if a.virtual else None,
             "device": {"cpu": _cpu(), "cores": os.cpu_count(), "python": platform.python_version()},
             "assist_source": spec.assist.label(), "models": spec.models, "guidance": spec.guidance,

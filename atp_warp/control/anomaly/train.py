@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from atp_warp.cli import Parser, positive_int
-from atp_warp.config import BadInput, atomic_write, load_config
+from atp_warp.config import BadInput, atomic_write, load_config, repo_relative
 
 from . import data as D
 from .model import AnomalyModel, ModelConfig, auroc, save_script
@@ -194,7 +194,7 @@ def run_anomaly(cfg: dict, recs: dict[str, D.Recording], out_dir: Path, steps: i
     check = D.windows(recs["heldout"], D.window_ends(recs["heldout"], W, 97), W)
     diff = float(np.abs(scores(scripted, check) - scores(model, check)).max())
     metrics = {
-        "model": str(path), "bytes": path.stat().st_size,
+        "model": repo_relative(path), "bytes": path.stat().st_size,
         "parameters": int(sum(p.numel() for p in model.parameters())),
         "config": dataclasses.asdict(mcfg),
         "train": {**tcfg, "steps": int(tcfg.get("steps", 4000) if steps is None else steps),
@@ -225,7 +225,7 @@ def run_intention(icfg_name: str, recs: dict[str, D.Recording], rate_hz: float, 
     cv = net.constant_velocity(torch.from_numpy(hin)).numpy()
     learned, base = I.rmse(pred, htgt), I.rmse(cv, htgt)
     metrics = {
-        "model": str(path), "bytes": path.stat().st_size,
+        "model": repo_relative(path), "bytes": path.stat().st_size,
         "parameters": int(sum(p.numel() for p in net.parameters())),
         "config": dataclasses.asdict(icfg), "train_windows": int(len(inp)), "train_seconds": round(train_s, 1),
         "heldout_windows": int(len(hin)), "horizons_s": [h / rate_hz for h in icfg.horizons],
