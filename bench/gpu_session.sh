@@ -20,7 +20,8 @@
 #                                       # bench/score_policy.py on all CPU cores -> score.json, ~1-2 min). Every training
 #                                       # call of sessions 4 and 5 was taken back (4 of 4), so chunks lose at most
 #                                       # one piece: carry the last returned checkpoint into a fresh machine's bundle
-#   bash bench/gpu_session.sh kernels   # bench/exo.py and bench/controller.py on the GPU (~2 min): exo_gpu.json,
+#   bash bench/gpu_session.sh kernels   # bench/exo.py and bench/controller.py on the GPU (~2 min warm, up to ~8 min
+#                                       # on a fresh machine's cold kernel cache): exo_gpu.json,
 #                                       # controller_gpu.json
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_MIN minutes per policy, T4_FAMILIES,
 #                                       # NUM_ENVS, T4_JOINT: the shipped policy unless "train", T4_TIMEOUT);
@@ -100,8 +101,9 @@ case "${1:-bench}" in
     timeout 300 python bench/env_step.py --device cuda:0 --nworld 8192 1024 4096 --steps 30 --train-iters 3 \
       --train-set algorithm.num_learning_epochs=1 --out "$OUT/env_gpu.json" >> "$log" 2>&1  # env_h100_v7/v8
     ;;
-  kernels)   # the exo-dynamics and passivity-controller benches, whose GPU rows docs/benchmarks.md lacks (~2 min;
-    # WORLDS overrides the world counts, e.g. for a CPU dry run: DEVICE=cpu WORLDS="16 64")
+  kernels)   # the exo-dynamics and passivity-controller benches, whose GPU rows docs/benchmarks.md lacks (~2 min
+    # with a warm kernel cache; on a fresh machine the exo module alone compiled for 198 s in session 22: give the
+    # call 540 s; WORLDS overrides the world counts, e.g. for a CPU dry run: DEVICE=cpu WORLDS="16 64")
     dev=${DEVICE:-cuda}; [ "$dev" = cpu ] || dev=cuda:0
     # shellcheck disable=SC2086
     timeout 240 python bench/exo.py --device "$dev" --nworld ${WORLDS:-1024 16384 65536 262144} \
