@@ -53,23 +53,29 @@ def _run(sf, sources, k0, k1, u=40.0):
 
 
 def test_a_loop_stall_goes_safe_and_the_rates_span_it(cfg):
-    """A 20-ms gap between cycles: the frames that piled up look fresh, but the loop's own watchdog stops; the
-    encoder rate afterwards is the angle change over the gap's real length, not over one period."""
+    """A 20-ms gap between cycles: the frames that piled up look fresh, but the loop's own watchdog stops. The
+    backlog is more than one cycle's read cap, so the first cycle after the gap gets angles from inside it: the
+    encoder rates hold there, and the next cycle's rate is the angle change over the whole 22 ms. Before, that
+    cycle read the rest of the backlog and divided it by one period: 14.7 rad/s on J5 against a true 1.7."""
     from atp_warp.hw.rig import Rig
 
     rig = Rig(cfg)
     d, dev = rig.driver, rig.device
+    log = {}
     try:
         d.safety.enter()
-        t, T, rates = 0.0, cfg.period_s, []
+        t, T = 0.0, cfg.period_s
         for k in range(430):
             if k == 300:
                 t += 0.020
             dev.advance_to(t)
             d.cycle(t)
+            if 299 <= k <= 301:
+                log[k] = (t, d.router.state.q[2:].copy(), d.router.state.qd[2:].copy(), dev.true_state())
             if k == 300:
-                rates = (d.router.state.qd[2:].copy(), dev.true_state()["qd"][2:])
                 mode_after = d.safety.mode
+            if k > 300:  # no rate after the gap is far from the plant's (quantisation and the gap's acceleration)
+                assert np.all(np.abs(d.router.state.qd[2:]) < np.abs(dev.true_state()["qd"][2:]).max() + 0.5), k
             t += T
         mode_end = d.safety.mode  # before shutdown() stops it
     finally:
@@ -80,10 +86,14 @@ def test_a_loop_stall_goes_safe_and_the_rates_span_it(cfg):
     assert "loop stalled 21.0 ms" in fault.detail and not fault.latched
     assert d.safety.loop_stalls == 1 and not d.safety.fault_to_zero_s  # not a source timeout's reaction time
     assert mode_end == Mode.RUN and d.safety.recover_epoch == 1  # recovered after recover_s of regular cycles
-    est, true = rates
-    # over the gap the estimate is the mean rate of those 21 ms (the true rate at its end differs by the
-    # acceleration over the gap); the old per-period division made it ~20x the true rate
-    assert np.all(np.abs(est) < 3 * np.abs(true) + 0.05), (est, true)
+    (t0, q0, qd0, _), (_, _, qd_held, _), (t2, q2, qd2, true2) = log[299], log[300], log[301]
+    np.testing.assert_array_equal(qd_held, qd0)  # the backlogged cycle holds the rates
+    assert d.router.backlog_holds == 3  # J3..J5, that one cycle
+    np.testing.assert_allclose(qd2, (q2 - q0) / (t2 - t0), rtol=1e-12)  # the backward difference over 22 ms
+    q_true0 = log[299][3]["q"][2:]
+    enc_res = np.array([e.frame.fields[0].scale for e in cfg.encoders])  # angle steps: the rate's is 2·res / 22 ms
+    err = qd2 - (true2["q"][2:] - q_true0) / (t2 - t0)  # against the plant's mean rate over the gap
+    assert np.all(np.abs(err) <= 2 * enc_res / (t2 - t0)), (err, enc_res)
     assert d.safety.max_sent_nm.max() < 49.0  # nothing ran into the limit
 
 

@@ -194,14 +194,16 @@ class Driver:
 
     # ---- the cycle ---------------------------------------------------------------------------------------
     def read(self, now: float) -> None:
-        ingest = self.router.ingest
+        ingest, backlog = self.router.ingest, set()
         for name, bus in self._rx:
             for _ in range(MAX_FRAMES_PER_BUS):
                 msg = bus.recv(0.0)
                 if msg is None:
                     break
                 ingest(name, msg, now)
-        self.router.end_cycle(now)
+            else:  # the cap was reached: frames may still wait, so this bus's newest values are not yet in
+                backlog.add(name)
+        self.router.end_cycle(now, backlog)
 
     def update(self, now: float) -> None:
         st = self.router.state

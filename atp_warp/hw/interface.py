@@ -140,6 +140,8 @@ class FrameRouter:
         self._q_last = np.zeros(3)  # per encoder: the angle at its last rate update
         self._t_last = np.full(3, math.nan)  # and that cycle's time (NaN: no angle yet)
         self._enc_new = np.zeros(3, dtype=bool)  # a new angle arrived this cycle
+        self._enc_bus = [e.bus for e in cfg.encoders]
+        self.backlog_holds = 0  # encoder-rate updates held because their bus still had frames waiting
 
     # ------------------------------------------------------------------------------------------------------
     def ingest(self, bus: str, msg, now: float) -> bool:
@@ -294,13 +296,22 @@ class FrameRouter:
         return True
 
     # ------------------------------------------------------------------------------------------------------
-    def end_cycle(self, now: float) -> None:
+    def end_cycle(self, now: float, backlog: frozenset[str] | set[str] = frozenset()) -> None:
         """After all frames of the cycle at loop time ``now``: the rates of the J3..J5 encoders that delivered a
         new angle, q̇ ← q̇ + a·((q − q_last)/Δt − q̇) with Δt the loop time since their last update in whole
         periods (at least one) and a = min(1, ω·Δt) (the dirty derivative ω·s/(s + ω) at a fixed step; a = 1 is
-        the backward difference). A regular 1 kHz stream gives exactly the fixed-step filter."""
+        the backward difference). A regular 1 kHz stream gives exactly the fixed-step filter.
+
+        ``backlog``: the buses whose frames were not all read this cycle (the reader's per-cycle cap, after a
+        stall). Their encoders' angles are older than ``now``, so their rates hold (counted in
+        :attr:`backlog_holds`) and the next update divides the whole change by the whole time; dividing it by
+        ``now`` − t_last would understate the rate now and overstate it by the rest of the backlog next cycle
+        (8.6× the true rate after a 20-ms stall, tests/test_hw_safety_audit.py)."""
         T = self.cfg.period_s
         for i in np.flatnonzero(self._enc_new):
+            if self._enc_bus[i] in backlog:
+                self.backlog_holds += 1
+                continue
             # whole periods: the angles were sampled on the encoder's clock, so a late cycle start is not rate
             dt = T * max(1.0, round((now - self._t_last[i]) / T))
             q = self.state.q[2 + i]
@@ -313,4 +324,4 @@ class FrameRouter:
     def counters(self) -> dict:
         return {"rx": self.rx, "rejected": dict(sorted(self.rejected.items())),
                 "rejected_total": int(sum(self.rejected.values())), "duplicates": self.duplicates,
-                "seeding": self.seeding}
+                "seeding": self.seeding, "backlog_holds": self.backlog_holds}
