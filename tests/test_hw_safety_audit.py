@@ -71,11 +71,12 @@ def test_a_loop_stall_goes_safe_and_the_rates_span_it(cfg):
             dev.advance_to(t)
             d.cycle(t)
             if 299 <= k <= 301:
-                log[k] = (t, d.router.state.q[2:].copy(), d.router.state.qd[2:].copy(), dev.true_state())
+                log[k] = (t, d.router.state.q[2:].copy(), d.router.state.qd[2:].copy(), dev.true_state(),
+                          set(d._backlog))
             if k == 300:
                 mode_after = d.safety.mode
-            if k > 300:  # no rate after the gap is far from the plant's (quantisation and the gap's acceleration)
-                assert np.all(np.abs(d.router.state.qd[2:]) < np.abs(dev.true_state()["qd"][2:]).max() + 0.5), k
+            if k > 301:  # after the cycle that spans the gap (checked below), every rate is the plant's
+                assert np.all(np.abs(d.router.state.qd[2:] - dev.true_state()["qd"][2:]) < 0.3), k
             t += T
         mode_end = d.safety.mode  # before shutdown() stops it
     finally:
@@ -86,15 +87,81 @@ def test_a_loop_stall_goes_safe_and_the_rates_span_it(cfg):
     assert "loop stalled 21.0 ms" in fault.detail and not fault.latched
     assert d.safety.loop_stalls == 1 and not d.safety.fault_to_zero_s  # not a source timeout's reaction time
     assert mode_end == Mode.RUN and d.safety.recover_epoch == 1  # recovered after recover_s of regular cycles
-    (t0, q0, qd0, _), (_, _, qd_held, _), (t2, q2, qd2, true2) = log[299], log[300], log[301]
+    (t0, q0, qd0, _, _), (_, _, qd_held, _, behind), (t2, q2, qd2, true2, after) = log[299], log[300], log[301]
+    assert behind == {"sensors"} and not after  # 21 ms of frames: more than one cycle's cap, less than two
     np.testing.assert_array_equal(qd_held, qd0)  # the backlogged cycle holds the rates
     assert d.router.backlog_holds == 3  # J3..J5, that one cycle
     np.testing.assert_allclose(qd2, (q2 - q0) / (t2 - t0), rtol=1e-12)  # the backward difference over 22 ms
-    q_true0 = log[299][3]["q"][2:]
-    enc_res = np.array([e.frame.fields[0].scale for e in cfg.encoders])  # angle steps: the rate's is 2·res / 22 ms
+    q_true0 = log[299][3]["q"][2:]  # the plant at the cycle before the gap
+    enc_res = np.array([e.frame.field("angle_rad").scale for e in cfg.encoders])  # angle steps: the rate's is 2·res / 22 ms
     err = qd2 - (true2["q"][2:] - q_true0) / (t2 - t0)  # against the plant's mean rate over the gap
     assert np.all(np.abs(err) <= 2 * enc_res / (t2 - t0)), (err, enc_res)
     assert d.safety.max_sent_nm.max() < 49.0  # nothing ran into the limit
+
+
+def test_a_start_up_backlog_keeps_init_until_it_is_read(cfg):
+    """Frames that streamed in before the first cycle (the buses open before the lane is built) are read 64 per
+    bus and cycle; while a bus is still behind, its values are old, so INIT does not go to RUN. Before, RUN came
+    at cycle 2 with the J3..J5 rates frozen at 0 while the backlog was read (the plant reached 4-8 rad/s)."""
+    from atp_warp.hw.rig import Rig
+
+    rig = Rig(cfg)
+    d, dev = rig.driver, rig.device
+    seen = []
+    try:
+        dev.advance_to(0.3)
+        d.safety.enter()
+        t = 0.3
+        for k in range(80):
+            dev.advance_to(t)
+            d.cycle(t)
+            seen.append((d.safety.mode, bool(d._backlog)))
+            if d.safety.mode == Mode.RUN:  # the rates are the plant's once running
+                assert np.all(np.abs(d.router.state.qd[2:] - dev.true_state()["qd"][2:]) < 0.3), k
+            t += cfg.period_s
+    finally:
+        d.shutdown()
+        rig.close()
+    behind = [k for k, (_, b) in enumerate(seen) if b]
+    first_run = next(k for k, (m, _) in enumerate(seen) if m == Mode.RUN)
+    assert len(behind) >= 10 and first_run > behind[-1]  # ~0.3 s of frames: many cycles behind, then RUN
+    assert not any(m == Mode.RUN and b for m, b in seen) and not d.safety.faults
+
+
+def test_a_babbling_node_goes_safe_within_the_watchdog_timeout(cfg):
+    """A node flooding the sensors bus keeps every source "fresh" by read time while the reader falls behind: a
+    backlog longer than watchdog.timeout_s in RUN is a watchdog fault (unlatched); RUN again once it stops."""
+    import can
+
+    from atp_warp.hw.driver import open_buses
+    from atp_warp.hw.rig import Rig
+
+    rig = Rig(cfg)
+    d, dev = rig.driver, rig.device
+    babbler = open_buses(cfg, "virtual", dev.channels)["sensors"]
+    modes = []
+    try:
+        d.safety.enter()
+        t, T = 0.0, cfg.period_s
+        for k in range(1400):
+            dev.advance_to(t)
+            if 500 <= k < 700:
+                for _ in range(70):  # more than the reader's cap per cycle
+                    babbler.send(can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False))
+            d.cycle(t)
+            modes.append(d.safety.mode)
+            t += T
+    finally:
+        d.shutdown()
+        babbler.shutdown()
+        rig.close()
+    assert modes[499] == Mode.RUN
+    safe_at = next(k for k in range(500, 700) if modes[k] == Mode.SAFE)
+    assert safe_at - 500 <= round(cfg.watchdog_timeout_s / T) + 1  # within the timeout (+ the cycle that sees it)
+    assert all(m == Mode.SAFE for m in modes[safe_at:700])  # no recovery while it babbles
+    fault = next(f for f in d.safety.faults if f.kind == "watchdog")
+    assert "backlog on sensors" in fault.detail and not fault.latched and d.safety.backlogs == 1
+    assert modes[-1] == Mode.RUN  # the backlog read away, recover_s of regular cycles later
 
 
 def test_a_dropped_encoder_frame_holds_the_rate(cfg):

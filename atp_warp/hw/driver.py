@@ -174,6 +174,7 @@ class Driver:
         self.u = np.zeros(5)
         self.tau_d = np.zeros(5)
         self._rx = list(buses.items())
+        self._backlog: set[str] = set()  # buses whose frames were not all read this cycle (MAX_FRAMES_PER_BUS)
         self._epoch = 0
         self._imu_seq = 0
         self._imu_stale = True
@@ -194,7 +195,8 @@ class Driver:
 
     # ---- the cycle ---------------------------------------------------------------------------------------
     def read(self, now: float) -> None:
-        ingest, backlog = self.router.ingest, set()
+        ingest, backlog = self.router.ingest, self._backlog
+        backlog.clear()
         for name, bus in self._rx:
             for _ in range(MAX_FRAMES_PER_BUS):
                 msg = bus.recv(0.0)
@@ -203,14 +205,14 @@ class Driver:
                 ingest(name, msg, now)
             else:  # the cap was reached: frames may still wait, so this bus's newest values are not yet in
                 backlog.add(name)
-        self.router.end_cycle(now, backlog)
+        self.router.end_cycle(now, backlog)  # and the safety layer's supervise (update)
 
     def update(self, now: float) -> None:
         st = self.router.state
-        mode = self.safety.supervise(now, st, self.router.estop_requested)
+        mode = self.safety.supervise(now, st, self.router.estop_requested, self._backlog)
         lane_stale = False
         if self.lane is not None:
-            if st.imu_seq != self._imu_seq:
+            if st.imu_seq != self._imu_seq and not self._backlog:  # a backlog's pose is old: the next cycle's
                 self._imu_seq = st.imu_seq
                 self.lane.submit(pack_sample(now, st, self._sample))
             out = self.lane.poll(now)
@@ -358,7 +360,7 @@ class Driver:
                        "watchdog_reaction_ms": {
                            "max": round(1e3 * max(sf.fault_to_zero_s), 4) if sf.fault_to_zero_s else None,
                            "trips": len(sf.fault_to_zero_s)},
-                       "loop_stalls": sf.loop_stalls,
+                       "loop_stalls": sf.loop_stalls, "backlogs": sf.backlogs,
                        "faults": [f.as_dict() for f in sf.faults[:50]], "faults_total": len(sf.faults)},
         }
         return out

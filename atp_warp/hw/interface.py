@@ -140,6 +140,7 @@ class FrameRouter:
         self._q_last = np.zeros(3)  # per encoder: the angle at its last rate update
         self._t_last = np.full(3, math.nan)  # and that cycle's time (NaN: no angle yet)
         self._enc_new = np.zeros(3, dtype=bool)  # a new angle arrived this cycle
+        self._enc_seed = np.zeros(3, dtype=bool)  # a first angle arrived: seed q_last at a cycle without backlog
         self._enc_bus = [e.bus for e in cfg.encoders]
         self.backlog_holds = 0  # encoder-rate updates held because their bus still had frames waiting
 
@@ -275,8 +276,8 @@ class FrameRouter:
         q = got[1]
         i = e.index - 2
         self.state.q[e.index] = q
-        if fresh_start:  # first accepted value: the rate starts from 0, not q/dt
-            self._q_last[i], self._t_last[i] = q, now
+        if fresh_start or math.isnan(self._t_last[i]):  # first value: the rate starts from 0, not q/dt
+            self._enc_seed[i] = True
         else:
             self._enc_new[i] = True
         return True
@@ -308,6 +309,10 @@ class FrameRouter:
         ``now`` − t_last would understate the rate now and overstate it by the rest of the backlog next cycle
         (8.6× the true rate after a 20-ms stall, tests/test_hw_safety_audit.py)."""
         T = self.cfg.period_s
+        for i in np.flatnonzero(self._enc_seed):  # a first angle from inside a backlog is older than now
+            if self._enc_bus[i] not in backlog:
+                self._q_last[i], self._t_last[i] = self.state.q[2 + i], now
+                self._enc_seed[i] = False
         for i in np.flatnonzero(self._enc_new):
             if self._enc_bus[i] in backlog:
                 self.backlog_holds += 1

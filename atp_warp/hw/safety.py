@@ -224,6 +224,8 @@ class SafetyLayer:
         self._off_bursts = 0
         self._last_now: float | None = None  # the previous cycle's time (the loop's own watchdog)
         self.loop_stalls = 0
+        self._backlog_since: dict[str, float] = {}  # bus → since when its frames were not all read, every cycle
+        self.backlogs = 0  # RUN → SAFE because a bus stayed backlogged longer than the watchdog timeout
         self._mit_head: dict[float, tuple[int, ...]] = {}
         self._t_zero = ak80.float_to_uint(0.0, ak80.T_MIN, ak80.T_MAX, 12)
         self.fault_to_zero_s: list[float] = []  # delays from a watchdog timeout to the first zero command
@@ -239,8 +241,13 @@ class SafetyLayer:
         """Request an e-stop; takes effect at the next :meth:`supervise` (thread-safe: one assignment)."""
         self._estop_reason = reason
 
-    def supervise(self, now: float, st: SensorState, estop_frame: bool = False) -> Mode:
-        """Advance the mode machine for this cycle (module docstring)."""
+    def supervise(self, now: float, st: SensorState, estop_frame: bool = False,
+                  backlog: frozenset[str] | set[str] = frozenset()) -> Mode:
+        """Advance the mode machine for this cycle (module docstring). ``backlog``: the buses whose frames the
+        driver did not all read this cycle (its per-cycle cap). Their frames carry the read time, so they look
+        fresh while their values are older: a backlog blocks INIT → RUN and the SAFE recovery, and one that lasts
+        longer than the watchdog timeout in RUN is a watchdog fault (a babbling node, or a queue that filled
+        while the loop was not reading)."""
         if self._t0 is None:
             self._t0 = now
         if estop_frame and self._estop_reason is None:
@@ -261,10 +268,13 @@ class SafetyLayer:
             self._fault(now, "dd_status", "; ".join(dd), True)
         loop_gap = None if self._last_now is None else now - self._last_now
         self._last_now = now
+        self._backlog_since = {b: self._backlog_since.get(b, now) for b in sorted(backlog)}
+        behind = [(b, now - t) for b, t in self._backlog_since.items() if now - t > timeout]
         if self.mode == Mode.INIT:
             if self._latched:  # a motor / drive fault seen at start stays a fault once its byte clears
                 self.mode = Mode.SAFE
-            elif not stale and not err and not dd and not (loop_gap is not None and loop_gap > timeout):
+            elif (not stale and not err and not dd and not backlog
+                  and not (loop_gap is not None and loop_gap > timeout)):
                 self.mode = Mode.RUN
             elif now - self._t0 > self.cfg.startup_timeout_s:
                 self._fault(now, "startup", f"no frames within {self.cfg.startup_timeout_s} s from "
@@ -278,6 +288,12 @@ class SafetyLayer:
                 self.loop_stalls += 1  # not a reaction time (fault_to_zero_s): nothing was sent during the stall
                 self.mode = Mode.SAFE
                 self._fresh_since = None
+            elif behind:
+                self._fault(now, "watchdog", "backlog on " + ", ".join(f"{b} ({1e3 * a:.1f} ms)" for b, a in behind)
+                            + ": its frames are older than their read time", self.cfg.recover_s is None)
+                self.backlogs += 1
+                self.mode = Mode.SAFE
+                self._fresh_since = None
             elif stale:
                 age = max(now - st.last_rx[self.sources.index(s)] for s in stale)
                 self._fault(now, "watchdog", f"stale {', '.join(stale)} ({1e3 * age:.1f} ms)",
@@ -288,7 +304,7 @@ class SafetyLayer:
             elif err or dd:
                 self.mode = Mode.SAFE
         elif self.mode == Mode.SAFE and not self._latched:
-            if stale or err or dd or (loop_gap is not None and loop_gap > timeout):
+            if stale or err or dd or backlog or (loop_gap is not None and loop_gap > timeout):
                 self._fresh_since = None
             else:
                 self._fresh_since = now if self._fresh_since is None else self._fresh_since
