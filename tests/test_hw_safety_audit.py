@@ -116,8 +116,8 @@ def test_a_start_up_backlog_keeps_init_until_it_is_read(cfg):
             dev.advance_to(t)
             d.cycle(t)
             seen.append((d.safety.mode, bool(d._backlog)))
-            if d.safety.mode == Mode.RUN:  # the rates are the plant's once running
-                assert np.all(np.abs(d.router.state.qd[2:] - dev.true_state()["qd"][2:]) < 0.3), k
+            if d.safety.mode == Mode.RUN:  # the rates are the plant's once running, measured from the first cycle
+                assert d.router.rates_ready and np.all(np.abs(d.router.state.qd[2:] - dev.true_state()["qd"][2:]) < 0.3), k
             t += cfg.period_s
     finally:
         d.shutdown()
@@ -162,6 +162,36 @@ def test_a_babbling_node_goes_safe_within_the_watchdog_timeout(cfg):
     fault = next(f for f in d.safety.faults if f.kind == "watchdog")
     assert "backlog on sensors" in fault.detail and not fault.latched and d.safety.backlogs == 1
     assert modes[-1] == Mode.RUN  # the backlog read away, recover_s of regular cycles later
+
+
+def test_a_backlog_that_never_clears_names_itself(cfg):
+    """A node babbling from the first cycle: every source is fresh by read time, the bus never catches up, so
+    INIT never goes to RUN, and the latched start-up fault says why (it said "no frames ... from none")."""
+    import can
+
+    from atp_warp.hw.driver import open_buses
+    from atp_warp.hw.rig import Rig
+
+    rig = Rig(cfg)
+    d, dev = rig.driver, rig.device
+    babbler = open_buses(cfg, "virtual", dev.channels)["sensors"]
+    try:
+        d.safety.enter()
+        t, n = 0.0, int(round((cfg.startup_timeout_s + 0.05) / cfg.period_s))
+        for _ in range(n):
+            dev.advance_to(t)
+            for _ in range(70):
+                babbler.send(can.Message(arbitration_id=0x7FF, data=b"", is_extended_id=False))
+            d.cycle(t)
+            assert d.safety.mode != Mode.RUN
+            t += cfg.period_s
+        mode = d.safety.mode
+    finally:
+        d.shutdown()
+        babbler.shutdown()
+        rig.close()
+    fault = next(f for f in d.safety.faults if f.kind == "startup")
+    assert mode == Mode.SAFE and fault.latched and fault.detail.startswith("backlog on sensors"), fault
 
 
 def test_a_dropped_encoder_frame_holds_the_rate(cfg):

@@ -209,7 +209,7 @@ class Driver:
 
     def update(self, now: float) -> None:
         st = self.router.state
-        mode = self.safety.supervise(now, st, self.router.estop_requested, self._backlog)
+        mode = self.safety.supervise(now, st, self.router.estop_requested, self._backlog, self.router.rates_ready)
         lane_stale = False
         if self.lane is not None:
             if st.imu_seq != self._imu_seq and not self._backlog:  # a backlog's pose is old: the next cycle's

@@ -297,6 +297,11 @@ class FrameRouter:
         return True
 
     # ------------------------------------------------------------------------------------------------------
+    @property
+    def rates_ready(self) -> bool:
+        """Every J3..J5 encoder rate has its first angle (q̇ before that is 0, not measured)."""
+        return not np.isnan(self._t_last).any()
+
     def end_cycle(self, now: float, backlog: frozenset[str] | set[str] = frozenset()) -> None:
         """After all frames of the cycle at loop time ``now``: the rates of the J3..J5 encoders that delivered a
         new angle, q̇ ← q̇ + a·((q − q_last)/Δt − q̇) with Δt the loop time since their last update in whole

@@ -12,21 +12,24 @@ a bus's worst-case load exceeds ``max_load``.
 
 **Modes** (:class:`Mode`), advanced once per cycle by :meth:`SafetyLayer.supervise`:
 
-* ``INIT``  zero commands (they poll the AK80s, which only reply to commands) until every source is fresh →
-  ``RUN``; a source still silent after ``startup_timeout_s`` → ``SAFE`` (latched); a latched fault seen during
-  ``INIT`` (an AK80 error byte, a direct-drive status) → ``SAFE``, even once the byte clears.
+* ``INIT``  zero commands (they poll the AK80s, which only reply to commands) until every source is fresh, no
+  bus is backlogged (the driver read all its frames: a backlog's values are older than their read time) and the
+  encoder rates have their first angle → ``RUN``; not so after ``startup_timeout_s`` → ``SAFE`` (latched, the
+  detail names the silent sources or the backlog); a latched fault seen during ``INIT`` (an AK80 error byte, a
+  direct-drive status) → ``SAFE``, even once the byte clears.
 * ``RUN``   the controller's command, limited (below). A source without a fresh frame for more than
   ``watchdog.timeout_s`` → ``SAFE`` in that same cycle, i.e. zero torque at most one period after the timeout
   (the 2 ms requirement). A cycle that starts more than ``watchdog.timeout_s`` after the previous one → ``SAFE``
   too (a stall: the frames that piled up would look fresh). A stalled loop sends nothing, so this is caught only
   when the loop resumes: during the stall the drives hold the last command (a drive's own CAN timeout, where it
   has one, is the only guard), and since ``Driver.run`` skips to the next grid slot after an overrun, a cycle whose work takes about
-  two periods already trips it. An AK80 error byte or
+  two periods already trips it. A bus backlogged for more than ``watchdog.timeout_s`` → ``SAFE`` (a babbling
+  node, a queue that filled while the loop was not reading; unlatched, counted in ``backlogs``). An AK80 error byte or
   a direct-drive status ≠ 0 → ``SAFE`` latched; a non-finite controller command → ``SAFE`` in that cycle
   (zero torque on every joint; unlatched, the controller restarts on recovery).
 * ``SAFE``  zero assistance: AK80 MIT command p = v = Kp = τ = 0 with Kd = ``safe_mode.ak80_kd``, direct-drive
   torque 0, sent every cycle (the motors keep answering, so recovery is observable). Unlatched watchdog
-  faults return to ``RUN`` after ``recover_s`` of continuously fresh data (``recover_epoch`` increments: the
+  faults return to ``RUN`` after ``recover_s`` of continuously fresh data without a backlog (``recover_epoch`` increments: the
   driver re-initialises the controller, and the rate limit ramps the torque up from 0).
 * ``ESTOP`` (e-stop frame, :meth:`SafetyLayer.estop`, SIGINT): zero commands, then the AK80 exit frames and the
   direct-drive disable frames, every cycle until ``OFF_MIN_CYCLES`` such bursts went out without a send error (a
@@ -242,12 +245,13 @@ class SafetyLayer:
         self._estop_reason = reason
 
     def supervise(self, now: float, st: SensorState, estop_frame: bool = False,
-                  backlog: frozenset[str] | set[str] = frozenset()) -> Mode:
+                  backlog: frozenset[str] | set[str] = frozenset(), rates_ready: bool = True) -> Mode:
         """Advance the mode machine for this cycle (module docstring). ``backlog``: the buses whose frames the
         driver did not all read this cycle (its per-cycle cap). Their frames carry the read time, so they look
         fresh while their values are older: a backlog blocks INIT → RUN and the SAFE recovery, and one that lasts
         longer than the watchdog timeout in RUN is a watchdog fault (a babbling node, or a queue that filled
-        while the loop was not reading)."""
+        while the loop was not reading). ``rates_ready``: the J3..J5 encoder rates have their first angle
+        (:attr:`~.interface.FrameRouter.rates_ready`); INIT waits for it."""
         if self._t0 is None:
             self._t0 = now
         if estop_frame and self._estop_reason is None:
@@ -269,16 +273,18 @@ class SafetyLayer:
         loop_gap = None if self._last_now is None else now - self._last_now
         self._last_now = now
         self._backlog_since = {b: self._backlog_since.get(b, now) for b in sorted(backlog)}
-        behind = [(b, now - t) for b, t in self._backlog_since.items() if now - t > timeout]
+        behind = [(b, now - t) for b, t in self._backlog_since.items() if now - t > timeout + 1e-9]  # float time
         if self.mode == Mode.INIT:
             if self._latched:  # a motor / drive fault seen at start stays a fault once its byte clears
                 self.mode = Mode.SAFE
-            elif (not stale and not err and not dd and not backlog
+            elif (not stale and not err and not dd and not backlog and rates_ready
                   and not (loop_gap is not None and loop_gap > timeout)):
                 self.mode = Mode.RUN
             elif now - self._t0 > self.cfg.startup_timeout_s:
-                self._fault(now, "startup", f"no frames within {self.cfg.startup_timeout_s} s from "
-                            f"{', '.join(stale) or 'none'}", True)
+                why = [f"no frames within {self.cfg.startup_timeout_s} s from {', '.join(stale)}"] if stale else []
+                why += [f"backlog on {', '.join(sorted(backlog))} (frames older than their read time)"] if backlog else []
+                why += [] if rates_ready or why else ["no encoder angle for the rates"]
+                self._fault(now, "startup", "; ".join(why) or "not ready", True)
                 self.mode = Mode.SAFE
         elif self.mode == Mode.RUN:
             if loop_gap is not None and loop_gap > timeout:
