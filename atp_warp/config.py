@@ -56,6 +56,11 @@ def repo_relative(path: str | os.PathLike) -> str:
     return str(p.resolve())
 
 
+def policy_label(path: str | os.PathLike | None) -> str:
+    """How results name a policy option: ``"shipped"`` when none was given (assets/policy), else repo_relative."""
+    return repo_relative(path) if path else "shipped"
+
+
 def file_sha256(path: str | os.PathLike) -> str:
     """sha256 hex digest of a file (the fingerprint results record of the policies they used)."""
     import hashlib

@@ -23,7 +23,7 @@ import numpy as np
 
 from _common import cpu_name, emit, worst_window
 from atp_warp.cli import Parser, guarded
-from atp_warp.config import repo_relative
+from atp_warp.config import policy_label
 
 
 def run_cmc(ctl, clip, seconds: float | None, dt: float) -> tuple[np.ndarray, float]:
@@ -96,7 +96,7 @@ def main(argv=None) -> int:
               file=sys.stderr, flush=True)
     mean = {k: float(np.mean([r[k]["rmse_mean_rad"] for r in rows.values()])) for k in next(iter(rows.values()))}
     emit({"bench": "cmc", "motions": args.motions, "seconds": args.seconds, "effort": args.effort, "weight": args.weight,
-          "lost_rad": args.lost_rad, "policy": repo_relative(args.policy) if args.policy else "shipped", "cpu": cpu_name(),
+          "lost_rad": args.lost_rad, "policy": policy_label(args.policy), "cpu": cpu_name(),
           "rmse_mean_over_clips_rad": mean, "clips": rows}, args.out)
     return 0
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from _common import cpu_name, emit, worst_window
 from atp_warp.cli import Parser, guarded
-from atp_warp.config import repo_relative
+from atp_warp.config import policy_label
 
 
 def _pair(policy_path: str | None, std: float | None):
@@ -117,7 +117,7 @@ def compare(policy_path: str | None, std: float | None, motions: str, seconds: f
         rows[c.name] = row
         print(f"{c.name:20s}", *(f"{k} {row[k]['rmse_mean_rad']:.4f}" for k in modes), file=sys.stderr, flush=True)
     mean = {k: float(np.mean([r[k]["rmse_mean_rad"] for r in rows.values()])) for k in modes}
-    return {"policy": repo_relative(policy_path) if policy_path else "shipped", "std": stds, "motions": motions, "seconds": seconds,
+    return {"policy": policy_label(policy_path), "std": stds, "motions": motions, "seconds": seconds,
             "mean_over_clips_rad": mean, "policy_call_us": call_us, "cpu": cpu_name(), "clips": rows}
 
 

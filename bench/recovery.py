@@ -25,7 +25,7 @@ import numpy as np
 
 from _common import cpu_name, emit
 from atp_warp.cli import Parser, guarded
-from atp_warp.config import repo_relative
+from atp_warp.config import policy_label
 
 
 def trial(tr, q_ref, qd_ref, k0: int, delta: float, j: int, n: int, range_h) -> tuple[np.ndarray, float]:
@@ -127,7 +127,7 @@ def run(policy: str | None, motions: str, offsets: list[float], joint: str, star
         errs = per_clip[-1][deltas[-1]][0]
         print(f"{c.name:20s} recovered at δ={deltas[-1]:+.2f}: "
               f"{np.mean([e[-tail:, j].max() < tol for e in errs]):.2f}", file=sys.stderr, flush=True)
-    return {"policy": repo_relative(policy) if policy else "shipped", "motions": motions, "clips": [c.name for c in clips],
+    return {"policy": policy_label(policy), "motions": motions, "clips": [c.name for c in clips],
             "joint": joint, "starts_per_clip": starts, "horizon_s": horizon, "tol_rad": tol,
             "terminate_err_rad": cfg.terminate_err_rad, "cpu": cpu_name(),
             "by_offset": merge(per_clip, deltas, j, tol, cfg.control_dt)}

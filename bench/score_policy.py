@@ -121,7 +121,7 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
     ``rs`` (joint, starts, horizon, tol) are the recovery trials' settings; ``emg_tasks`` the EMG study's tasks
     (default: all of configs/emg.yaml)."""
     import recovery
-    from atp_warp.config import file_sha256, load_config, repo_relative
+    from atp_warp.config import file_sha256, load_config, policy_label
     from atp_warp.sim import myoarm
     from atp_warp.studies.emg import task_keys
     from atp_warp.tasks.policy_io import SHIPPED_POLICY
@@ -151,7 +151,7 @@ def score(policies: dict, clips: list, long_name: str, window_s: float, with_rec
     for lab, path in policies.items():
         rows = sorted((r for l, r in played if l == lab), key=lambda r: order.index(r["motion"]))
         long_row = next((r for r in rows if r["motion"] == long_name), None)
-        res = {"policy": repo_relative(path) if path else "shipped", "policy_sha256": file_sha256(path or SHIPPED_POLICY),
+        res = {"policy": policy_label(path), "policy_sha256": file_sha256(path or SHIPPED_POLICY),
                "clips": rows,
                "heldout_mean_rad": float(np.mean([r["rmse_mean_rad"] for r in rows])),
                "short_mean_rad": (float(np.mean(short)) if (short := [r["rmse_mean_rad"] for r in rows

@@ -19,3 +19,10 @@ def test_repo_relative_names_a_repository_file_the_same_on_every_clone(tmp_path,
     assert repo_relative("link.pt") == want
     assert repo_relative(tmp_path / "x.pt") == str(tmp_path.resolve() / "x.pt")
     assert repo_relative("sub/x.pt") == str(tmp_path.resolve() / "sub" / "x.pt")
+
+
+def test_policy_label_names_the_default_shipped():
+    from atp_warp.config import policy_label
+
+    assert policy_label(None) == policy_label("") == "shipped"
+    assert policy_label(ROOT / "assets" / "wearer" / "policy.pt") == "assets/wearer/policy.pt"

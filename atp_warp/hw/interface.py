@@ -143,6 +143,7 @@ class FrameRouter:
         self._enc_seed = np.zeros(3, dtype=bool)  # a first angle arrived: seed q_last at a cycle without backlog
         self._enc_bus = [e.bus for e in cfg.encoders]
         self.backlog_holds = 0  # encoder-rate updates held because their bus still had frames waiting
+        self.rates_ready = False  # every J3..J5 rate has its first angle (q̇ before that is 0, not measured)
 
     # ------------------------------------------------------------------------------------------------------
     def ingest(self, bus: str, msg, now: float) -> bool:
@@ -269,14 +270,13 @@ class FrameRouter:
 
     def _enc(self, entry, data: bytes, now: float) -> bool:
         _, _, e, filt, zero = entry
-        fresh_start = filt.last is None
         got = self._plausible(e.frame, data, now, filt, lambda v: wrap_angle(e.sign * v["angle_rad"] - zero))
         if got is None:
             return False
         q = got[1]
         i = e.index - 2
         self.state.q[e.index] = q
-        if fresh_start or math.isnan(self._t_last[i]):  # first value: the rate starts from 0, not q/dt
+        if math.isnan(self._t_last[i]):  # no rate start yet (end_cycle seeds it): the rate starts from 0, not q/dt
             self._enc_seed[i] = True
         else:
             self._enc_new[i] = True
@@ -297,11 +297,6 @@ class FrameRouter:
         return True
 
     # ------------------------------------------------------------------------------------------------------
-    @property
-    def rates_ready(self) -> bool:
-        """Every J3..J5 encoder rate has its first angle (q̇ before that is 0, not measured)."""
-        return not np.isnan(self._t_last).any()
-
     def end_cycle(self, now: float, backlog: frozenset[str] | set[str] = frozenset()) -> None:
         """After all frames of the cycle at loop time ``now``: the rates of the J3..J5 encoders that delivered a
         new angle, q̇ ← q̇ + a·((q − q_last)/Δt − q̇) with Δt the loop time since their last update in whole
@@ -314,10 +309,12 @@ class FrameRouter:
         ``now`` − t_last would understate the rate now and overstate it by the rest of the backlog next cycle
         (8.6× the true rate after a 20-ms stall, tests/test_hw_safety_audit.py)."""
         T = self.cfg.period_s
-        for i in np.flatnonzero(self._enc_seed):  # a first angle from inside a backlog is older than now
-            if self._enc_bus[i] not in backlog:
-                self._q_last[i], self._t_last[i] = self.state.q[2 + i], now
-                self._enc_seed[i] = False
+        if not self.rates_ready:  # start-up only: a first angle from inside a backlog is older than now
+            for i in np.flatnonzero(self._enc_seed):
+                if self._enc_bus[i] not in backlog:
+                    self._q_last[i], self._t_last[i] = self.state.q[2 + i], now
+                    self._enc_seed[i] = False
+            self.rates_ready = not np.isnan(self._t_last).any()
         for i in np.flatnonzero(self._enc_new):
             if self._enc_bus[i] in backlog:
                 self.backlog_holds += 1

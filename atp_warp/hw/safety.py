@@ -272,8 +272,10 @@ class SafetyLayer:
             self._fault(now, "dd_status", "; ".join(dd), True)
         loop_gap = None if self._last_now is None else now - self._last_now
         self._last_now = now
-        self._backlog_since = {b: self._backlog_since.get(b, now) for b in sorted(backlog)}
-        behind = [(b, now - t) for b, t in self._backlog_since.items() if now - t > timeout + 1e-9]  # float time
+        behind = []
+        if backlog or self._backlog_since:  # (a regular cycle skips this)
+            self._backlog_since = {b: self._backlog_since.get(b, now) for b in sorted(backlog)}
+            behind = [(b, now - t) for b, t in self._backlog_since.items() if now - t > timeout + 1e-9]  # float time
         if self.mode == Mode.INIT:
             if self._latched:  # a motor / drive fault seen at start stays a fault once its byte clears
                 self.mode = Mode.SAFE

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from atp_warp.config import ASSETS, BadInput, repo_relative
+from atp_warp.config import ASSETS, BadInput, policy_label
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -117,9 +117,7 @@ class AssistSpec:
     qd_window_s: float | None = None  # policy: TorqueReference's q̇_h window (None: configs/pipeline.yaml)
 
     def label(self) -> str:
-        if self.kind != "policy":
-            return self.kind
-        return f"policy ({repo_relative(self.policy_path) if self.policy_path else 'shipped'})"
+        return f"policy ({policy_label(self.policy_path)})" if self.kind == "policy" else self.kind
 
 
 class ZeroAssist:

@@ -120,8 +120,8 @@ def main(argv=None) -> int:
     out_file(a.csv, "--csv", suffix=".csv")
     table = rows(load_histories(a.history))
     if len(table) < 2 or not table[-1]["samples"] > table[0]["samples"]:  # NaN steps/s included
-        raise BadInput(f"{len(table)} iteration(s), {table[-1]['samples'] - table[0]['samples'] if table else 0:.0f} "
-                       "control steps between the first and the last: a training curve needs two iterations apart")
+        raise BadInput(f"{len(table)} iteration(s) and no control steps counted between the first and the last: "
+                       "a training curve needs two iterations apart")
     atomic_write(a.out, plot(table, a.title))
     if a.csv:
         atomic_write(a.csv, to_csv(table))
