@@ -47,6 +47,7 @@ def test_collision_guidance_lowers_refined_torque(cfg):
     # per joint: the guided refiner moves the wearer-side τ_d along the scorer's ∂s/∂τ_e (grad_sign −1, τ_e ≈ −τ_d),
     # on every joint where the gradient is not small; the torque into the obstacle (J1) drops (measured 0.71)
     shift, grad = (g["tau_d"] - g["tau_d_unguided_same_motion"])[win, :4].mean(axis=0), np.array(res["mean_grad_s"])
+    np.testing.assert_allclose(res["mean_tau_d_shift_nm"], shift, rtol=1e-12)
     big = np.abs(grad) > 0.2 * np.abs(grad).max()
     assert big.sum() >= 2 and (np.sign(shift[big]) == np.sign(grad[big])).all(), (shift, grad)
     j = int(res["obstacle"]["joint"][1:]) - 1
