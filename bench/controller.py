@@ -39,11 +39,13 @@ def wearer(t: float, q: np.ndarray, qd: np.ndarray, phase: float = 0.0) -> tuple
     return -K_H * (q - q_h) - B_H * qd, -TD_AMP * (1.0 + 0.3 * np.sin(W_H * t + phase))
 
 
-@wp.kernel
-def inputs_kernel(p: dw.ExoParamsWarp, t: wp.array(dtype=wp.float32), dt: float, q: wp.array(dtype=vec5),
+@wp.kernel(enable_backward=False)
+def wearer_kernel(p: dw.ExoParamsWarp, t: wp.array(dtype=wp.float32), dt: float, q: wp.array(dtype=vec5),
                   qd: wp.array(dtype=vec5), q0: vec5, kh: vec5, bh: vec5, tda: vec5, wh: float,
-                  tau_e: wp.array(dtype=vec5), tau_d: wp.array(dtype=vec5), M: wp.array(dtype=mat55),
-                  C: wp.array(dtype=mat55), g: wp.array(dtype=vec5), tfh: wp.array(dtype=wp.vec3)):
+                  tau_e: wp.array(dtype=vec5), tau_d: wp.array(dtype=vec5), tfh: wp.array(dtype=wp.vec3)):
+    """The wearer's (τ_e, τ_d) (``wearer`` above, phase 0.1 i per world) and the friction estimate; the model
+    matrices come from dynamics_warp's own ``exo_eval_kernel``, so this module inlines no M / C (their backward
+    and a second inlined copy made this bench's cold CUDA compile exceed 9 minutes, session 23)."""
     i = wp.tid()
     ti = t[i]
     qi = q[i]
@@ -57,9 +59,6 @@ def inputs_kernel(p: dw.ExoParamsWarp, t: wp.array(dtype=wp.float32), dt: float,
         td[j] = -tda[j] * (1.0 + 0.3 * wp.sin(wh * ti + ph))
     tau_e[i] = te
     tau_d[i] = td
-    M[i] = dw.exo_mass_matrix(p, qi)
-    C[i] = dw.exo_coriolis_matrix(p, qi, qdi)
-    g[i] = dw.exo_gravity(p, qi)
     tfh[i] = dw.exo_friction(p, wp.vec3(qdi[2], qdi[3], qdi[4]))
     t[i] = ti + dt
 
@@ -107,12 +106,14 @@ def bench_batched(nworld: int, steps: int, device) -> dict:
     X.q, X.qd, X.theta, X.theta_dot, X.tau_e = exo.q, exo.qd, exo.theta, exo.theta_d, exo.tau_e  # live ports
     Y.u = exo.u
     t = wp.zeros(nworld, dtype=wp.float32, device=d)
+    bias = wp.zeros(nworld, dtype=vec5, device=d)  # C q̇ + g, written by exo_eval_kernel, unused
     consts = [vec5(*Q0), vec5(*K_H), vec5(*B_H), vec5(*TD_AMP), float(W_H)]
 
     def pair_step():
-        wp.launch(inputs_kernel, dim=nworld, device=d, inputs=[exo.p, t, float(dt), exo.q, exo.qd, *consts,
-                                                               exo.tau_e, X.tau_d, X.mass_matrix,
-                                                               X.coriolis_matrix, X.gravity, X.tau_f_hat])
+        wp.launch(dw.exo_eval_kernel, dim=nworld, device=d, inputs=[exo.p, exo.q, exo.qd, X.mass_matrix,
+                                                                    X.coriolis_matrix, X.gravity, bias])
+        wp.launch(wearer_kernel, dim=nworld, device=d, inputs=[exo.p, t, float(dt), exo.q, exo.qd, *consts,
+                                                               exo.tau_e, X.tau_d, X.tau_f_hat])
         ctrl.step(inputs=X, outputs=Y, dt=dt)
         exo.step(1, model_friction=True, dt=dt, method="semi_implicit")
 
