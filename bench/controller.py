@@ -25,7 +25,7 @@ import warp as wp
 from _common import cpu_name, emit
 
 from atp_warp.sim.exo import dynamics_warp as dw
-from atp_warp.sim.exo.dynamics_warp import mat55, vec5
+from atp_warp.sim.exo.dynamics_warp import vec5
 from atp_warp.cli import Parser, guarded
 
 Q0 = np.array([0.4, 0.6, 0.2, 1.0, 0.0])

@@ -40,7 +40,9 @@
 # env bench at 8192/1024/4096 worlds 126-130 s; the same bench with training columns on the warm machine 70 s;
 # train.py's start and export add ~80 s to TRAIN_S (SCORE=1 up to 240 s more), so a call of L seconds takes
 # TRAIN_S <= L - 100 - what ran before it in the call (session 13's first chunk was stopped at the 600-s limit
-# inside the export).
+# inside the export); the first training on a machine also compiles mujoco_warp's kernels: session 23's chunk at
+# 16 384 envs with TRAIN_S=400 was stopped in its export at 550 s (train.py's timeout is now TRAIN_S + 200), so
+# there keep TRAIN_S <= L - 200.
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
 # files come back): session.log and the JSON / checkpoint files named below.
 # A second INIT, tried in session 14 (docs/design.md "Table IV at scale, and PPO from DAgger student F"):
@@ -74,7 +76,7 @@ train_run() {
   local dir=$1 secs=$2 envs=$3 start=(); shift 3
   if [ -n "${RESUME:-}" ]; then start=(--resume "$RESUME")
   elif [ -n "${INIT:-}" ]; then start=(--init-policy "$INIT" --critic-warmup "${WARMUP:-400}" --critic-warmup-lr 1e-3); fi
-  timeout $(( secs + 150 )) python train.py --device "${DEVICE:-cuda}" --num-envs "$envs" --max-iterations 100000 \
+  timeout $(( secs + 200 )) python train.py --device "${DEVICE:-cuda}" --num-envs "$envs" --max-iterations 100000 \
     --max-minutes "$(python -c "print($secs / 60)")" --motions synthetic:train --log-dir "$dir" \
     "${start[@]}" "$@"
 }
@@ -101,9 +103,9 @@ case "${1:-bench}" in
     timeout 300 python bench/env_step.py --device cuda:0 --nworld 8192 1024 4096 --steps 30 --train-iters 3 \
       --train-set algorithm.num_learning_epochs=1 --out "$OUT/env_gpu.json" >> "$log" 2>&1  # env_h100_v7/v8
     ;;
-  kernels)   # the exo-dynamics and passivity-controller benches, whose GPU rows docs/benchmarks.md lacks (~2 min
-    # with a warm kernel cache; on a fresh machine the exo module alone compiled for 198 s in session 22: give the
-    # call 540 s; WORLDS overrides the world counts, e.g. for a CPU dry run: DEVICE=cpu WORLDS="16 64")
+  kernels)   # the exo-dynamics and passivity-controller benches (GPU rows: sessions 22 and 23; ~1 min with a warm
+    # kernel cache; on a fresh machine the exo module compiles for ~200 s and the controller module for 12 s, so
+    # give the call 360 s; WORLDS overrides the world counts, e.g. for a CPU dry run: DEVICE=cpu WORLDS="16 64")
     dev=${DEVICE:-cuda}; [ "$dev" = cpu ] || dev=cuda:0
     # shellcheck disable=SC2086
     timeout 240 python bench/exo.py --device "$dev" --nworld ${WORLDS:-1024 16384 65536 262144} \
