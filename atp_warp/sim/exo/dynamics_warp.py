@@ -302,31 +302,42 @@ def _deriv(p: ExoParamsWarp, q: vec5, qd: vec5, th: wp.vec3, thd: wp.vec3, u: ve
 @wp.func
 def exo_step(p: ExoParamsWarp, q: vec5, qd: vec5, th: wp.vec3, thd: wp.vec3, u: vec5, tau_e: vec5,
              tau_f: wp.vec3, dt: float, method: int, model_friction: int):
-    """One step (inputs held): method 0 = semi-implicit Euler, 1 = RK4; returns (q, q̇, θ, θ̇)."""
+    """One step (inputs held): method 0 = semi-implicit Euler, 1 = RK4; returns (q, q̇, θ, θ̇).
+
+    The RK4 stages run in a loop with a run-time bound, so the compiler inlines the dynamics (M, RNEA,
+    Cholesky) once rather than five times: this module's cold CUDA compile took 164-201 s with five copies."""
+    nstage = int(1)
     if method == RK4:
-        a1, b1 = _deriv(p, q, qd, th, thd, u, tau_e, tau_f, model_friction)
-        h = 0.5 * dt
-        q2 = q + h * qd
-        qd2 = qd + h * a1
-        th2 = th + h * thd
-        thd2 = thd + h * b1
-        a2, b2 = _deriv(p, q2, qd2, th2, thd2, u, tau_e, tau_f, model_friction)
-        q3 = q + h * qd2
-        qd3 = qd + h * a2
-        th3 = th + h * thd2
-        thd3 = thd + h * b2
-        a3, b3 = _deriv(p, q3, qd3, th3, thd3, u, tau_e, tau_f, model_friction)
-        q4 = q + dt * qd3
-        qd4 = qd + dt * a3
-        th4 = th + dt * thd3
-        thd4 = thd + dt * b3
-        a4, b4 = _deriv(p, q4, qd4, th4, thd4, u, tau_e, tau_f, model_friction)
+        nstage = 4
+    h = 0.5 * dt
+    # the stage's state (stage 1: the step's start), copies: a plain assignment would alias q, q̇, θ, θ̇ in Warp
+    qs, qds, ths, thds = vec5(q), vec5(qd), wp.vec3(th), wp.vec3(thd)
+    sq, sqd, sth, sthd = vec5(), vec5(), wp.vec3(), wp.vec3()  # Σ w_k (q̇_k, q̈_k, θ̇_k, θ̈_k), w = 1, 2, 2, 1
+    a1, b1 = vec5(), wp.vec3()  # stage 1's (q̈, θ̈): semi-implicit Euler's
+    for k in range(nstage):
+        a, b = _deriv(p, qs, qds, ths, thds, u, tau_e, tau_f, model_friction)
+        if k == 0:
+            a1 = a
+            b1 = b
+        w = 2.0
+        if k == 0 or k == 3:
+            w = 1.0
+        sq = sq + w * qds
+        sqd = sqd + w * a
+        sth = sth + w * thds
+        sthd = sthd + w * b
+        c = h
+        if k == 2:
+            c = dt
+        qs = q + c * qds
+        ths = th + c * thds
+        qds = qd + c * a
+        thds = thd + c * b
+    if nstage == 4:
         s = dt / 6.0
-        return (q + s * (qd + 2.0 * qd2 + 2.0 * qd3 + qd4), qd + s * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
-                th + s * (thd + 2.0 * thd2 + 2.0 * thd3 + thd4), thd + s * (b1 + 2.0 * b2 + 2.0 * b3 + b4))
-    qdd, thdd = _deriv(p, q, qd, th, thd, u, tau_e, tau_f, model_friction)
-    qd_n = qd + dt * qdd
-    thd_n = thd + dt * thdd
+        return q + s * sq, qd + s * sqd, th + s * sth, thd + s * sthd
+    qd_n = qd + dt * a1
+    thd_n = thd + dt * b1
     return q + dt * qd_n, qd_n, th + dt * thd_n, thd_n
 
 

@@ -1,0 +1,69 @@
+"""Cold CUDA compile time of atp-warp's Warp modules, measured without a GPU (NVRTC ahead of time).
+
+A fresh GPU machine compiles every Warp module on its first launch; on the device machines that is the first
+minutes of a call (the exo module took 198-201 s on an H100 host in sessions 22 and 23). Warp compiles CUDA code
+ahead of time with no driver (``wp.compile_aot_module``), so this bench times each module's compile for one
+architecture into an empty cache folder, on any machine. Prints one JSON object (and writes it with --out).
+
+    python bench/cuda_compile.py                                    # the exo-stack modules for sm_90 (H100/H200)
+    python bench/cuda_compile.py --modules atp_warp.sweep.pairs_warp --arch 90 --out bench/results/cuda_compile.json
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import warp as wp
+from _common import cpu_name, emit
+
+from atp_warp.cli import Parser, guarded
+from atp_warp.config import BadInput
+
+MODULES = ("atp_warp.sim.exo.dynamics_warp", "atp_warp.control.passivity.controller_warp",
+           "atp_warp.control.anomaly.sim", "atp_warp.sweep.pairs_warp")
+
+
+def load(name: str):
+    """The Python module ``name`` (bad input if it does not import)."""
+    try:
+        return importlib.import_module(name)
+    except ImportError as e:
+        raise BadInput(f"--modules: cannot import {name}: {e}") from None
+
+
+def compile_module(module, arch: int, cache: str) -> dict:
+    """Seconds to compile ``module``'s Warp kernels for sm_``arch`` into the empty folder ``cache``, and the
+    bytes of the CUBIN files it wrote."""
+    t0 = time.perf_counter()
+    files = wp.compile_aot_module(module, arch=arch, module_dir=cache, use_ptx=False)
+    sec = time.perf_counter() - t0
+    return {"seconds": sec, "cubin_bytes": sum(Path(f).stat().st_size for f in files)}
+
+
+@guarded
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--modules", nargs="+", default=list(MODULES), help="Python modules holding Warp kernels")
+    ap.add_argument("--arch", type=int, default=90, help="CUDA architecture (90: H100 / H200)")
+    ap.add_argument("--out", default=None, help="also write the JSON here")
+    args = ap.parse_args(argv)
+    if args.arch < 50:
+        raise BadInput("--arch: a CUDA compute capability such as 80, 89 or 90")
+    modules = [load(name) for name in args.modules]  # every name checked before Warp starts
+    wp.config.log_level = wp.LOG_ERROR  # no banner, no driver warning on a machine without a GPU
+    wp.init()
+    rows = []
+    for name, module in zip(args.modules, modules):
+        with tempfile.TemporaryDirectory(prefix="atp_cuda_compile_") as cache:
+            rows.append({"module": name, **compile_module(module, args.arch, cache)})
+    emit({"bench": "cuda_compile", "arch": args.arch, "warp": wp.config.version, "host": cpu_name(),
+          "method": "wp.compile_aot_module into an empty folder (NVRTC, no GPU needed)", "modules": rows}, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
