@@ -28,11 +28,25 @@ MODULES = ("atp_warp.sim.exo.dynamics_warp", "atp_warp.control.passivity.control
 
 
 def load(name: str):
-    """The Python module ``name`` (bad input if it does not import)."""
+    """The Python module ``name`` (bad input if it does not import or defines no Warp kernel)."""
     try:
-        return importlib.import_module(name)
+        module = importlib.import_module(name)
     except ImportError as e:
         raise BadInput(f"--modules: cannot import {name}: {e}") from None
+    if not wp.get_module(name).kernels:
+        raise BadInput(f"--modules: {name} defines no Warp kernel")
+    return module
+
+
+@wp.kernel(module="unique", enable_backward=False)
+def _warmup_kernel(x: wp.array(dtype=float)):
+    x[wp.tid()] = 1.0
+
+
+def warmup(arch: int) -> None:
+    """Compile one trivial kernel first, so NVRTC's one-off start (~0.4 s) is not charged to the first module."""
+    with tempfile.TemporaryDirectory(prefix="atp_cuda_compile_") as cache:
+        wp.compile_aot_module(_warmup_kernel.module, arch=arch, module_dir=cache, use_ptx=False)
 
 
 def compile_module(module, arch: int, cache: str) -> dict:
@@ -51,11 +65,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--arch", type=int, default=90, help="CUDA architecture (90: H100 / H200)")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     args = ap.parse_args(argv)
-    if args.arch < 50:
-        raise BadInput("--arch: a CUDA compute capability such as 80, 89 or 90")
     modules = [load(name) for name in args.modules]  # every name checked before Warp starts
-    wp.config.log_level = wp.LOG_ERROR  # no banner, no driver warning on a machine without a GPU
+    wp.config.log_level = wp.LOG_ERROR  # no banner (Warp still warns once on stderr that there is no driver)
     wp.init()
+    from warp._src.context import runtime
+
+    archs = sorted(runtime.nvrtc_supported_archs)
+    if args.arch not in archs:
+        raise BadInput(f"--arch {args.arch}: this Warp's NVRTC compiles for {', '.join(map(str, archs))}")
+    warmup(args.arch)
     rows = []
     for name, module in zip(args.modules, modules):
         with tempfile.TemporaryDirectory(prefix="atp_cuda_compile_") as cache:

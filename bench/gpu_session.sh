@@ -104,8 +104,9 @@ case "${1:-bench}" in
       --train-set algorithm.num_learning_epochs=1 --out "$OUT/env_gpu.json" >> "$log" 2>&1  # env_h100_v7/v8
     ;;
   kernels)   # the exo-dynamics and passivity-controller benches (GPU rows: sessions 22 and 23; ~1 min with a warm
-    # kernel cache; on a fresh machine the exo module compiles for ~200 s and the controller module for 12 s, so
-    # give the call 360 s; WORLDS overrides the world counts, e.g. for a CPU dry run: DEVICE=cpu WORLDS="16 64")
+    # kernel cache; on a fresh machine the exo module compiled for ~200 s before commit 99d37be, ~65 s expected
+    # after it (bench/cuda_compile.py, docs/benchmarks.md), the controller module 12 s: give the call 300 s the
+    # first time; WORLDS overrides the world counts, e.g. for a CPU dry run: DEVICE=cpu WORLDS="16 64")
     dev=${DEVICE:-cuda}; [ "$dev" = cpu ] || dev=cuda:0
     # shellcheck disable=SC2086
     timeout 240 python bench/exo.py --device "$dev" --nworld ${WORLDS:-1024 16384 65536 262144} \

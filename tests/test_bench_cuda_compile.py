@@ -1,5 +1,6 @@
 """bench/cuda_compile.py: a module's CUDA compile (NVRTC, no GPU) is timed into a fresh folder and reported;
-a module that does not import is one error line, exit 2, before anything compiles or is written."""
+a module that does not import or holds no kernel, and an architecture NVRTC lacks, are one error line and exit 2,
+with nothing written."""
 
 import json
 import sys
@@ -22,4 +23,9 @@ def test_times_a_small_module_and_refuses_a_missing_one(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["error: --modules: cannot import no_such_module: No module named 'no_such_module'"]
     assert not bad.exists()
-    assert cuda_compile.main(["--arch", "7"]) == 2
+    for argv, line in ((["--modules", "json"], "error: --modules: json defines no Warp kernel"),
+                       (["--arch", "60"], "error: --arch 60: this Warp's NVRTC compiles for ")):
+        assert cuda_compile.main(argv + ["--out", str(bad)]) == 2
+        err = [e for e in capsys.readouterr().err.splitlines() if "CUDA warning" not in e]  # Warp's, no driver
+        assert len(err) == 1 and err[0].startswith(line)
+        assert not bad.exists()

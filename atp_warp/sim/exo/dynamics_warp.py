@@ -305,7 +305,7 @@ def exo_step(p: ExoParamsWarp, q: vec5, qd: vec5, th: wp.vec3, thd: wp.vec3, u: 
     """One step (inputs held): method 0 = semi-implicit Euler, 1 = RK4; returns (q, q̇, θ, θ̇).
 
     The RK4 stages run in a loop with a run-time bound, so the compiler inlines the dynamics (M, RNEA,
-    Cholesky) once rather than five times: this module's cold CUDA compile took 164-201 s with five copies."""
+    Cholesky) once rather than five times: 3× faster cold CUDA compile of this module (docs/benchmarks.md)."""
     nstage = int(1)
     if method == RK4:
         nstage = 4
