@@ -38,6 +38,15 @@ def load(name: str):
     return module
 
 
+def check_arch(arch: int) -> None:
+    """Bad input unless this Warp's NVRTC compiles for sm_``arch`` (after ``wp.init()``)."""
+    from warp._src.context import runtime
+
+    archs = sorted(runtime.nvrtc_supported_archs)
+    if arch not in archs:
+        raise BadInput(f"--arch {arch}: this Warp's NVRTC compiles for {', '.join(map(str, archs))}")
+
+
 @wp.kernel(module="unique", enable_backward=False)
 def _warmup_kernel(x: wp.array(dtype=float)):
     x[wp.tid()] = 1.0
@@ -68,11 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     modules = [load(name) for name in args.modules]  # every name checked before Warp starts
     wp.config.log_level = wp.LOG_ERROR  # no banner (Warp still warns once on stderr that there is no driver)
     wp.init()
-    from warp._src.context import runtime
-
-    archs = sorted(runtime.nvrtc_supported_archs)
-    if args.arch not in archs:
-        raise BadInput(f"--arch {args.arch}: this Warp's NVRTC compiles for {', '.join(map(str, archs))}")
+    check_arch(args.arch)
     warmup(args.arch)
     rows = []
     for name, module in zip(args.modules, modules):

@@ -26,6 +26,8 @@
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_MIN minutes per policy, T4_FAMILIES,
 #                                       # NUM_ENVS, T4_JOINT: the shipped policy unless "train", T4_TIMEOUT);
 #                                       # resumable on the warm machine: repeat until table4.json comes back
+# Before a session: `python bench/warp_cache.py --out .devstage/wcache` on the dev box (~5 min; rebuild after code
+# changes to Warp kernels) and carry it with p3 (see the warp-cache lines below the nvidia-smi line).
 # Order for a session (after the three bundle calls; the env bench was run in session 13, H200, env / raw 0.93 at
 # 1 024 worlds, so it can be skipped): `chunk` with a recipe from docs/design.md's "what is left to try" (session
 # 19 ran the A settings with a fixed rate, TRAIN_ARGS="--set algorithm.num_learning_epochs=1 --set
@@ -68,6 +70,14 @@ OUT=${OUT:-out/gpu}; mkdir -p "$OUT"
 ONE_EPOCH="--set algorithm.num_learning_epochs=1"  # the default TRAIN_ARGS: MuscleMimic's single PPO epoch
 log="$OUT/session.log"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >> "$log" 2>&1
+# a kernel cache prebuilt on the dev box (`python bench/warp_cache.py --out .devstage/wcache`, ~5 min, ~12 MB;
+# carry [".devstage/p3", ".devstage/wcache"] in the third bundle call): copied into Warp's cache folder, existing
+# entries kept; a module whose code changed since has another hash and is compiled here as before
+if [ -d .devstage/wcache ]; then
+  wcache=$(python -c "import warp as wp; wp.config.log_level = wp.LOG_ERROR; wp.init(); print(wp.config.kernel_cache_dir)" 2>/dev/null)
+  [ -z "$wcache" ] || { mkdir -p "$wcache" && cp -rn .devstage/wcache/. "$wcache/" && \
+    echo "== warp cache: $(ls .devstage/wcache | wc -l) prebuilt modules into $wcache" >> "$log"; }
+fi
 # train_run DIR SECONDS ENVS ARGS...: one train.py run on synthetic:train (RESUME= continues a checkpoint)
 # (else INIT=policy.pt warm-starts the actor, the critic trained alone for WARMUP iterations, default 400 (~2 min
 # at 8192 envs), at lr 1e-3 without value clipping: on the CPU its value loss fell 127 -> 14 in 75 such iterations,
@@ -241,6 +251,10 @@ json.dump({'history': h, 'score': sc}, open(sys.argv[2], 'w'), indent=1)" "$dir"
       --minutes-per-policy ${T4_MIN:-1.5} $ONE_EPOCH --eval-seconds 60 --workers "$(nproc)" --out /tmp/table4 \
       ${T4_FAMILIES:+--families $T4_FAMILIES} >> "$log" 2>&1
     cp /tmp/table4/table4.json /tmp/table4/table4.txt "$OUT/" 2>/dev/null
+    ;;
+  *)
+    echo "gpu_session.sh: unknown mode '$1' (bench, kernels, train, ab, cont, chunk, distill, dscore, table4)" >&2
+    exit 2
     ;;
 esac
 tail -c 3000 "$log"

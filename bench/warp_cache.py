@@ -1,0 +1,116 @@
+"""Prebuild Warp's CUDA kernel cache for a GPU architecture on a machine without a GPU (NVRTC ahead of time).
+
+A fresh GPU machine compiles every Warp module at its first launch (the device machines of issue 10: ~70 s for the
+imitation env and training, ~200 s for the exo module before commit 99d37be). The compiled module is keyed by its
+name and a hash of its code and options, and a module hash computed here for sm_90 is the one the GPU computes
+(session 23: 43 of the 48 modules an H100 loaded for a training run, and the passivity controller, had the name
+and hash of this script's output; the other 5, mujoco-warp's tiled kernels, hash their CUDA block size and are
+compiled on the GPU as before). So this builds the cache here, in Warp's own layout
+(``DIR/wp_<module>_<hash>/wp_<module>_<hash>.sm<arch>.cubin`` + ``.meta``), and the GPU machine copies ``DIR``
+into its kernel cache folder (``bench/gpu_session.sh`` does when ``.devstage/wcache`` was carried in).
+
+Which modules: those the imitation env creates on a short CPU run (mujoco-warp's model-specific kernels exist only
+once a model has been stepped; the run also resets every world), plus the exo stack's modules.
+
+    python bench/warp_cache.py --out .devstage/wcache          # sm_90 (H100 / H200), env + exo stack (~3 min)
+    python bench/warp_cache.py --no-env --out DIR               # the exo stack only (bench/cuda_compile.py's list)
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import warp as wp
+from _common import emit
+from cuda_compile import MODULES as EXO_STACK
+from cuda_compile import check_arch, load
+
+from atp_warp.cli import Parser, guarded
+from atp_warp.config import BadInput
+
+def create_env_kernels(steps: int = 3) -> None:
+    """Step the imitation env (4 worlds, Warp's CPU device) with the shipped policy and reset every world, so
+    mujoco-warp and the task create the kernels a GPU training run launches."""
+    import torch
+
+    from atp_warp.sim.backends import BackendConfig, BatchedBackend
+    from atp_warp.tasks.imitation import ImitationTask, TaskConfig
+    from atp_warp.tasks.motions import resolve_motions
+    from atp_warp.tasks.policy_io import load_policy
+
+    cfg = TaskConfig.from_yaml()
+    be = BatchedBackend(BackendConfig(nworld=4, nsubsteps=cfg.nsubsteps, device="cpu"))
+    task = ImitationTask(be, resolve_motions("synthetic:train"), cfg)
+    policy = load_policy()
+    with torch.inference_mode():
+        obs = task.observations()
+        for _ in range(steps):
+            obs = task.step(policy(obs))[0]
+        task.reset_worlds(torch.ones(4, dtype=torch.bool, device=be.torch_device))
+
+
+def build(modules, arch: int, out: Path) -> list[dict]:
+    """Compile each Warp module for sm_``arch`` and place its CUBIN and meta file in ``out`` in Warp's cache
+    layout; returns one row per module."""
+    rows = []
+    for m in modules:
+        with tempfile.TemporaryDirectory(prefix="atp_warp_cache_") as tmp:
+            t0 = time.perf_counter()
+            files = [Path(f) for f in wp.compile_aot_module(m, arch=arch, module_dir=tmp, use_ptx=False)]
+            sec = time.perf_counter() - t0
+            cubin = next(f for f in files if f.name.endswith(f".sm{arch}.cubin"))
+            stem = cubin.name[: -len(f".sm{arch}.cubin")]  # wp_<module>_<hash>
+            dest = out / stem
+            dest.mkdir(parents=True, exist_ok=True)
+            for f in (cubin, cubin.with_name(stem + ".meta")):
+                shutil.copy2(f, dest / f.name)
+            rows.append({"module": m.name, "entry": stem, "seconds": sec, "cubin_bytes": cubin.stat().st_size})
+    return rows
+
+
+@guarded
+def main(argv: list[str] | None = None) -> int:
+    ap = Parser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True, help="cache folder to fill (Warp's layout; created)")
+    ap.add_argument("--arch", type=int, default=90, help="CUDA architecture (90: H100 / H200)")
+    ap.add_argument("--modules", nargs="+", default=list(EXO_STACK), help="Python modules holding Warp kernels "
+                    "(default: the exo stack's)")
+    ap.add_argument("--no-env", action="store_true", help="only --modules, not the imitation env's modules")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise BadInput(f"--out {out}: exists and is not an empty folder")
+    named = [load(n) for n in args.modules]  # every name checked before Warp starts
+    wp.config.log_level = wp.LOG_ERROR  # no banner (Warp still warns once on stderr that there is no driver)
+    wp.init()
+    from warp._src.context import user_modules
+
+    check_arch(args.arch)
+    modules = {m.__name__: wp.get_module(m.__name__) for m in named}
+    if not args.no_env:
+        create_env_kernels()
+        for m in list(user_modules.values()):  # the modules the env run loaded on the CPU (Warp keys CPU
+            if m.kernels and any(ctx is None for ctx, _ in m.execs):  # executables by context None)
+                modules.setdefault(m.name, m)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp_out = Path(tempfile.mkdtemp(prefix=out.name + ".", dir=out.parent))  # beside out: one rename at the end
+    try:
+        rows = build(list(modules.values()), args.arch, tmp_out)
+        if out.exists():
+            out.rmdir()
+        tmp_out.replace(out)  # the folder appears whole or not at all
+    except BaseException:
+        shutil.rmtree(tmp_out, ignore_errors=True)
+        raise
+    emit({"bench": "warp_cache", "arch": args.arch, "warp": wp.config.version, "out": str(out),
+          "modules": rows, "cubin_bytes": sum(r["cubin_bytes"] for r in rows),
+          "seconds": sum(r["seconds"] for r in rows)}, None)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

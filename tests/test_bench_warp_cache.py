@@ -1,0 +1,32 @@
+"""bench/warp_cache.py: a module compiled for sm_90 lands in Warp's cache layout under its own hash (the name and
+hash a GPU looks up: session 23 matched them against an H100's load log, bench/warp_cache.py's docstring); a
+non-empty --out, a missing module and an architecture NVRTC lacks are one error line, exit 2, nothing written."""
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+import warp_cache  # noqa: E402
+
+
+def test_layout_and_bad_input(tmp_path, capsys):
+    out = tmp_path / "sub" / "wcache"
+    assert warp_cache.main(["--no-env", "--modules", "atp_warp.sim.backends_warp", "--out", str(out)]) == 0
+    d = json.loads(capsys.readouterr().out)
+    (row,) = d["modules"]
+    assert row["module"] == "atp_warp.sim.backends_warp" and row["entry"].startswith("wp_atp_warp.sim.backends_warp_")
+    entries = sorted(p.name for p in out.iterdir())
+    assert entries == [row["entry"]]
+    files = sorted(p.name for p in (out / row["entry"]).iterdir())
+    assert files == [row["entry"] + ".meta", row["entry"] + ".sm90.cubin"]
+    assert (out / row["entry"] / files[1]).stat().st_size == row["cubin_bytes"] > 1000
+    assert sorted(p.name for p in out.parent.iterdir()) == ["wcache"]  # no temporary folder left beside it
+    for argv, line in ((["--out", str(out)], f"error: --out {out}: exists and is not an empty folder"),
+                       (["--modules", "no_such_module", "--out", str(tmp_path / "a")],
+                        "error: --modules: cannot import no_such_module"),
+                       (["--arch", "61", "--no-env", "--out", str(tmp_path / "b")], "error: --arch 61: ")):
+        assert warp_cache.main(argv) == 2
+        err = [e for e in capsys.readouterr().err.splitlines() if "CUDA warning" not in e]  # Warp's, no driver
+        assert len(err) == 1 and err[0].startswith(line), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sub"]
