@@ -26,7 +26,7 @@
 #   bash bench/gpu_session.sh table4    # the paper's Table IV at scale (T4_MIN minutes per policy, T4_FAMILIES,
 #                                       # NUM_ENVS, T4_JOINT: the shipped policy unless "train", T4_TIMEOUT);
 #                                       # resumable on the warm machine: repeat until table4.json comes back
-# Before a session: `python bench/warp_cache.py --out .devstage/wcache` on the dev box (~5 min; rebuild after code
+# Before a session: `python bench/warp_cache.py --out build/wcache` on the dev box (~5 min; rebuild after code
 # changes to Warp kernels) and carry it with p3 (see the warp-cache lines below the nvidia-smi line).
 # Order for a session (after the three bundle calls; the env bench was run in session 13, H200, env / raw 0.93 at
 # 1 024 worlds, so it can be skipped): `chunk` with a recipe from docs/design.md's "what is left to try" (session
@@ -70,13 +70,23 @@ OUT=${OUT:-out/gpu}; mkdir -p "$OUT"
 ONE_EPOCH="--set algorithm.num_learning_epochs=1"  # the default TRAIN_ARGS: MuscleMimic's single PPO epoch
 log="$OUT/session.log"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >> "$log" 2>&1
-# a kernel cache prebuilt on the dev box (`python bench/warp_cache.py --out .devstage/wcache`, ~5 min, ~12 MB;
-# carry [".devstage/p3", ".devstage/wcache"] in the third bundle call): copied into Warp's cache folder, existing
-# entries kept; a module whose code changed since has another hash and is compiled here as before
-if [ -d .devstage/wcache ]; then
-  wcache=$(python -c "import warp as wp; wp.config.log_level = wp.LOG_ERROR; wp.init(); print(wp.config.kernel_cache_dir)" 2>/dev/null)
-  [ -z "$wcache" ] || { mkdir -p "$wcache" && cp -rn .devstage/wcache/. "$wcache/" && \
-    echo "== warp cache: $(ls .devstage/wcache | wc -l) prebuilt modules into $wcache" >> "$log"; }
+# a kernel cache prebuilt on the dev box (`python bench/warp_cache.py --out build/wcache`, ~5 min, ~12 MB; not
+# under .devstage/, which make-bundle.sh deletes; carry [".devstage/p3", "build/wcache"] in the third bundle call):
+# each module's folder copied into Warp's cache folder whole (copy, then rename) unless it is there; a module whose
+# code changed since has another hash and is compiled here as before. The files are CUBIN: Warp loads those where
+# the driver is older than its NVRTC (H100s of session 23: driver 13.0, NVRTC 13.4), else it looks for PTX.
+if [ -d build/wcache ]; then
+  wcache=$(python -c "import warp as wp; wp.config.log_level = wp.LOG_ERROR; wp.init(); print(wp.config.kernel_cache_dir)" 2>/dev/null | tail -n 1)
+  if [ -n "$wcache" ] && mkdir -p "$wcache"; then
+    copied=0
+    for d in build/wcache/wp_*/; do
+      n=$(basename "$d")
+      [ -e "$wcache/$n" ] || { cp -r "$d" "$wcache/.$n.$$" && mv "$wcache/.$n.$$" "$wcache/$n" && copied=$(( copied + 1 )); }
+    done
+    echo "== warp cache: $copied of $(ls -d build/wcache/wp_*/ | wc -l) prebuilt modules copied into $wcache" >> "$log"
+  else
+    echo "== warp cache: skipped (Warp's cache folder not found)" >> "$log"
+  fi
 fi
 # train_run DIR SECONDS ENVS ARGS...: one train.py run on synthetic:train (RESUME= continues a checkpoint)
 # (else INIT=policy.pt warm-starts the actor, the critic trained alone for WARMUP iterations, default 400 (~2 min

@@ -7,12 +7,13 @@ name and a hash of its code and options, and a module hash computed here for sm_
 and hash of this script's output; the other 5, mujoco-warp's tiled kernels, hash their CUDA block size and are
 compiled on the GPU as before). So this builds the cache here, in Warp's own layout
 (``DIR/wp_<module>_<hash>/wp_<module>_<hash>.sm<arch>.cubin`` + ``.meta``), and the GPU machine copies ``DIR``
-into its kernel cache folder (``bench/gpu_session.sh`` does when ``.devstage/wcache`` was carried in).
+into its kernel cache folder (``bench/gpu_session.sh`` does when ``build/wcache`` was carried in; not under
+``.devstage/``, which ``make-bundle.sh`` deletes).
 
 Which modules: those the imitation env creates on a short CPU run (mujoco-warp's model-specific kernels exist only
 once a model has been stepped; the run also resets every world), plus the exo stack's modules.
 
-    python bench/warp_cache.py --out .devstage/wcache          # sm_90 (H100 / H200), env + exo stack (~3 min)
+    python bench/warp_cache.py --out build/wcache              # sm_90 (H100 / H200), env + exo stack (~5 min)
     python bench/warp_cache.py --no-env --out DIR               # the exo stack only (bench/cuda_compile.py's list)
 """
 
@@ -62,8 +63,8 @@ def build(modules, arch: int, out: Path) -> list[dict]:
             t0 = time.perf_counter()
             files = [Path(f) for f in wp.compile_aot_module(m, arch=arch, module_dir=tmp, use_ptx=False)]
             sec = time.perf_counter() - t0
-            cubin = next(f for f in files if f.name.endswith(f".sm{arch}.cubin"))
-            stem = cubin.name[: -len(f".sm{arch}.cubin")]  # wp_<module>_<hash>
+            cubin = next(f for f in files if f.suffix == ".cubin")  # <id>.sm<arch>[a|f].cubin
+            stem = cubin.name.split(".sm")[0]  # <id> = wp_<module>_<hash>: Warp's cache folder and file stem
             dest = out / stem
             dest.mkdir(parents=True, exist_ok=True)
             for f in (cubin, cubin.with_name(stem + ".meta")):
@@ -98,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
                 modules.setdefault(m.name, m)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = Path(tempfile.mkdtemp(prefix=out.name + ".", dir=out.parent))  # beside out: one rename at the end
+    tmp_out.chmod(0o755)
     try:
         rows = build(list(modules.values()), args.arch, tmp_out)
         if out.exists():

@@ -22,6 +22,18 @@ def test_layout_and_bad_input(tmp_path, capsys):
     assert files == [row["entry"] + ".meta", row["entry"] + ".sm90.cubin"]
     assert (out / row["entry"] / files[1]).stat().st_size == row["cubin_bytes"] > 1000
     assert sorted(p.name for p in out.parent.iterdir()) == ["wcache"]  # no temporary folder left beside it
+    # the folder is the one Warp looks up: with it as the kernel cache, an sm_90 CUBIN build finds the files
+    # and compiles nothing (Module._compile returns False for a cache hit)
+    import warp as wp
+
+    m = wp.get_module("atp_warp.sim.backends_warp")
+    assert row["entry"] == m.get_module_identifier()
+    saved = wp.config.kernel_cache_dir
+    try:
+        wp.config.kernel_cache_dir = str(out)
+        assert m._compile(None, output_arch=90, use_ptx=False) is False
+    finally:
+        wp.config.kernel_cache_dir = saved
     for argv, line in ((["--out", str(out)], f"error: --out {out}: exists and is not an empty folder"),
                        (["--modules", "no_such_module", "--out", str(tmp_path / "a")],
                         "error: --modules: cannot import no_such_module"),
