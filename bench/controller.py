@@ -106,12 +106,12 @@ def bench_batched(nworld: int, steps: int, device) -> dict:
     X.q, X.qd, X.theta, X.theta_dot, X.tau_e = exo.q, exo.qd, exo.theta, exo.theta_d, exo.tau_e  # live ports
     Y.u = exo.u
     t = wp.zeros(nworld, dtype=wp.float32, device=d)
-    bias = wp.zeros(nworld, dtype=vec5, device=d)  # C q̇ + g, written by exo_eval_kernel, unused
+    no_bias = wp.zeros(0, dtype=vec5, device=d)  # empty: exo_eval_kernel skips C q̇ + g (the controller takes C, g)
     consts = [vec5(*Q0), vec5(*K_H), vec5(*B_H), vec5(*TD_AMP), float(W_H)]
 
     def pair_step():
         wp.launch(dw.exo_eval_kernel, dim=nworld, device=d, inputs=[exo.p, exo.q, exo.qd, X.mass_matrix,
-                                                                    X.coriolis_matrix, X.gravity, bias])
+                                                                    X.coriolis_matrix, X.gravity, no_bias])
         wp.launch(wearer_kernel, dim=nworld, device=d, inputs=[exo.p, t, float(dt), exo.q, exo.qd, *consts,
                                                                exo.tau_e, X.tau_d, X.tau_f_hat])
         ctrl.step(inputs=X, outputs=Y, dt=dt)

@@ -58,13 +58,12 @@ def warmup(arch: int) -> None:
         wp.compile_aot_module(_warmup_kernel.module, arch=arch, module_dir=cache, use_ptx=False)
 
 
-def compile_module(module, arch: int, cache: str) -> dict:
+def compile_module(module, arch: int, cache: str) -> tuple[float, list[Path]]:
     """Seconds to compile ``module``'s Warp kernels for sm_``arch`` into the empty folder ``cache``, and the
-    bytes of the CUBIN files it wrote."""
+    CUBIN files it wrote there (``<id>.sm<arch>.cubin``, its ``<id>.meta`` beside it)."""
     t0 = time.perf_counter()
-    files = wp.compile_aot_module(module, arch=arch, module_dir=cache, use_ptx=False)
-    sec = time.perf_counter() - t0
-    return {"seconds": sec, "cubin_bytes": sum(Path(f).stat().st_size for f in files)}
+    files = [Path(f) for f in wp.compile_aot_module(module, arch=arch, module_dir=cache, use_ptx=False)]
+    return time.perf_counter() - t0, [f for f in files if f.suffix == ".cubin"]
 
 
 @guarded
@@ -82,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for name, module in zip(args.modules, modules):
         with tempfile.TemporaryDirectory(prefix="atp_cuda_compile_") as cache:
-            rows.append({"module": name, **compile_module(module, args.arch, cache)})
+            sec, cubins = compile_module(module, args.arch, cache)
+            rows.append({"module": name, "seconds": sec, "cubin_bytes": sum(f.stat().st_size for f in cubins)})
     emit({"bench": "cuda_compile", "arch": args.arch, "warp": wp.config.version, "host": cpu_name(),
           "method": "wp.compile_aot_module into an empty folder (NVRTC, no GPU needed)", "modules": rows}, args.out)
     return 0

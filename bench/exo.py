@@ -87,7 +87,8 @@ def bench_batched(params, nworld: int, launches: int, substeps: int, method: str
 
 
 def bench_eval(params, nworld: int, reps: int, device, newton: bool) -> dict:
-    """M, C, g, bias of every world: our kernel vs Newton's eval_fk + eval_inverse_dynamics_passive."""
+    """M, C, g, bias of every world: our kernel vs Newton's eval_fk + eval_inverse_dynamics_passive; and our
+    kernel without the bias (M, C, g: what the controller takes, an empty bias array), same run."""
     import warp as wp
 
     from atp_warp.sim.exo import dynamics_warp as ew
@@ -104,6 +105,14 @@ def bench_eval(params, nworld: int, reps: int, device, newton: bool) -> dict:
         wp.launch(ew.exo_eval_kernel, dim=nworld, inputs=[pw, qa, qda, *outs], device=device)
     wp.synchronize_device(device)
     res = {"nworld": nworld, "ours_evals_per_s": nworld * reps / (time.perf_counter() - t)}
+    mcg = [*outs[:3], wp.zeros(0, dtype=ew.vec5, device=device)]
+    wp.launch(ew.exo_eval_kernel, dim=nworld, inputs=[pw, qa, qda, *mcg], device=device)
+    wp.synchronize_device(device)
+    t = time.perf_counter()
+    for _ in range(reps):
+        wp.launch(ew.exo_eval_kernel, dim=nworld, inputs=[pw, qa, qda, *mcg], device=device)
+    wp.synchronize_device(device)
+    res["ours_mcg_evals_per_s"] = nworld * reps / (time.perf_counter() - t)  # without C q̇ + g
     if newton:
         from atp_warp.sim.exo.newton_ref import NewtonExoReference
 

@@ -22,16 +22,16 @@ from __future__ import annotations
 import shutil
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import warp as wp
 from _common import emit
 from cuda_compile import MODULES as EXO_STACK
-from cuda_compile import check_arch, load
+from cuda_compile import check_arch, compile_module, load
 
 from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput
+
 
 def create_env_kernels(steps: int = 3) -> None:
     """Step the imitation env (4 worlds, Warp's CPU device) with the shipped policy and reset every world, so
@@ -60,10 +60,7 @@ def build(modules, arch: int, out: Path) -> list[dict]:
     rows = []
     for m in modules:
         with tempfile.TemporaryDirectory(prefix="atp_warp_cache_") as tmp:
-            t0 = time.perf_counter()
-            files = [Path(f) for f in wp.compile_aot_module(m, arch=arch, module_dir=tmp, use_ptx=False)]
-            sec = time.perf_counter() - t0
-            cubin = next(f for f in files if f.suffix == ".cubin")  # <id>.sm<arch>[a|f].cubin
+            sec, (cubin,) = compile_module(m, arch, tmp)  # <id>.sm<arch>[a|f].cubin
             stem = cubin.name.split(".sm")[0]  # <id> = wp_<module>_<hash>: Warp's cache folder and file stem
             dest = out / stem
             dest.mkdir(parents=True, exist_ok=True)

@@ -226,3 +226,22 @@ def test_newton_reference_agrees(params, poses):
         assert rel(M[i], ed.mass_matrix(params, q[i])) < 2e-5
         assert rel(g[i], ed.gravity(params, q[i])) < 2e-5
         assert rel(c[i] + g[i], ed.bias(params, q[i], qd[i])) < 2e-5
+
+
+def test_eval_kernel_without_bias_gives_the_same_model(params, poses, warp_params):
+    """An empty bias array (hw.stack, the anomaly loop) skips C q̇ + g and leaves M, C, g as numpy's."""
+    import warp as wp
+
+    from atp_warp.sim.exo import dynamics_warp as ew
+
+    q, qd = poses
+    n = len(q)
+    M, C = (wp.zeros(n, dtype=ew.mat55) for _ in range(2))
+    g = wp.zeros(n, dtype=ew.vec5)
+    wp.launch(ew.exo_eval_kernel, dim=n, inputs=[warp_params, wp.array(q.astype(np.float32), dtype=ew.vec5),
+                                                 wp.array(qd.astype(np.float32), dtype=ew.vec5), M, C, g,
+                                                 wp.zeros(0, dtype=ew.vec5)])
+    for i in range(n):
+        assert rel(M.numpy()[i], ed.mass_matrix(params, q[i])) < 2e-5
+        assert rel(C.numpy()[i], ed.coriolis_matrix(params, q[i], qd[i])) < 2e-5
+        assert rel(g.numpy()[i], ed.gravity(params, q[i])) < 2e-5

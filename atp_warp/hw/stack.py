@@ -64,7 +64,7 @@ class DynamicsEval:
         self._M = wp.zeros(1, dtype=dw.mat55, device=dev)
         self._C = wp.zeros(1, dtype=dw.mat55, device=dev)
         self._g = wp.zeros(1, dtype=dw.vec5, device=dev)
-        self._b = wp.zeros(1, dtype=dw.vec5, device=dev)
+        self._b = wp.zeros(0, dtype=dw.vec5, device=dev)  # empty: no C q̇ + g (the controller takes C and g)
         self._pw = dw.params_to_warp(params, dev)
         self._cmd = wp.launch(dw.exo_eval_kernel, dim=1, inputs=[self._pw, self._q, self._qd, self._M, self._C,
                                                                   self._g, self._b], device=dev, record_cmd=True)

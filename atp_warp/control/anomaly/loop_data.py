@@ -107,7 +107,7 @@ class LoopBatch:
         X, Y = ctrl.input(), ctrl.output()
         X.q, X.qd, X.theta, X.theta_dot = plant.q, plant.qd, plant.theta, plant.theta_d  # live ports
         plant.u = Y.u
-        bias = wp.zeros(N, dtype=vec5, device="cpu")
+        bias = wp.zeros(0, dtype=vec5, device="cpu")  # empty: exo_eval_kernel skips C q̇ + g
         eval_cmd = wp.launch(exo_eval_kernel, dim=N, inputs=[plant.p, plant.q, plant.qd, X.mass_matrix,
                                                               X.coriolis_matrix, X.gravity, bias],
                              device="cpu", record_cmd=True)

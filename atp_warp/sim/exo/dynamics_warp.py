@@ -380,12 +380,15 @@ def exo_step_kernel(p: ExoParamsWarp, dt: float, method: int, model_friction: in
 def exo_eval_kernel(p: ExoParamsWarp, q: wp.array(dtype=vec5), qd: wp.array(dtype=vec5),
                     M: wp.array(dtype=mat55), C: wp.array(dtype=mat55), g: wp.array(dtype=vec5),
                     b: wp.array(dtype=vec5)):
-    """M, C, g and C q̇ + g (RNEA) of every world."""
+    """M, C, g of every world, and C q̇ + g (RNEA) when ``b`` has an entry per world: a caller that needs only the
+    controller's model inputs M, C, g (hw.stack, the anomaly loop, bench/controller.py) passes an empty ``b``
+    and saves one RNEA per world."""
     i = wp.tid()
     M[i] = exo_mass_matrix(p, q[i])
     C[i] = exo_coriolis_matrix(p, q[i], qd[i])
     g[i] = exo_gravity(p, q[i])
-    b[i] = exo_bias(p, q[i], qd[i])
+    if b.shape[0] > 0:
+        b[i] = exo_bias(p, q[i], qd[i])
 
 
 @wp.kernel
