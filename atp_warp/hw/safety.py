@@ -285,7 +285,8 @@ class SafetyLayer:
             elif now - self._t0 > self.cfg.startup_timeout_s:
                 why = [f"no frames within {self.cfg.startup_timeout_s} s from {', '.join(stale)}"] if stale else []
                 why += [f"backlog on {', '.join(sorted(backlog))} (frames older than their read time)"] if backlog else []
-                why += [] if rates_ready or why else ["no encoder angle for the rates"]
+                if not why and not rates_ready:
+                    why.append("no encoder angle for the rates")
                 self._fault(now, "startup", "; ".join(why) or "not ready", True)
                 self.mode = Mode.SAFE
         elif self.mode == Mode.RUN:
