@@ -98,21 +98,19 @@ def bench_eval(params, nworld: int, reps: int, device, newton: bool) -> dict:
     qa = wp.array(q.astype(np.float32), dtype=ew.vec5, device=device)
     qda = wp.array(qd.astype(np.float32), dtype=ew.vec5, device=device)
     outs = [wp.zeros(nworld, dtype=t, device=device) for t in (ew.mat55, ew.mat55, ew.vec5, ew.vec5)]
-    wp.launch(ew.exo_eval_kernel, dim=nworld, inputs=[pw, qa, qda, *outs], device=device)
-    wp.synchronize_device(device)
-    t = time.perf_counter()
-    for _ in range(reps):
-        wp.launch(ew.exo_eval_kernel, dim=nworld, inputs=[pw, qa, qda, *outs], device=device)
-    wp.synchronize_device(device)
-    res = {"nworld": nworld, "ours_evals_per_s": nworld * reps / (time.perf_counter() - t)}
-    mcg = [*outs[:3], wp.zeros(0, dtype=ew.vec5, device=device)]
-    wp.launch(ew.exo_eval_kernel, dim=nworld, inputs=[pw, qa, qda, *mcg], device=device)
-    wp.synchronize_device(device)
-    t = time.perf_counter()
-    for _ in range(reps):
-        wp.launch(ew.exo_eval_kernel, dim=nworld, inputs=[pw, qa, qda, *mcg], device=device)
-    wp.synchronize_device(device)
-    res["ours_mcg_evals_per_s"] = nworld * reps / (time.perf_counter() - t)  # without C q̇ + g
+
+    def evals_per_s(arrays) -> float:
+        wp.launch(ew.exo_eval_kernel, dim=nworld, inputs=[pw, qa, qda, *arrays], device=device)  # warm-up
+        wp.synchronize_device(device)
+        t = time.perf_counter()
+        for _ in range(reps):
+            wp.launch(ew.exo_eval_kernel, dim=nworld, inputs=[pw, qa, qda, *arrays], device=device)
+        wp.synchronize_device(device)
+        return nworld * reps / (time.perf_counter() - t)
+
+    res = {"nworld": nworld, "ours_evals_per_s": evals_per_s(outs),
+           # without C q̇ + g (an empty bias array): the M, C, g the controller takes
+           "ours_mcg_evals_per_s": evals_per_s([*outs[:3], wp.zeros(0, dtype=ew.vec5, device=device)])}
     if newton:
         from atp_warp.sim.exo.newton_ref import NewtonExoReference
 
