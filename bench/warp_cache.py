@@ -19,6 +19,7 @@ once a model has been stepped; the run also resets every world), plus the exo st
 
 from __future__ import annotations
 
+import re
 import shutil
 import sys
 import tempfile
@@ -54,6 +55,12 @@ def create_env_kernels(steps: int = 3) -> None:
         task.reset_worlds(torch.ones(4, dtype=torch.bool, device=be.torch_device))
 
 
+def entry_name(cubin_name: str) -> str:
+    """``<id>`` of ``<id>.sm<arch>[a|f].cubin``, ``<id>`` = wp_<module>_<hash>: Warp's cache folder and file stem
+    (a module name may hold ".sm" itself: mujoco_warp._src.smooth)."""
+    return re.sub(r"\.sm\d+[af]?\.cubin$", "", cubin_name)
+
+
 def build(modules, arch: int, out: Path) -> list[dict]:
     """Compile each Warp module for sm_``arch`` and place its CUBIN and meta file in ``out`` in Warp's cache
     layout; returns one row per module."""
@@ -61,7 +68,7 @@ def build(modules, arch: int, out: Path) -> list[dict]:
     for m in modules:
         with tempfile.TemporaryDirectory(prefix="atp_warp_cache_") as tmp:
             sec, (cubin,) = compile_module(m, arch, tmp)  # <id>.sm<arch>[a|f].cubin
-            stem = cubin.name.split(".sm")[0]  # <id> = wp_<module>_<hash>: Warp's cache folder and file stem
+            stem = entry_name(cubin.name)
             dest = out / stem
             dest.mkdir(parents=True, exist_ok=True)
             for f in (cubin, cubin.with_name(stem + ".meta")):

@@ -42,3 +42,8 @@ def test_layout_and_bad_input(tmp_path, capsys):
         err = [e for e in capsys.readouterr().err.splitlines() if "CUDA warning" not in e]  # Warp's, no driver
         assert len(err) == 1 and err[0].startswith(line), err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sub"]
+
+
+def test_entry_name_strips_only_the_architecture_suffix():
+    assert warp_cache.entry_name("wp_mujoco_warp._src.smooth_6847a03.sm90.cubin") == "wp_mujoco_warp._src.smooth_6847a03"
+    assert warp_cache.entry_name("wp_x_1a2b3c4.sm90a.cubin") == "wp_x_1a2b3c4"
