@@ -33,7 +33,9 @@
 # 19 ran the A settings with a fixed rate, TRAIN_ARGS="--set algorithm.num_learning_epochs=1 --set
 # algorithm.schedule=fixed --set algorithm.learning_rate=3e-4 --task-set rsi_noise_rad=0.1 --task-set
 # rsi_clip_weight=duration --task-set sigma_p_min=0.005 --task-set sigma_v_min=0.5", three chunks of 360 / 440 /
-# 480 s: held-out 0.164-0.225, worse than the adaptive rate's 0.122), SCORE=1, repeated back to back while device
+# 480 s: held-out 0.164-0.225, worse than the adaptive rate's 0.122; session 24 the adaptive rate with
+# desired_kl 0.005, 430 + 470 s, then 420 s without the start noise: 0.139, then 0.121; none beat the shipped
+# 0.108, docs/design.md), SCORE=1, repeated back to back while device
 # time lasts (session 19 scored on the dev box instead: play.py on the 9 held-out clips takes ~2 min); each chunk's
 # score.json (bench/score_policy.py on the host's cores: held-out RMSE, free_motion_00's worst 10-s window, the
 # elbow recovery rows, against the shipped policy, `verdict.ship`) says whether its checkpoint would ship; the
@@ -44,7 +46,8 @@
 # TRAIN_S <= L - 100 - what ran before it in the call (session 13's first chunk was stopped at the 600-s limit
 # inside the export); the first training on a machine also compiles mujoco_warp's kernels: session 23's chunk at
 # 16 384 envs with TRAIN_S=400 was stopped in its export at 550 s (train.py's timeout is now TRAIN_S + 200), so
-# there keep TRAIN_S <= L - 200.
+# there keep TRAIN_S <= L - 200 without the prebuilt cache; with it (session 24, 8 192 envs) 43 of the 48 modules
+# loaded from it and the other 5 compiled in 25 s: TRAIN_S=430 took 542 s with the install and the export.
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
 # files come back): session.log and the JSON / checkpoint files named below.
 # A second INIT, tried in session 14 (docs/design.md "Table IV at scale, and PPO from DAgger student F"):
@@ -123,10 +126,9 @@ case "${1:-bench}" in
     timeout 300 python bench/env_step.py --device cuda:0 --nworld 8192 1024 4096 --steps 30 --train-iters 3 \
       --train-set algorithm.num_learning_epochs=1 --out "$OUT/env_gpu.json" >> "$log" 2>&1  # env_h100_v7/v8
     ;;
-  kernels)   # the exo-dynamics and passivity-controller benches (GPU rows: sessions 22 and 23; ~1 min with a warm
-    # kernel cache; on a fresh machine the exo module compiled for ~200 s before commit 99d37be, ~65 s expected
-    # after it (bench/cuda_compile.py, docs/benchmarks.md), the controller module 12 s: give the call 300 s the
-    # first time; WORLDS overrides the world counts, e.g. for a CPU dry run: DEVICE=cpu WORLDS="16 64")
+  kernels)   # the exo-dynamics and passivity-controller benches (GPU rows: sessions 22-24; 24 s with the
+    # carried prebuilt cache in session 24; without it a fresh machine compiled the exo module for ~200 s before
+    # commit 99d37be, ~65 s expected after it, and the controller module for 12 s: then give the call 300 s; WORLDS overrides the world counts, e.g. for a CPU dry run: DEVICE=cpu WORLDS="16 64")
     dev=${DEVICE:-cuda}; [ "$dev" = cpu ] || dev=cuda:0
     # shellcheck disable=SC2086
     timeout 240 python bench/exo.py --device "$dev" --nworld ${WORLDS:-1024 16384 65536 262144} \
