@@ -19,6 +19,7 @@ from pathlib import Path
 
 import warp as wp
 from _common import cpu_name, emit
+from warp._src.context import Module
 
 from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput
@@ -58,12 +59,17 @@ def warmup(arch: int) -> None:
         wp.compile_aot_module(_warmup_kernel.module, arch=arch, module_dir=cache, use_ptx=False)
 
 
-def compile_module(module, arch: int, cache: str) -> tuple[float, list[Path]]:
+def compile_module(module, arch: int, cache: str, block_dim: int | None = None) -> tuple[float, list[Path]]:
     """Seconds to compile ``module``'s Warp kernels for sm_``arch`` into the empty folder ``cache``, and the
-    CUBIN files it wrote there (``<id>.sm<arch>.cubin``, its ``<id>.meta`` beside it)."""
+    CUBIN files it wrote there (``<id>.sm<arch>.cubin``, its ``<id>.meta`` beside it). ``block_dim``: the
+    variant a CUDA launch with that block size loads (Warp hashes it into ``<id>``); default the module's own."""
     t0 = time.perf_counter()
-    files = [Path(f) for f in wp.compile_aot_module(module, arch=arch, module_dir=cache, use_ptx=False)]
-    return time.perf_counter() - t0, [f for f in files if f.suffix == ".cubin"]
+    if block_dim is None:
+        wp.compile_aot_module(module, arch=arch, module_dir=cache, use_ptx=False)
+    else:  # what Module.load(device, block_dim) compiles (compile_aot_module has no block_dim argument)
+        m = module if isinstance(module, Module) else wp.get_module(module.__name__)
+        m._compile(None, cache, output_arch=arch, use_ptx=False, options=m.resolve_options(wp.config, block_dim))
+    return time.perf_counter() - t0, sorted(Path(cache).glob("*.cubin"))
 
 
 @guarded

@@ -47,7 +47,8 @@
 # inside the export); the first training on a machine also compiles mujoco_warp's kernels: session 23's chunk at
 # 16 384 envs with TRAIN_S=400 was stopped in its export at 550 s (train.py's timeout is now TRAIN_S + 200), so
 # there keep TRAIN_S <= L - 200 without the prebuilt cache; with it (session 24, 8 192 envs) 43 of the 48 modules
-# loaded from it and the other 5 compiled in 25 s: TRAIN_S=430 took 542 s with the install and the export.
+# loaded from it and the other 5 compiled in 25 s: TRAIN_S=430 took 542 s with the install and the export (those
+# 5, tiled kernels hashed with their CUDA block size, are prebuilt since; all 48 hashes match that log).
 # DEVICE=cpu runs the training parts on the CPU (a dry run of this script). Everything lands in $OUT (at most 8
 # files come back): session.log and the JSON / checkpoint files named below.
 # A second INIT, tried in session 14 (docs/design.md "Table IV at scale, and PPO from DAgger student F"):

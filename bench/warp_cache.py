@@ -4,8 +4,10 @@ A fresh GPU machine compiles every Warp module at its first launch (the device m
 imitation env and training, ~200 s for the exo module before commit 99d37be). The compiled module is keyed by its
 name and a hash of its code and options, and a module hash computed here for sm_90 is the one the GPU computes
 (session 23: 43 of the 48 modules an H100 loaded for a training run, and the passivity controller, had the name
-and hash of this script's output; the other 5, mujoco-warp's tiled kernels, hash their CUDA block size and are
-compiled on the GPU as before). So this builds the cache here, in Warp's own layout
+and hash of this script's output). Warp hashes the launch's block size into a module's variant, and on the CPU
+every launch runs with block size 1, so the env run records the block size each launch asks for (the CUDA
+one: mujoco-warp's tiled kernels ask for 32-128, a launch that names none gets 256) and this compiles those
+variants. So this builds the cache here, in Warp's own layout
 (``DIR/wp_<module>_<hash>/wp_<module>_<hash>.sm<arch>.cubin`` + ``.meta``), and the GPU machine copies ``DIR``
 into its kernel cache folder (``bench/gpu_session.sh`` does when ``build/wcache`` was carried in; not under
 ``.devstage/``, which ``make-bundle.sh`` deletes).
@@ -19,6 +21,7 @@ once a model has been stepped; the run also resets every world), plus the exo st
 
 from __future__ import annotations
 
+import contextlib
 import re
 import shutil
 import sys
@@ -32,6 +35,35 @@ from cuda_compile import check_arch, compile_module, load
 
 from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput
+
+
+CUDA_DEFAULT_BLOCK_DIM = 256  # what a CUDA launch that names no block size (or one <= 0) gets (Warp 1.19)
+
+
+@contextlib.contextmanager
+def cuda_block_dims():
+    """Record, per Warp module, the block size each ``wp.launch`` / ``wp.launch_tiled`` inside the block would
+    get on a CUDA device (on the CPU Warp runs them all with 1); yields the dict module name -> set of sizes."""
+    seen: dict[str, set[int]] = {}
+    launch, launch_tiled = wp.launch, wp.launch_tiled
+
+    def note(kernel, block_dim) -> None:
+        bd = block_dim if isinstance(block_dim, int) and block_dim > 0 else CUDA_DEFAULT_BLOCK_DIM
+        seen.setdefault(kernel.module.name, set()).add(bd)
+
+    def launch_rec(kernel, *args, **kwargs):
+        note(kernel, kwargs.get("block_dim", args[11] if len(args) > 11 else None))
+        return launch(kernel, *args, **kwargs)
+
+    def launch_tiled_rec(*args, **kwargs):
+        note(kwargs["kernel"] if "kernel" in kwargs else args[0], kwargs.get("block_dim"))
+        return launch_tiled(*args, **kwargs)
+
+    wp.launch, wp.launch_tiled = launch_rec, launch_tiled_rec
+    try:
+        yield seen
+    finally:
+        wp.launch, wp.launch_tiled = launch, launch_tiled
 
 
 def create_env_kernels(steps: int = 3) -> None:
@@ -61,19 +93,21 @@ def entry_name(cubin_name: str) -> str:
     return re.sub(r"\.sm\d+[af]?\.cubin$", "", cubin_name)
 
 
-def build(modules, arch: int, out: Path) -> list[dict]:
-    """Compile each Warp module for sm_``arch`` and place its CUBIN and meta file in ``out`` in Warp's cache
-    layout; returns one row per module."""
+def build(modules, arch: int, out: Path, block_dims: dict[str, set[int]] | None = None) -> list[dict]:
+    """Compile each Warp module for sm_``arch`` (one variant per block size in ``block_dims[name]``, else the
+    module's default) and place its CUBIN and meta file in ``out`` in Warp's cache layout; one row per variant."""
     rows = []
     for m in modules:
-        with tempfile.TemporaryDirectory(prefix="atp_warp_cache_") as tmp:
-            sec, (cubin,) = compile_module(m, arch, tmp)  # <id>.sm<arch>[a|f].cubin
-            stem = entry_name(cubin.name)
-            dest = out / stem
-            dest.mkdir(parents=True, exist_ok=True)
-            for f in (cubin, cubin.with_name(stem + ".meta")):
-                shutil.copy2(f, dest / f.name)
-            rows.append({"module": m.name, "entry": stem, "seconds": sec, "cubin_bytes": cubin.stat().st_size})
+        for bd in sorted((block_dims or {}).get(m.name, ())) or [None]:
+            with tempfile.TemporaryDirectory(prefix="atp_warp_cache_") as tmp:
+                sec, (cubin,) = compile_module(m, arch, tmp, bd)  # <id>.sm<arch>[a|f].cubin
+                stem = entry_name(cubin.name)
+                dest = out / stem
+                dest.mkdir(parents=True, exist_ok=True)
+                for f in (cubin, cubin.with_name(stem + ".meta")):
+                    shutil.copy2(f, dest / f.name)
+                rows.append({"module": m.name, "block_dim": bd or m.options["block_dim"], "entry": stem,
+                             "seconds": sec, "cubin_bytes": cubin.stat().st_size})
     return rows
 
 
@@ -96,8 +130,10 @@ def main(argv: list[str] | None = None) -> int:
 
     check_arch(args.arch)
     modules = {m.__name__: wp.get_module(m.__name__) for m in named}
+    block_dims: dict[str, set[int]] = {}
     if not args.no_env:
-        create_env_kernels()
+        with cuda_block_dims() as block_dims:
+            create_env_kernels()
         for m in list(user_modules.values()):  # the modules the env run loaded on the CPU (Warp keys CPU
             if m.kernels and any(ctx is None for ctx, _ in m.execs):  # executables by context None)
                 modules.setdefault(m.name, m)
@@ -105,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     tmp_out = Path(tempfile.mkdtemp(prefix=out.name + ".", dir=out.parent))  # beside out: one rename at the end
     tmp_out.chmod(0o755)
     try:
-        rows = build(list(modules.values()), args.arch, tmp_out)
+        rows = build(list(modules.values()), args.arch, tmp_out, block_dims)
         if out.exists():
             out.rmdir()
         tmp_out.replace(out)  # the folder appears whole or not at all

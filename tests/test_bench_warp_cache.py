@@ -47,3 +47,36 @@ def test_layout_and_bad_input(tmp_path, capsys):
 def test_entry_name_strips_only_the_architecture_suffix():
     assert warp_cache.entry_name("wp_mujoco_warp._src.smooth_6847a03.sm90.cubin") == "wp_mujoco_warp._src.smooth_6847a03"
     assert warp_cache.entry_name("wp_x_1a2b3c4.sm90a.cubin") == "wp_x_1a2b3c4"
+
+
+def test_a_launch_block_size_is_compiled_as_the_variant_a_gpu_loads(tmp_path):
+    """On the CPU every launch runs with block size 1; cuda_block_dims records the CUDA one (a launch_tiled's
+    block_dim, 256 for a launch that names none), and build compiles that variant: the entry is the name and hash
+    Warp looks up for it (session 24: with this, all 48 modules an H100 loaded for training matched by hash)."""
+    import warp as wp
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def lanes(x: wp.array(dtype=float)):
+        i, lane = wp.tid()
+        if lane == 0:
+            x[i] = 1.0
+
+    x = wp.zeros(4, dtype=float, device="cpu")
+    with warp_cache.cuda_block_dims() as seen:
+        wp.launch_tiled(lanes, dim=[4], inputs=[x], block_dim=64, device="cpu")
+        wp.launch(lanes, dim=[4, 1], inputs=[x], device="cpu")
+    assert wp.launch is not None and wp.launch.__name__ == "launch"  # restored
+    m = lanes.module
+    assert seen == {m.name: {64, 256}}
+    assert x.numpy().tolist() == [1.0] * 4
+    rows = warp_cache.build([m], 90, tmp_path, seen)
+    assert [r["block_dim"] for r in rows] == [64, 256]
+    assert [r["entry"] for r in rows] == [m.get_module_identifier(block_dim=b) for b in (64, 256)]
+    assert rows[0]["entry"] != rows[1]["entry"]
+    saved = wp.config.kernel_cache_dir
+    try:
+        wp.config.kernel_cache_dir = str(tmp_path)
+        for b in (64, 256):  # what Module.load(cuda device, b) would look up: found, nothing compiled
+            assert m._compile(None, output_arch=90, use_ptx=False, options=m.resolve_options(wp.config, b)) is False
+    finally:
+        wp.config.kernel_cache_dir = saved
