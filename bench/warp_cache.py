@@ -7,7 +7,7 @@ name and a hash of its code and options, and a module hash computed here for sm_
 and hash of this script's output). Warp hashes the launch's block size into a module's variant, and on the CPU
 every launch runs with block size 1, so the env run records the block size each launch asks for (the CUDA
 one: mujoco-warp's tiled kernels ask for 32-128, a launch that names none gets 256) and this compiles those
-variants. So this builds the cache here, in Warp's own layout
+variants besides each module's default. So this builds the cache here, in Warp's own layout
 (``DIR/wp_<module>_<hash>/wp_<module>_<hash>.sm<arch>.cubin`` + ``.meta``), and the GPU machine copies ``DIR``
 into its kernel cache folder (``bench/gpu_session.sh`` does when ``build/wcache`` was carried in; not under
 ``.devstage/``, which ``make-bundle.sh`` deletes).
@@ -22,6 +22,7 @@ once a model has been stepped; the run also resets every world), plus the exo st
 from __future__ import annotations
 
 import contextlib
+import operator
 import re
 import shutil
 import sys
@@ -48,8 +49,11 @@ def cuda_block_dims():
     launch, launch_tiled = wp.launch, wp.launch_tiled
 
     def note(kernel, block_dim) -> None:
-        bd = block_dim if isinstance(block_dim, int) and block_dim > 0 else CUDA_DEFAULT_BLOCK_DIM
-        seen.setdefault(kernel.module.name, set()).add(bd)
+        try:  # an int or a numpy integer, as Warp takes it
+            bd = operator.index(block_dim) if not isinstance(block_dim, bool) else None
+        except TypeError:
+            bd = None
+        seen.setdefault(kernel.module.name, set()).add(bd if bd is not None and bd > 0 else CUDA_DEFAULT_BLOCK_DIM)
 
     def launch_rec(kernel, *args, **kwargs):
         note(kernel, kwargs.get("block_dim", args[11] if len(args) > 11 else None))
@@ -93,12 +97,19 @@ def entry_name(cubin_name: str) -> str:
     return re.sub(r"\.sm\d+[af]?\.cubin$", "", cubin_name)
 
 
+def variants(m, recorded: set[int]) -> list[int]:
+    """The block sizes to build for module ``m``: those its launches recorded, and always its default (the
+    variant Warp loads outside a launch, e.g. for ``wp.get_suggested_block_size``), but not 1: mujoco-warp asks
+    for 1 only on the CPU (its sparse-factor and elliptic-cone launches), which no GPU loads."""
+    return sorted((set(recorded) - {1}) | {m.options["block_dim"]})
+
+
 def build(modules, arch: int, out: Path, block_dims: dict[str, set[int]] | None = None) -> list[dict]:
-    """Compile each Warp module for sm_``arch`` (one variant per block size in ``block_dims[name]``, else the
-    module's default) and place its CUBIN and meta file in ``out`` in Warp's cache layout; one row per variant."""
+    """Compile each Warp module for sm_``arch`` (the block-size variants of :func:`variants`) and place its CUBIN
+    and meta file in ``out`` in Warp's cache layout; one row per variant."""
     rows = []
     for m in modules:
-        for bd in sorted((block_dims or {}).get(m.name, ())) or [None]:
+        for bd in variants(m, (block_dims or {}).get(m.name, set())):
             with tempfile.TemporaryDirectory(prefix="atp_warp_cache_") as tmp:
                 sec, (cubin,) = compile_module(m, arch, tmp, bd)  # <id>.sm<arch>[a|f].cubin
                 stem = entry_name(cubin.name)
@@ -106,7 +117,7 @@ def build(modules, arch: int, out: Path, block_dims: dict[str, set[int]] | None 
                 dest.mkdir(parents=True, exist_ok=True)
                 for f in (cubin, cubin.with_name(stem + ".meta")):
                     shutil.copy2(f, dest / f.name)
-                rows.append({"module": m.name, "block_dim": bd or m.options["block_dim"], "entry": stem,
+                rows.append({"module": m.name, "block_dim": bd, "entry": stem,
                              "seconds": sec, "cubin_bytes": cubin.stat().st_size})
     return rows
 

@@ -61,14 +61,37 @@ def test_a_launch_block_size_is_compiled_as_the_variant_a_gpu_loads(tmp_path):
         if lane == 0:
             x[i] = 1.0
 
+    import numpy as np
+    from warp._src.context import _resolve_launch_block_dim
+
+    class Gpu:  # what Warp resolves a CUDA launch's block size with
+        is_cpu = False
+
+    assert _resolve_launch_block_dim(Gpu(), None) == warp_cache.CUDA_DEFAULT_BLOCK_DIM
+    launch, launch_tiled = wp.launch, wp.launch_tiled
     x = wp.zeros(4, dtype=float, device="cpu")
     with warp_cache.cuda_block_dims() as seen:
         wp.launch_tiled(lanes, dim=[4], inputs=[x], block_dim=64, device="cpu")
         wp.launch(lanes, dim=[4, 1], inputs=[x], device="cpu")
-    assert wp.launch is not None and wp.launch.__name__ == "launch"  # restored
+    assert (wp.launch, wp.launch_tiled) == (launch, launch_tiled)  # restored
     m = lanes.module
     assert seen == {m.name: {64, 256}}
     assert x.numpy().tolist() == [1.0] * 4
+    # a positional block size (launch's 13th argument), a numpy integer, 0 and below (CUDA: the default)
+    with warp_cache.cuda_block_dims() as other:
+        wp.launch(lanes, [4, 1], [x], [], [], [], "cpu", None, False, True, False, 0, 32)
+        wp.launch_tiled(lanes, dim=[4], inputs=[x], block_dim=np.int64(128), device="cpu")
+        wp.launch_tiled(lanes, dim=[4], inputs=[x], block_dim=0, device="cpu")
+        wp.launch(lanes, dim=[4, 1], inputs=[x], device="cpu", block_dim=-3)
+    assert other == {m.name: {32, 128, 256}}
+    try:  # the patch is undone when the block raises
+        with warp_cache.cuda_block_dims():
+            raise KeyError("x")
+    except KeyError:
+        pass
+    assert (wp.launch, wp.launch_tiled) == (launch, launch_tiled)
+    # a size of 1 is mujoco-warp's CPU-only choice (no GPU loads it); the default is always built
+    assert warp_cache.variants(m, {1, 64}) == [64, 256] and warp_cache.variants(m, set()) == [256]
     rows = warp_cache.build([m], 90, tmp_path, seen)
     assert [r["block_dim"] for r in rows] == [64, 256]
     assert [r["entry"] for r in rows] == [m.get_module_identifier(block_dim=b) for b in (64, 256)]
