@@ -7,9 +7,9 @@ name and a hash of its code and options, and a module hash computed here for sm_
 and hash of this script's output). Warp hashes the launch's block size into a module's variant, and on the CPU
 every launch runs with block size 1, so the env run records the block size each launch asks for (the CUDA
 one: mujoco-warp's tiled kernels ask for 32-128, a launch that names none gets 256) and this compiles those
-variants besides each module's default. So this builds the cache here, in Warp's own layout
-(``DIR/wp_<module>_<hash>/wp_<module>_<hash>.sm<arch>.cubin`` + ``.meta``), and the GPU machine copies ``DIR``
-into its kernel cache folder (``bench/gpu_session.sh`` does when ``build/wcache`` was carried in; not under
+variants (a module no launch of the run recorded: its default one). So this builds the cache here, in Warp's
+own layout (``DIR/wp_<module>_<hash>/wp_<module>_<hash>.sm<arch>.cubin`` + ``.meta``), and the GPU machine copies
+``DIR`` into its kernel cache folder (``bench/gpu_session.sh`` does when ``build/wcache`` was carried in; not under
 ``.devstage/``, which ``make-bundle.sh`` deletes).
 
 Which modules: those the imitation env creates on a short CPU run (mujoco-warp's model-specific kernels exist only
@@ -98,10 +98,13 @@ def entry_name(cubin_name: str) -> str:
 
 
 def variants(m, recorded: set[int]) -> list[int]:
-    """The block sizes to build for module ``m``: those its launches recorded, and always its default (the
-    variant Warp loads outside a launch, e.g. for ``wp.get_suggested_block_size``), but not 1: mujoco-warp asks
-    for 1 only on the CPU (its sparse-factor and elliptic-cone launches), which no GPU loads."""
-    return sorted((set(recorded) - {1}) | {m.options["block_dim"]})
+    """The block sizes to build for module ``m``: those its launches recorded, else its default. Not 1:
+    mujoco-warp asks for 1 only on the CPU (its sparse-factor and elliptic-cone launches), which no GPU loads.
+    Not the default beside recorded sizes, to keep the cache small enough to carry (the 5 tiled modules' default
+    variants would add 6.8 MB to 11.9): a GPU loads it outside a launch only, where mujoco-warp asks
+    ``wp.get_suggested_block_size`` (its collision and sparse-solver paths, which MyoArm-24's training does not take:
+    all 48 modules of session 24's H100 log are built)."""
+    return sorted(set(recorded) - {1}) or [m.options["block_dim"]]
 
 
 def build(modules, arch: int, out: Path, block_dims: dict[str, set[int]] | None = None) -> list[dict]:

@@ -90,8 +90,9 @@ def test_a_launch_block_size_is_compiled_as_the_variant_a_gpu_loads(tmp_path):
     except KeyError:
         pass
     assert (wp.launch, wp.launch_tiled) == (launch, launch_tiled)
-    # a size of 1 is mujoco-warp's CPU-only choice (no GPU loads it); the default is always built
-    assert warp_cache.variants(m, {1, 64}) == [64, 256] and warp_cache.variants(m, set()) == [256]
+    # a size of 1 is mujoco-warp's CPU-only choice (no GPU loads it); the default where nothing else is left
+    assert warp_cache.variants(m, {1, 64}) == [64]
+    assert warp_cache.variants(m, {1}) == warp_cache.variants(m, set()) == [256]
     rows = warp_cache.build([m], 90, tmp_path, seen)
     assert [r["block_dim"] for r in rows] == [64, 256]
     assert [r["entry"] for r in rows] == [m.get_module_identifier(block_dim=b) for b in (64, 256)]
