@@ -75,7 +75,8 @@ ONE_EPOCH="--set algorithm.num_learning_epochs=1"  # the default TRAIN_ARGS: Mus
 log="$OUT/session.log"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv >> "$log" 2>&1
 # a kernel cache prebuilt on the dev box (`python bench/warp_cache.py --out build/wcache`, ~5 min, ~12 MB; not
-# under .devstage/, which make-bundle.sh deletes; carry [".devstage/p3", "build/wcache"] in the third bundle call):
+# under .devstage/, which make-bundle.sh deletes; carry [".devstage/p3", "build/wcache"] in the third bundle call:
+# 36.4 + 12.1 MB with the 12.7-MB tree is 61.2 of the 67.1 MB (64 MiB) a call carries, session 24):
 # each module's folder copied into Warp's cache folder whole (copy, then rename) unless it is there; a module whose
 # code changed since has another hash and is compiled here as before. The files are CUBIN: Warp loads those where
 # the driver is older than its NVRTC (H100s of session 23: driver 13.0, NVRTC 13.4), else it looks for PTX.
