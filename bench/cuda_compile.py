@@ -56,19 +56,17 @@ def _warmup_kernel(x: wp.array(dtype=float)):
 def warmup(arch: int) -> None:
     """Compile one trivial kernel first, so NVRTC's one-off start (~0.4 s) is not charged to the first module."""
     with tempfile.TemporaryDirectory(prefix="atp_cuda_compile_") as cache:
-        wp.compile_aot_module(_warmup_kernel.module, arch=arch, module_dir=cache, use_ptx=False)
+        compile_module(_warmup_kernel.module, arch, cache)
 
 
 def compile_module(module, arch: int, cache: str, block_dim: int | None = None) -> tuple[float, list[Path]]:
     """Seconds to compile ``module``'s Warp kernels for sm_``arch`` into the empty folder ``cache``, and the
-    CUBIN files it wrote there (``<id>.sm<arch>.cubin``, its ``<id>.meta`` beside it). ``block_dim``: the
-    variant a CUDA launch with that block size loads (Warp hashes it into ``<id>``); default the module's own."""
+    CUBIN files it wrote there (``<id>.sm<arch>.cubin``, its ``<id>.meta`` beside it): what ``Module.load`` on a
+    CUDA device compiles, as ``wp.compile_aot_module`` does, for the variant of a launch with ``block_dim``
+    (Warp hashes it into ``<id>``; default the module's own, compile_aot_module's only one)."""
+    m = module if isinstance(module, Module) else wp.get_module(module.__name__)
     t0 = time.perf_counter()
-    if block_dim is None:
-        wp.compile_aot_module(module, arch=arch, module_dir=cache, use_ptx=False)
-    else:  # what Module.load(device, block_dim) compiles (compile_aot_module has no block_dim argument)
-        m = module if isinstance(module, Module) else wp.get_module(module.__name__)
-        m._compile(None, cache, output_arch=arch, use_ptx=False, options=m.resolve_options(wp.config, block_dim))
+    m._compile(None, cache, output_arch=arch, use_ptx=False, options=m.resolve_options(wp.config, block_dim))
     return time.perf_counter() - t0, sorted(Path(cache).glob("*.cubin"))
 
 
@@ -90,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
             sec, cubins = compile_module(module, args.arch, cache)
             rows.append({"module": name, "seconds": sec, "cubin_bytes": sum(f.stat().st_size for f in cubins)})
     emit({"bench": "cuda_compile", "arch": args.arch, "warp": wp.config.version, "host": cpu_name(),
-          "method": "wp.compile_aot_module into an empty folder (NVRTC, no GPU needed)", "modules": rows}, args.out)
+          "method": "Module._compile for the arch into an empty folder, as wp.compile_aot_module (NVRTC, no GPU "
+                    "needed)", "modules": rows}, args.out)
     return 0
 
 

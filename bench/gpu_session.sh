@@ -35,8 +35,8 @@
 # rsi_clip_weight=duration --task-set sigma_p_min=0.005 --task-set sigma_v_min=0.5", three chunks of 360 / 440 /
 # 480 s: held-out 0.164-0.225, worse than the adaptive rate's 0.122; session 24 the adaptive rate with
 # desired_kl 0.005, 430 + 470 s, then 420 s without the start noise: 0.139, then 0.121; none beat the shipped
-# 0.108, docs/design.md), SCORE=1, repeated back to back while device
-# time lasts (session 19 scored on the dev box instead: play.py on the 9 held-out clips takes ~2 min); each chunk's
+# 0.108, docs/design.md), SCORE=1, repeated back to back while device time lasts (session 19 scored on the dev
+# box instead: play.py on the 9 held-out clips takes ~2 min); each chunk's
 # score.json (bench/score_policy.py on the host's cores: held-out RMSE, free_motion_00's worst 10-s window, the
 # elbow recovery rows, against the shipped policy, `verdict.ship`) says whether its checkpoint would ship; the
 # dev box re-scores a candidate before it goes into assets/; `table4` if time is left.
@@ -130,7 +130,8 @@ case "${1:-bench}" in
     ;;
   kernels)   # the exo-dynamics and passivity-controller benches (GPU rows: sessions 22-24; 24 s with the
     # carried prebuilt cache in session 24; without it a fresh machine compiled the exo module for ~200 s before
-    # commit 99d37be, ~65 s expected after it, and the controller module for 12 s: then give the call 300 s; WORLDS overrides the world counts, e.g. for a CPU dry run: DEVICE=cpu WORLDS="16 64")
+    # commit 99d37be, ~65 s expected after it, and the controller module for 12 s: then give the call 300 s;
+    # WORLDS overrides the world counts, e.g. for a CPU dry run: DEVICE=cpu WORLDS="16 64")
     dev=${DEVICE:-cuda}; [ "$dev" = cpu ] || dev=cuda:0
     # shellcheck disable=SC2086
     timeout 240 python bench/exo.py --device "$dev" --nworld ${WORLDS:-1024 16384 65536 262144} \

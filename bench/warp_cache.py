@@ -22,7 +22,6 @@ once a model has been stepped; the run also resets every world), plus the exo st
 from __future__ import annotations
 
 import contextlib
-import operator
 import re
 import shutil
 import sys
@@ -38,29 +37,33 @@ from atp_warp.cli import Parser, guarded
 from atp_warp.config import BadInput
 
 
-CUDA_DEFAULT_BLOCK_DIM = 256  # what a CUDA launch that names no block size (or one <= 0) gets (Warp 1.19)
+class _CudaDevice:  # what Warp's launch-size resolution reads of a device
+    is_cpu = False
 
 
 @contextlib.contextmanager
 def cuda_block_dims():
     """Record, per Warp module, the block size each ``wp.launch`` / ``wp.launch_tiled`` inside the block would
-    get on a CUDA device (on the CPU Warp runs them all with 1); yields the dict module name -> set of sizes."""
+    get on a CUDA device (on the CPU Warp runs them all with 1; Warp's own resolution gives a CUDA launch that
+    names none, or one <= 0, its default of 256); yields the dict module name -> set of sizes."""
+    from warp._src.context import _resolve_launch_block_dim
+
     seen: dict[str, set[int]] = {}
     launch, launch_tiled = wp.launch, wp.launch_tiled
 
-    def note(kernel, block_dim) -> None:
-        try:  # an int or a numpy integer, as Warp takes it
-            bd = operator.index(block_dim) if not isinstance(block_dim, bool) else None
-        except TypeError:
-            bd = None
-        seen.setdefault(kernel.module.name, set()).add(bd if bd is not None and bd > 0 else CUDA_DEFAULT_BLOCK_DIM)
+    def arg(args, kwargs, name: str, index: int):
+        return kwargs[name] if name in kwargs else args[index] if len(args) > index else None
 
-    def launch_rec(kernel, *args, **kwargs):
-        note(kernel, kwargs.get("block_dim", args[11] if len(args) > 11 else None))
-        return launch(kernel, *args, **kwargs)
+    def note(args, kwargs, block_dim_index: int) -> None:
+        bd = _resolve_launch_block_dim(_CudaDevice, arg(args, kwargs, "block_dim", block_dim_index))
+        seen.setdefault(arg(args, kwargs, "kernel", 0).module.name, set()).add(int(bd))
+
+    def launch_rec(*args, **kwargs):
+        note(args, kwargs, 12)  # launch(kernel, dim, inputs, ..., max_blocks, block_dim): the 13th argument
+        return launch(*args, **kwargs)
 
     def launch_tiled_rec(*args, **kwargs):
-        note(kwargs["kernel"] if "kernel" in kwargs else args[0], kwargs.get("block_dim"))
+        note(args, kwargs, len(args))  # launch_tiled takes block_dim by keyword only
         return launch_tiled(*args, **kwargs)
 
     wp.launch, wp.launch_tiled = launch_rec, launch_tiled_rec

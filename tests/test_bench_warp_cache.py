@@ -67,7 +67,7 @@ def test_a_launch_block_size_is_compiled_as_the_variant_a_gpu_loads(tmp_path):
     class Gpu:  # what Warp resolves a CUDA launch's block size with
         is_cpu = False
 
-    assert _resolve_launch_block_dim(Gpu(), None) == warp_cache.CUDA_DEFAULT_BLOCK_DIM
+    assert _resolve_launch_block_dim(Gpu(), None) == 256  # the size the recorded sets below expect
     launch, launch_tiled = wp.launch, wp.launch_tiled
     x = wp.zeros(4, dtype=float, device="cpu")
     with warp_cache.cuda_block_dims() as seen:
@@ -83,7 +83,8 @@ def test_a_launch_block_size_is_compiled_as_the_variant_a_gpu_loads(tmp_path):
         wp.launch_tiled(lanes, dim=[4], inputs=[x], block_dim=np.int64(128), device="cpu")
         wp.launch_tiled(lanes, dim=[4], inputs=[x], block_dim=0, device="cpu")
         wp.launch(lanes, dim=[4, 1], inputs=[x], device="cpu", block_dim=-3)
-    assert other == {m.name: {32, 128, 256}}
+        wp.launch(kernel=lanes, dim=[4, 1], inputs=[x], device="cpu", block_dim=96)  # the kernel by keyword
+    assert other == {m.name: {32, 96, 128, 256}}
     try:  # the patch is undone when the block raises
         with warp_cache.cuda_block_dims():
             raise KeyError("x")

@@ -241,7 +241,8 @@ def test_eval_kernel_without_bias_gives_the_same_model(params, poses, warp_param
     wp.launch(ew.exo_eval_kernel, dim=n, inputs=[warp_params, wp.array(q.astype(np.float32), dtype=ew.vec5),
                                                  wp.array(qd.astype(np.float32), dtype=ew.vec5), M, C, g,
                                                  wp.zeros(0, dtype=ew.vec5)])
+    M, C, g = M.numpy(), C.numpy(), g.numpy()
     for i in range(n):
-        assert rel(M.numpy()[i], ed.mass_matrix(params, q[i])) < 2e-5
-        assert rel(C.numpy()[i], ed.coriolis_matrix(params, q[i], qd[i])) < 2e-5
-        assert rel(g.numpy()[i], ed.gravity(params, q[i])) < 2e-5
+        assert rel(M[i], ed.mass_matrix(params, q[i])) < 2e-5
+        assert rel(C[i], ed.coriolis_matrix(params, q[i], qd[i])) < 2e-5
+        assert rel(g[i], ed.gravity(params, q[i])) < 2e-5
