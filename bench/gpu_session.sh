@@ -93,7 +93,9 @@ if [ -d build/wcache ]; then
     echo "== warp cache: skipped (Warp's cache folder not found)" >> "$log"
   fi
 fi
-# train_run DIR SECONDS ENVS ARGS...: one train.py run on synthetic:train (RESUME= continues a checkpoint)
+# train_run DIR SECONDS ENVS ARGS...: one train.py run on $MOTIONS, default synthetic:train (e.g.
+# MOTIONS=synthetic:train+extra/free_motion/16 adds sixteen 4-min free motions outside the library; RESUME= continues
+# a checkpoint)
 # (else INIT=policy.pt warm-starts the actor, the critic trained alone for WARMUP iterations, default 400 (~2 min
 # at 8192 envs), at lr 1e-3 without value clipping: on the CPU its value loss fell 127 -> 14 in 75 such iterations,
 # and after 100 of them continued PPO degraded the held-out tracking more than after 400, docs/design.md)
@@ -102,7 +104,7 @@ train_run() {
   if [ -n "${RESUME:-}" ]; then start=(--resume "$RESUME")
   elif [ -n "${INIT:-}" ]; then start=(--init-policy "$INIT" --critic-warmup "${WARMUP:-400}" --critic-warmup-lr 1e-3); fi
   timeout $(( secs + 200 )) python train.py --device "${DEVICE:-cuda}" --num-envs "$envs" --max-iterations 100000 \
-    --max-minutes "$(python -c "print($secs / 60)")" --motions synthetic:train --log-dir "$dir" \
+    --max-minutes "$(python -c "print($secs / 60)")" --motions "${MOTIONS:-synthetic:train}" --log-dir "$dir" \
     "${start[@]}" "$@"
 }
 # heldout DIR JSON: play the run's checkpoint on synthetic:heldout (its exported actor is dropped: re-exported on

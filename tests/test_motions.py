@@ -439,6 +439,31 @@ def test_split_is_deterministic_balanced_and_disjoint():
     assert h == held and [c.name for c in resolve_motions("synthetic:train")] == train
 
 
+def test_extra_clips_are_new_draws_outside_the_library_and_join_with_plus():
+    extra = resolve_motions("extra/free_motion/3", fps=50.0)
+    assert [c.name for c in extra] == ["extra_free_motion_00", "extra_free_motion_01", "extra_free_motion_02"]
+    lib = library.synthetic("synthetic/free_motion", fps=50.0)
+    # the family's generator at index count + i: 4-min clips like free_motion_01..03, inside the free box
+    assert all(c.fps == 50.0 and c.duration == pytest.approx(library.FREE_OTHER_S) for c in extra)
+    box = library.FREE_BOX
+    for c in extra:
+        assert (c.qpos >= box[:, 0] - 1e-9).all() and (c.qpos <= box[:, 1] + 1e-9).all()
+        assert np.abs(c.qvel).max() <= library.V_MAX
+        assert min(np.abs(c.qpos[:len(o.qpos)] - o.qpos[:len(c.qpos)]).max() for o in lib) > 0.1  # new draws
+    assert np.abs(extra[0].qpos - extra[1].qpos).max() > 0.1
+    np.testing.assert_array_equal(resolve_motions("extra/free_motion/1", fps=50.0)[0].qpos, extra[0].qpos)
+    # + joins specs; the library's split is untouched by extras
+    both = resolve_motions("synthetic:train+extra/free_motion/2")
+    train = [c.name for c in resolve_motions("synthetic:train")]
+    assert [c.name for c in both] == train + ["extra_free_motion_00", "extra_free_motion_01"]
+    assert [c.name for c in resolve_motions("synthetic:heldout")] == library.split_names(library.clip_names())[1]
+    assert len(resolve_motions("extra/reach/2")) == 2
+    for bad in ("extra/free_motion/0", "extra/free_motion/101", "extra/nope/3", "extra/free_motion",
+                "synthetic:train+walking"):
+        with pytest.raises(BadInput):
+            resolve_motions(bad)
+
+
 # ---------------------------------------------------------------------------------------------------- CLI
 def test_cli(tmp_path, capsys):
     assert cli_main(["list"]) == 0

@@ -19,6 +19,11 @@ shake            3    bursts of fast small oscillations (3–6 Hz, ≤ 0.12 rad)
 free_motion      4    long free motion (5 min, then 4 min each): smoothed noise through a tanh squashing
 =============== ===== =================================================================================
 
+Extra clips (``extra/<family>/<n>``; clips ``extra_<family>_NN``): n more draws of a family's generator, as if the
+family had n more clips (index count + NN, so ``extra/free_motion/16`` gives sixteen 4-min free motions). They are
+never part of ``synthetic``, so they never change its train / held-out split: training data, not test data
+(e.g. ``train.py --motions synthetic:train+extra/free_motion/16``). Seeds are crc32 of their names, as above.
+
 Smoothness: point-to-point moves are minimum-jerk quintics (velocity and acceleration zero at both ends), and
 oscillations are sinusoids under quintic smooth-step envelopes, so every clip is C2. Ranges: every clip stays
 at least :data:`MARGIN` inside ``info().range_h``. Velocities: ≤ :data:`V_MAX` rad/s per joint, shakes
@@ -39,6 +44,8 @@ from atp_warp.config import BadInput
 from atp_warp.tasks.motions.clip import Clip
 
 LIBRARY = "synthetic"
+EXTRA = "extra"  # extra/<family>/<n>: n more clips of a family, outside the library (see the module doc)
+MAX_EXTRA = 100  # clips per extra spec
 DEFAULT_FPS = 100.0
 BASE_SEED = 20240611
 MARGIN = 0.1  # rad kept from every joint-range bound
@@ -307,10 +314,11 @@ def clip_seed(name: str) -> int:
     return zlib.crc32(f"{BASE_SEED}:{name}".encode())
 
 
-@functools.lru_cache(maxsize=128)
+@functools.lru_cache(maxsize=256)
 def _build(name: str, fps: float) -> Clip:
-    fam = FAMILIES[family_of(name)]
-    index = int(name.rsplit("_", 1)[1])
+    extra = name.startswith(EXTRA + "_")
+    fam = FAMILIES[family_of(name[len(EXTRA) + 1:] if extra else name)]
+    index = int(name.rsplit("_", 1)[1]) + (fam.count if extra else 0)
     rng = np.random.default_rng(clip_seed(name))
     duration, traj = fam.make(rng, index) if fam.per_index else fam.make(rng)
     t = np.arange(int(np.floor(duration * fps)) + 1) / fps
@@ -342,8 +350,25 @@ def synthetic(spec: str = LIBRARY, fps: float = DEFAULT_FPS) -> list[Clip]:
     return [synthetic_clip(n, fps) for n in names]
 
 
+def extra_clips(spec: str, fps: float = DEFAULT_FPS) -> list[Clip]:
+    """Clips of an ``extra/<family>/<n>`` spec: ``extra_<family>_00`` … (see the module doc); bad spec ⇒ BadInput."""
+    m = re.fullmatch(rf"{EXTRA}/([a-z_]+)/(\d+)", spec)
+    if m is None or m.group(1) not in FAMILIES or not 1 <= int(m.group(2)) <= MAX_EXTRA:
+        raise BadInput(f"bad extra-clip spec {spec!r}: use {EXTRA}/<family>/<n> with family one of "
+                       f"{', '.join(FAMILIES)} and 1 <= n <= {MAX_EXTRA} (e.g. {EXTRA}/free_motion/16)")
+    out = []
+    for i in range(int(m.group(2))):
+        c = _build(f"{EXTRA}_{m.group(1)}_{i:02d}", float(fps))
+        out.append(Clip(c.fps, c.qpos.copy(), c.qvel.copy(), c.source, c.name))
+    return out
+
+
 def is_library_spec(spec: str) -> bool:
     return spec == LIBRARY or spec.startswith(LIBRARY + "/")
+
+
+def is_extra_spec(spec: str) -> bool:
+    return spec.startswith(EXTRA + "/")
 
 
 # ------------------------------------------------------------------------------------------------- split

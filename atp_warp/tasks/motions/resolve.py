@@ -4,8 +4,10 @@ A spec is one of
   * a motion file: a clip ``.npz`` (CONTRACTS §1), an AMASS / SMPL ``.npz``, a ``.bvh`` or a ``.csv``;
   * a folder: every such file directly in it, in sorted name order (AMASS ``shape.npz`` files are skipped);
   * a library name: ``synthetic``, ``synthetic/<family>`` or ``synthetic/<clip>``;
+  * extra clips of a library family, outside the library: ``extra/<family>/<n>`` (:func:`library.extra_clips`);
 optionally followed by ``:train`` or ``:heldout`` to keep one side of :func:`library.split_clips`, or a list of
-specs (concatenated). An existing path wins over a library name of the same spelling.
+specs (concatenated), as a Python list or one string joined by ``+`` (``synthetic:train+extra/free_motion/16``).
+An existing path wins over a library name or a ``+`` list of the same spelling.
 """
 
 from __future__ import annotations
@@ -40,9 +42,12 @@ def _resolve_one(spec: str, fps: float | None, clip_to_range: bool) -> list[Clip
         clips = [load_motion_file(p, clip_to_range)]
     elif library.is_library_spec(spec):
         return library.synthetic(spec, fps or library.DEFAULT_FPS)
+    elif library.is_extra_spec(spec):
+        return library.extra_clips(spec, fps or library.DEFAULT_FPS)
     else:
         raise BadInput(f"unknown motion {spec!r}: not a file, not a folder, and not a library name "
-                       f"({library.LIBRARY}, {library.LIBRARY}/<family>, {library.LIBRARY}/<clip>)")
+                       f"({library.LIBRARY}, {library.LIBRARY}/<family>, {library.LIBRARY}/<clip>, "
+                       f"{library.EXTRA}/<family>/<n>)")
     return [resample(c, fps) for c in clips] if fps else clips
 
 
@@ -60,6 +65,8 @@ def resolve_motions(spec: str | os.PathLike | Iterable[str | os.PathLike], fps: 
             raise BadInput("no motion given")
         return [c for s in specs for c in resolve_motions(s, fps, clip_to_range, heldout_fraction, split_seed)]
     spec = os.fspath(spec)
+    if "+" in spec and not Path(spec).exists():
+        return resolve_motions(spec.split("+"), fps, clip_to_range, heldout_fraction, split_seed)
     split = None
     base, sep, tail = spec.rpartition(":")
     if sep and tail in SPLITS and not Path(spec).exists():
