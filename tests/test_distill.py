@@ -46,6 +46,37 @@ def test_fit_learns_a_known_mapping():
     assert losses[-1] < 0.1 * losses[0]
 
 
+def test_cosine_decay_ends_at_its_rate_and_fits_closer():
+    """fit's lr_decay: 1 is the constant rate (the same losses as without it); 0.01 falls on the cosine, monotone,
+    from lr at the first minibatch to lr / 100 at the last, and still learns the mapping. (Whether it fits DAgger's
+    labels closer is measured, docs/design.md; on this toy mapping at 10 passes it does not.)"""
+    rng = np.random.default_rng(3)
+    obs = rng.normal(1.0, 2.0, (3000, OBS_DIM)).astype(np.float32)
+    W = rng.normal(0, 0.3, (OBS_DIM, 24)) / np.sqrt(OBS_DIM)
+    u = (1 / (1 + np.exp(-((obs - 1.0) / 2.0) @ W * 3))).astype(np.float32)
+    seen = []
+    real_step = torch.optim.Adam.step
+
+    def spy(self, *a, **k):
+        seen.append(self.param_groups[0]["lr"])
+        return real_step(self, *a, **k)
+
+    runs = {}
+    for decay in (None, 1.0, 0.01):
+        actor, head = _student(seed=2)
+        kw = {} if decay is None else {"lr_decay": decay}
+        seen.clear()
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(torch.optim.Adam, "step", spy)
+            runs[decay] = (distill.fit(actor, head, obs, u, epochs=10, batch=256, lr=1e-3, seed=0, **kw), list(seen))
+    assert runs[1.0][0] == runs[None][0] and set(runs[1.0][1]) == {1e-3}
+    lrs = runs[0.01][1]
+    assert len(lrs) == 10 * 12 and lrs[0] == pytest.approx(1e-3) and lrs[-1] == pytest.approx(1e-5)
+    assert all(a >= b for a, b in zip(lrs, lrs[1:]))  # monotone
+    assert lrs[len(lrs) // 2] == pytest.approx(1e-3 * (0.01 + 0.99 * 0.5 * (1 + np.cos(np.pi * 60 / 119))))
+    assert runs[0.01][0][-1] < 0.1 * runs[0.01][0][0]
+
+
 def test_smoothness_term_lowers_the_gain_on_small_changes():
     """fit's CAPS term: on the same data and seed, the student fitted with σ_s = 0.5 changes its excitation less
     under observation changes of that size than the one fitted without it, and still learns the mapping."""
@@ -217,6 +248,7 @@ def test_reference_velocity_noise_reaches_the_observation_not_the_labels(worker)
                                   ["--motions", "nope:nothing"], ["--std", "0"], ["--lr", "nan"],
                                   ["--invert-lag", "2"], ["--horizon-s", "inf"], ["--weight", "newton"],
                                   ["--action-noise", "-0.1"], ["--action-noise", "nan"],
+                                  ["--lr-decay", "0"], ["--lr-decay", "1.5"],
                                   ["--support-share", "1.5"], ["--support-lo", "0.5", "--support-hi", "0.2"],
                                   ["--support-hi", "nan"], ["--ref-vel-noise", "-1"],
                                   ["--smooth", "-0.1"], ["--omega-per-coordinate", "6,6,20"],

@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import math
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -71,6 +72,7 @@ class DistillArgs:
     epochs: int = 15              # passes over the aggregated labels per round
     batch: int = 2048
     lr: float = 1e-3
+    lr_decay: float = 1.0         # each round's fit: lr falls on a cosine from lr to lr · this (1: constant)
     std: float = 0.05             # σ of the exported MeanActivation head (and of PPO's start after --init-policy)
     workers: int = 2
     seed: int = 0
@@ -214,8 +216,9 @@ def student_excitation(actor, head, obs: torch.Tensor) -> torch.Tensor:
 
 
 def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr: float, seed: int,
-        smooth: float = 0.0) -> list[float]:
-    """Adam on mean (ū − u*)² over ``epochs`` shuffled passes; returns each pass's mean loss. ``smooth`` σ_s > 0
+        smooth: float = 0.0, lr_decay: float = 1.0) -> list[float]:
+    """Adam on mean (ū − u*)² over ``epochs`` shuffled passes; returns each pass's mean loss. The rate falls on a
+    cosine from ``lr`` at the first minibatch to ``lr · lr_decay`` at the last (1: constant). ``smooth`` σ_s > 0
     adds mean (ū(o) − ū(o + ε))² with ε ~ N(0, (σ_s · the normaliser's std)²) per observation (the spatial
     smoothness term of CAPS, Mysore et al. 2021; the normaliser divides by std + its ε, so low-variance features get
     a little less than σ_s after normalisation): a lower gain on small observation changes. The losses returned
@@ -227,11 +230,16 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
     opt = torch.optim.Adam(params, lr=lr)
     gen = torch.Generator().manual_seed(seed)
     losses = []
+    steps = epochs * -(-len(x) // batch)
+    step = 0
     actor.train()
     for _ in range(epochs):
         perm, total = torch.randperm(len(x), generator=gen), 0.0
         for i in range(0, len(x), batch):
             idx = perm[i : i + batch]
+            frac = step / max(steps - 1, 1)  # 0 at the first minibatch, 1 at the last
+            opt.param_groups[0]["lr"] = lr * (lr_decay + (1.0 - lr_decay) * 0.5 * (1.0 + math.cos(math.pi * frac)))
+            step += 1
             u_hat = student_excitation(actor, head, x[idx])
             loss = ((u_hat - y[idx]) ** 2).mean()
             if smooth:
@@ -295,7 +303,8 @@ def distill(args: DistillArgs, log=print) -> dict:
             obs, u = np.concatenate(data_obs), np.concatenate(data_u)
             if r == 0:
                 set_normaliser(actor, obs)
-            losses = fit(actor, head, obs, u, args.epochs, args.batch, args.lr, args.seed + r, args.smooth)
+            losses = fit(actor, head, obs, u, args.epochs, args.batch, args.lr, args.seed + r, args.smooth,
+                          args.lr_decay)
             steps = sum(p["student_steps"] for p in parts)
             eps = sum(p["student_episodes"] for p in parts)
             row = {"round": r, "labels": int(len(obs)), "collect_s": t_collect,
@@ -335,6 +344,7 @@ HELP = {
     "epochs": "passes over all labels per round",
     "batch": "minibatch size",
     "lr": "Adam learning rate",
+    "lr_decay": "each round's fit lowers the rate on a cosine to lr times this at its last minibatch (1: constant)",
     "std": "sigma of the exported MeanActivation head",
     "workers": "rollout processes",
     "seed": "seed of the starts and of the fit",
@@ -372,6 +382,8 @@ def _check(a: DistillArgs) -> None:
     if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < a.terminate_rad:
         raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, --terminate-rad)")
     bandwidth(a)
+    if not 0.0 < a.lr_decay <= 1.0:  # also refuses nan
+        raise BadInput(f"distill: --lr-decay must be in (0, 1], got {a.lr_decay}")
     if not 0.0 <= a.smooth <= 10.0:
         raise BadInput(f"distill: --smooth must be in [0, 10], got {a.smooth}")
     if not 0.0 <= a.ref_vel_noise <= 10.0:
