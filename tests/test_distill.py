@@ -77,6 +77,67 @@ def test_cosine_decay_ends_at_its_rate_and_fits_closer():
     assert runs[0.01][0][-1] < 0.1 * runs[0.01][0][0]
 
 
+def test_metric_term_fits_the_directions_the_metric_weighs():
+    """fit's metric term: with a B that weighs a few excitation combinations 30× (the way shoulder rotation's
+    muscles weigh in CMC's energy metric), the student fitted with κ = 1 misses the label less in ‖B δ‖² than the
+    one fitted without it, same data, seed and passes; κ = 0 ignores B (the plain losses)."""
+    rng = np.random.default_rng(3)
+    obs = rng.normal(1.0, 2.0, (3000, OBS_DIM)).astype(np.float32)
+    W = rng.normal(0, 0.3, (OBS_DIM, 24)) / np.sqrt(OBS_DIM)
+    u = (1 / (1 + np.exp(-((obs - 1.0) / 2.0) @ W * 3))).astype(np.float32)
+    B = rng.normal(0, 1.0, (3000, 4, 24)).astype(np.float32)
+    B[:, 0] *= 30.0  # one heavy row per label
+    x, b = torch.from_numpy(obs), torch.from_numpy(B)
+    weighted, plain = [], []
+    for kappa in (0.0, 1.0):
+        actor, head = _student(seed=2)
+        losses = distill.fit(actor, head, obs, u, epochs=10, batch=256, lr=1e-3, seed=0, metric=B, metric_weight=kappa)
+        with torch.no_grad():
+            miss = distill.student_excitation(actor, head, x) - torch.from_numpy(u)
+        weighted.append(float((torch.einsum("nij,nj->ni", b, miss) ** 2).sum(1).mean()))
+        plain.append(float((miss**2).mean()))
+        if kappa == 0.0:
+            actor, head = _student(seed=2)
+            assert distill.fit(actor, head, obs, u, epochs=10, batch=256, lr=1e-3, seed=0) == losses
+    assert weighted[1] < 0.7 * weighted[0], weighted
+    assert plain[1] < 0.02  # the mapping's variance is ~0.03: still fitted
+
+
+def test_cmc_metric_is_the_residual_a_miss_causes(worker):
+    """CMC.metric (what distill's metric term weighs): at a state of the clip, B · δ equals the change of the
+    coordinates' actuator torque Gᵀ qfrc_actuator that mujoco computes for activations a + δ against a (the muscle
+    force is linear in its activation), and with ``weight="energy"`` that change through L⁻¹ (L Lᵀ = GᵀMG)."""
+    import mujoco
+
+    from atp_warp.tasks.cmc import CMC, CMCConfig, reference_acceleration
+
+    clip = worker["clips"][0]
+    qdd = reference_acceleration(clip, 0.01)
+    rng = np.random.default_rng(4)
+    for weight in ("torque", "energy"):
+        cmc = CMC(CMCConfig(weight=weight, invert_lag=False))
+        k = 120
+        cmc.reset(clip.qpos[k] + 0.03, clip.qvel[k])
+        cmc.excitation(clip.qpos[k], clip.qvel[k], qdd[k])
+        m, G = cmc.m, cmc.G
+        d = mujoco.MjData(m)
+        d.qpos[:], d.qvel[:] = cmc.d.qpos, cmc.d.qvel
+        a = rng.uniform(0.1, 0.6, m.nu)
+        delta = rng.normal(0, 0.05, m.nu)
+        tau = []
+        for act in (a, a + delta):
+            d.act[:] = act
+            mujoco.mj_forward(m, d)
+            tau.append(G.T @ d.qfrc_actuator)
+        want = tau[1] - tau[0]
+        if weight == "energy":
+            M = np.zeros((m.nv, m.nv))
+            mujoco.mj_fullM(m, d, M)
+            want = np.linalg.solve(np.linalg.cholesky(G.T @ M @ G), want)
+        np.testing.assert_allclose(cmc.metric @ delta, want, rtol=1e-6, atol=1e-9)
+        assert np.abs(want).max() > 1e-2
+
+
 def test_smoothness_term_lowers_the_gain_on_small_changes():
     """fit's CAPS term: on the same data and seed, the student fitted with σ_s = 0.5 changes its excitation less
     under observation changes of that size than the one fitted without it, and still learns the mapping."""
@@ -134,13 +195,13 @@ def test_student_episode_is_plays_rollout(worker):
     clip, tr, cmc = worker["clips"][0], worker["tr"], worker["cmc"]
     tr.policy = NumpyPolicy(load_policy())
     q, qd = clip.qpos, clip.qvel
-    obs, lab, err, term = distill.episode(tr, cmc, True, q, qd, reference_acceleration(clip, 0.01), 0, q[0], 80,
+    obs, lab, err, term, met = distill.episode(tr, cmc, True, q, qd, reference_acceleration(clip, 0.01), 0, q[0], 80,
                                           9.0)
     want = track(clip, tr.policy, seconds=0.8)["_series"]
     assert not term and len(err) == 80
     np.testing.assert_array_equal(err, want["q_h"] - want["q_ref"])
     # an error past ``terminate`` ends the episode at that step, and says so
-    _, _, e1, term1 = distill.episode(tr, cmc, True, q, qd, reference_acceleration(clip, 0.01), 0, q[0], 80, 1e-9)
+    _, _, e1, term1, _ = distill.episode(tr, cmc, True, q, qd, reference_acceleration(clip, 0.01), 0, q[0], 80, 1e-9)
     assert term1 and len(e1) == 1
     executed = np.clip(0.5 + 0.5 * tr.policy(obs.astype(np.float64)), 0, 1)
     assert np.abs(lab - executed).mean() > 0.05  # the labels are CMC's, not the policy's own actions
@@ -248,7 +309,8 @@ def test_reference_velocity_noise_reaches_the_observation_not_the_labels(worker)
                                   ["--motions", "nope:nothing"], ["--std", "0"], ["--lr", "nan"],
                                   ["--invert-lag", "2"], ["--horizon-s", "inf"], ["--weight", "newton"],
                                   ["--action-noise", "-0.1"], ["--action-noise", "nan"],
-                                  ["--lr-decay", "0"], ["--lr-decay", "1.5"],
+                                  ["--lr-decay", "0"], ["--lr-decay", "1.5"], ["--metric-weight", "-1"],
+                                  ["--metric-weight", "nan"],
                                   ["--support-share", "1.5"], ["--support-lo", "0.5", "--support-hi", "0.2"],
                                   ["--support-hi", "nan"], ["--ref-vel-noise", "-1"],
                                   ["--smooth", "-0.1"], ["--omega-per-coordinate", "6,6,20"],

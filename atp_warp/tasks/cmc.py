@@ -110,6 +110,7 @@ class CMC:
         self.lin = MuscleLinearisation(m, self.G)
         self.tau_act, self.tau_deact = m.actuator_dynprm[:, 0].copy(), m.actuator_dynprm[:, 1].copy()
         self.abar = np.zeros(m.nu)
+        self.metric = np.zeros((4, m.nu))  # the last allocation's A (energy weight: L⁻¹A), see allocate
 
     def reset(self, q_h, qd_h=None) -> None:
         """Start at pose q_h [4] with velocity qd_h (zero when None), zero activation."""
@@ -146,13 +147,15 @@ class CMC:
 
     def allocate(self, qdd: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """ā ∈ [lo, hi]²⁴ minimising ‖τ0 + A ā − τ*‖² + ε‖ā‖² (``weight="energy"``: ‖L⁻¹(τ0 + A ā − τ*)‖² with
-        L Lᵀ = M_r = GᵀMG, i.e. rᵀ M_r⁻¹ r), τ* the torque of q̈* [4] at the current state."""
+        L Lᵀ = M_r = GᵀMG, i.e. rᵀ M_r⁻¹ r), τ* the torque of q̈* [4] at the current state. Keeps that metric's
+        matrix (A, or L⁻¹A) as ``self.metric``: a student's miss δā of the label costs ‖metric · δā‖² more residual."""
         d = self.d
         need, t0, A = self.lin(d.qpos, d.qvel, qdd)
         if self.cfg.weight == "energy":  # ‖L⁻¹ r‖² = rᵀ M_r⁻¹ r with M_r = L Lᵀ
             L = np.linalg.cholesky(self.G.T @ self.lin.M @ self.G)
             x = self._solve_tri(L, np.c_[A, need, t0], lower=True)  # one triangular solve for all three
             A, need, t0 = x[:, :-2], x[:, -2], x[:, -1]
+        self.metric = A  # [4, 24]: the residual's metric per unit activation (its ‖metric · δā‖² is what δā costs)
         w = np.sqrt(self.cfg.effort)
         return self._lsq(np.r_[A, w * np.eye(A.shape[1])], np.r_[need - t0, np.zeros(A.shape[1])],
                          bounds=(lo, np.maximum(hi, lo + 1e-12)), method="bvls").x

@@ -73,6 +73,7 @@ class DistillArgs:
     batch: int = 2048
     lr: float = 1e-3
     lr_decay: float = 1.0         # each round's fit: lr falls on a cosine from lr to lr · this (1: constant)
+    metric_weight: float = 0.0    # κ of fit's term in CMC's residual metric (fit's docstring; 0: plain MSE)
     std: float = 0.05             # σ of the exported MeanActivation head (and of PPO's start after --init-policy)
     workers: int = 2
     seed: int = 0
@@ -116,7 +117,7 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
             action_noise: float = 0.0, rng: np.random.Generator | None = None, support: float = 0.0,
             ref_vel_noise: float = 0.0, ref_rng: np.random.Generator | None = None):
     """One episode from frame k0 at pose q0 (the reference's velocity, zero activation), at most n control steps:
-    (obs [m, 162], u* [m, 24], q_h − q_ref [m, 4], terminated). Driven by ``tr``'s policy through
+    (obs [m, 162], u* [m, 24], q_h − q_ref [m, 4], terminated, CMC's residual metric at each label [m, 4, 24]). Driven by ``tr``'s policy through
     ``TorqueReference.control_step`` (``play.py``'s path) when ``by_student``, else by CMC's own excitations;
     every state is labelled with CMC's u* before the step (``cmc`` drives ``tr``'s simulation). ``action_noise``
     σ > 0: the executed excitations get N(0, σ²) from ``rng`` added (clipped to [0, 1]), the labels do not.
@@ -125,9 +126,11 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
     (CMC's label uses the clean one)."""
     m = min(n, len(q) - 1 - k0)
     obs, lab, err = np.empty((m, OBS_DIM), np.float32), np.empty((m, myoarm.NU), np.float32), np.empty((m, 4))
+    met = np.empty((m, 4, myoarm.NU), np.float32)
 
     def step(k: int):
         lab[k - k0] = u_star = cmc.excitation(q[k], qd[k], qdd[k])  # reads the state, steps nothing
+        met[k - k0] = cmc.metric
         if support:
             tr.sim.mjd.qfrc_applied[:] = support_force(tr.sim.mjd, support)  # the reset clears it
         qd_obs = qd[k + 1] + ref_rng.normal(0.0, ref_vel_noise, 4) if ref_vel_noise else qd[k + 1]
@@ -152,14 +155,14 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
         return bool(ended)
 
     done = rollout(tr, q, qd, m, k0, q0, step=step, after=record)
-    return obs[:done], lab[:done], err[:done], bool(ended)
+    return obs[:done], lab[:done], err[:done], bool(ended), met[:done]
 
 
 def collect(job: tuple) -> dict:
     """Labelled states of one worker: job = (seed, steps, student TorchScript bytes or None, expert share,
     horizon_s, rsi_noise_rad, terminate_rad, action_noise, (support_share, support_lo, support_hi), ref_vel_noise).
     Returns
-    obs [n, 162], u* [n, 24] (float32) and the student episodes' numbers."""
+    obs [n, 162], u* [n, 24], CMC's metric [n, 4, 24] (float32) and the student episodes' numbers."""
     seed, steps, blob, expert_share, horizon_s, noise, terminate, action_noise, (s_share, s_lo, s_hi), ref_v = job
     cfg, clips, tr, cmc, qdds = _W["cfg"], _W["clips"], _W["tr"], _W["cmc"], _W["qdd"]
     student = _load_student(blob)
@@ -171,7 +174,7 @@ def collect(job: tuple) -> dict:
     ref_rng = np.random.default_rng([seed, 3])  # and the reference velocity noise's
     lo, hi = myoarm.info().range_h[:, 0], myoarm.info().range_h[:, 1]
     horizon = max(1, int(round(horizon_s / cfg.control_dt)))
-    obs, lab, n = [], [], 0
+    obs, lab, met, n = [], [], [], 0
     ep_student, ep_terminated, sq_err, n_err = 0, 0, 0.0, 0
     p = _W["weights"] / _W["weights"].sum()
     while n < steps:
@@ -181,15 +184,17 @@ def collect(job: tuple) -> dict:
         q0 = np.clip(q[k0] + rng.uniform(-noise, noise, 4), lo, hi)
         by_student = student is not None and rng.random() >= expert_share
         beta = support_rng.uniform(s_lo, s_hi) if s_share and support_rng.random() < s_share else 0.0
-        o, u, e, term = episode(tr, cmc, by_student, q, qd, qdd, k0, q0, min(horizon, steps - n), terminate,
+        o, u, e, term, b = episode(tr, cmc, by_student, q, qd, qdd, k0, q0, min(horizon, steps - n), terminate,
                                 action_noise, noise_rng, beta, ref_v, ref_rng)
         obs.append(o)
         lab.append(u)
+        met.append(b)
         n += len(o)
         if by_student:
             ep_student, ep_terminated = ep_student + 1, ep_terminated + term
             sq_err, n_err = sq_err + float((e**2).mean(1).sum()), n_err + len(e)
-    return {"obs": np.concatenate(obs), "u": np.concatenate(lab), "student_episodes": ep_student,
+    return {"obs": np.concatenate(obs), "u": np.concatenate(lab), "metric": np.concatenate(met),
+            "student_episodes": ep_student,
             "student_terminated": ep_terminated, "student_sq_err": sq_err, "student_steps": n_err}
 
 
@@ -216,14 +221,21 @@ def student_excitation(actor, head, obs: torch.Tensor) -> torch.Tensor:
 
 
 def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr: float, seed: int,
-        smooth: float = 0.0, lr_decay: float = 1.0) -> list[float]:
+        smooth: float = 0.0, lr_decay: float = 1.0, metric: np.ndarray | None = None,
+        metric_weight: float = 0.0) -> list[float]:
     """Adam on mean (ū − u*)² over ``epochs`` shuffled passes; returns each pass's mean loss. The rate falls on a
-    cosine from ``lr`` at the first minibatch to ``lr · lr_decay`` at the last (1: constant). ``smooth`` σ_s > 0
+    cosine from ``lr`` at the first minibatch to ``lr · lr_decay`` at the last (1: constant). ``metric`` [n, 4, 24]
+    (CMC's residual metric B at each label, :meth:`CMC.allocate`) with κ = ``metric_weight`` > 0 adds
+    κ · mean ‖B (ū − u*)‖² / s, s = mean ‖B‖_F² / 24: the residual torque (energy weight: the acceleration error in
+    the coordinates' kinetic-energy metric) that a miss causes, scaled so that κ = 1 weighs an isotropic miss as
+    much as the plain term; the plain term keeps the muscles' redundant directions, which B does not see. ``smooth`` σ_s > 0
     adds mean (ū(o) − ū(o + ε))² with ε ~ N(0, (σ_s · the normaliser's std)²) per observation (the spatial
     smoothness term of CAPS, Mysore et al. 2021; the normaliser divides by std + its ε, so low-variance features get
     a little less than σ_s after normalisation): a lower gain on small observation changes. The losses returned
     include that term."""
     x, y = torch.from_numpy(obs), torch.from_numpy(u)
+    B = torch.from_numpy(metric) if metric_weight else None
+    b_scale = metric_weight * 24.0 / float((B**2).sum((1, 2)).mean()) if metric_weight else 0.0
     scale = smooth * actor.obs_normalizer._std.detach().clone() if smooth else None
     noise = torch.Generator().manual_seed(seed + 1)  # its own stream: the minibatch order stays the same
     params = [p for p in actor.mlp.parameters()]
@@ -241,7 +253,10 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
             opt.param_groups[0]["lr"] = lr * (lr_decay + (1.0 - lr_decay) * 0.5 * (1.0 + math.cos(math.pi * frac)))
             step += 1
             u_hat = student_excitation(actor, head, x[idx])
-            loss = ((u_hat - y[idx]) ** 2).mean()
+            miss = u_hat - y[idx]
+            loss = (miss**2).mean()
+            if metric_weight:
+                loss = loss + b_scale * (torch.einsum("nij,nj->ni", B[idx], miss) ** 2).sum(1).mean()
             if smooth:
                 eps = torch.randn(x[idx].shape, generator=noise) * scale
                 loss = loss + ((student_excitation(actor, head, x[idx] + eps) - u_hat) ** 2).mean()
@@ -284,7 +299,7 @@ def distill(args: DistillArgs, log=print) -> dict:
     out = Path(args.out)
     actor = make_student(args.std)
     head = mean_activation_head(actor)
-    data_obs, data_u, history = [], [], []
+    data_obs, data_u, data_b, history = [], [], [], []
     t_start = time.perf_counter()
     per_worker = -(-args.steps_per_round // args.workers)
     with ProcessPoolExecutor(args.workers, initializer=_worker_init,
@@ -299,12 +314,14 @@ def distill(args: DistillArgs, log=print) -> dict:
             parts = list(pool.map(collect, jobs))
             data_obs += [p["obs"] for p in parts]
             data_u += [p["u"] for p in parts]
+            data_b += [p["metric"] for p in parts] if args.metric_weight else []
             t_collect = time.perf_counter() - t0
             obs, u = np.concatenate(data_obs), np.concatenate(data_u)
+            metric = np.concatenate(data_b) if args.metric_weight else None
             if r == 0:
                 set_normaliser(actor, obs)
             losses = fit(actor, head, obs, u, args.epochs, args.batch, args.lr, args.seed + r, args.smooth,
-                          args.lr_decay)
+                          args.lr_decay, metric, args.metric_weight)
             steps = sum(p["student_steps"] for p in parts)
             eps = sum(p["student_episodes"] for p in parts)
             row = {"round": r, "labels": int(len(obs)), "collect_s": t_collect,
@@ -345,6 +362,8 @@ HELP = {
     "batch": "minibatch size",
     "lr": "Adam learning rate",
     "lr_decay": "each round's fit lowers the rate on a cosine to lr times this at its last minibatch (1: constant)",
+    "metric_weight": "weight of the fit's term in CMC's residual metric (the torque or acceleration error a miss "
+                     "of the label causes; 1: as much as the plain MSE for an isotropic miss; 0: none)",
     "std": "sigma of the exported MeanActivation head",
     "workers": "rollout processes",
     "seed": "seed of the starts and of the fit",
@@ -382,6 +401,8 @@ def _check(a: DistillArgs) -> None:
     if not 0.0 <= a.expert_share <= 1.0 or not 0.0 <= a.rsi_noise_rad < a.terminate_rad:
         raise BadInput("distill: --expert-share in [0, 1] and --rsi-noise-rad in [0, --terminate-rad)")
     bandwidth(a)
+    if not 0.0 <= a.metric_weight <= 1e3:  # also refuses nan
+        raise BadInput(f"distill: --metric-weight must be in [0, 1000], got {a.metric_weight}")
     if not 0.0 < a.lr_decay <= 1.0:  # also refuses nan
         raise BadInput(f"distill: --lr-decay must be in (0, 1], got {a.lr_decay}")
     if not 0.0 <= a.smooth <= 10.0:
