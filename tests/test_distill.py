@@ -187,13 +187,16 @@ def test_round0_rollouts_are_cmc_and_later_rounds_the_students(worker):
 
 def test_student_episode_is_plays_rollout(worker):
     """A student episode from the clip's first frame is play.py's rollout of that policy, state for state (the
-    expert's labelling reads the state and steps nothing)."""
+    expert's labelling reads the state and steps nothing). The policy is the PPO-trained wearer's: the shipped
+    one is itself a CMC student, whose excitations are too close to CMC's (0.024) for the last check."""
+    from pathlib import Path
+
     from atp_warp.tasks.cmc import reference_acceleration
     from atp_warp.tasks.playback import track
     from atp_warp.tasks.policy_io import load_policy
 
     clip, tr, cmc = worker["clips"][0], worker["tr"], worker["cmc"]
-    tr.policy = NumpyPolicy(load_policy())
+    tr.policy = NumpyPolicy(load_policy(Path(__file__).parents[1] / "assets" / "wearer" / "policy.pt"))
     q, qd = clip.qpos, clip.qvel
     obs, lab, err, term, met = distill.episode(tr, cmc, True, q, qd, reference_acceleration(clip, 0.01), 0, q[0], 80,
                                           9.0)
