@@ -58,8 +58,9 @@
 # it again: a student distilled with `--action-noise` (DART), WARMUP >= 1000, a fixed small rate.
 # Table IV was run in session 14 (`T4_MIN=1`, two calls); at equal budget (T4_MIN=5.3, one ~410-s call per family,
 # T4_FAMILIES=<one family>) in sessions 16-18: bench/results/table4_equal_budget_h100.json.
-# INIT: the training checkpoint of the shipped policy (iteration 849) was lost with session 6's machine; its
-# exported actor is in the repo, so `INIT=assets/policy/policy.pt` plus TRAIN_ARGS with
+# INIT: the training checkpoint of the PPO policy shipped until session 25 (iteration 849) was lost with session 6's
+# machine; its exported actor is in the repo (assets/wearer/policy.pt; assets/policy/ is DAgger student M since
+# session 25, which PPO degrades, docs/design.md), so `INIT=assets/wearer/policy.pt` plus TRAIN_ARGS with
 # "--set actor.distribution_cfg.init_std=0.5 --task-set sigma_p0=0.005 --task-set sigma_v0=0.5" (its std and a
 # reward scale near its errors) continues from it; the first `chunk` uses INIT, the later ones /tmp/keep. Once
 # a policy is shipped with its assets/policy/train_state.pt (every export writes one), RESUME= that file instead.

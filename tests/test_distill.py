@@ -99,6 +99,8 @@ def test_metric_term_fits_the_directions_the_metric_weighs():
         if kappa == 0.0:
             actor, head = _student(seed=2)
             assert distill.fit(actor, head, obs, u, epochs=10, batch=256, lr=1e-3, seed=0) == losses
+    with pytest.raises(ValueError, match="metric"):
+        distill.fit(actor, head, obs, u, epochs=1, batch=256, lr=1e-3, seed=0, metric_weight=1.0)
     assert weighted[1] < 0.7 * weighted[0], weighted
     assert plain[1] < 0.02  # the mapping's variance is ~0.03: still fitted
 
@@ -170,7 +172,8 @@ def test_round0_rollouts_are_cmc_and_later_rounds_the_students(worker):
     nq = myoarm.NQ
     idx = slice(4 * nq, 5 * nq)  # observation block p − p_r(next frame) of the 15 joints (fill_observation)
     r0 = distill.collect((0, 120, None, 1.0, 0.6, 0.0, 0.5, 0.0, NO_SUPPORT, 0.0))
-    assert r0["obs"].shape == (120, OBS_DIM) and r0["u"].shape == (120, 24)
+    assert r0["obs"].shape == (120, OBS_DIM) and r0["u"].shape == (120, 24) and r0["metric"].shape == (120, 4, 24)
+    assert np.abs(r0["metric"]).max(axis=(1, 2)).min() > 0  # CMC's metric at every label
     assert np.all((r0["u"] >= 0) & (r0["u"] <= 1))
     assert r0["student_episodes"] == 0
     assert np.abs(r0["obs"][:, idx]).max() < 0.1   # CMC drove: the arm stayed on the reference
@@ -313,7 +316,7 @@ def test_reference_velocity_noise_reaches_the_observation_not_the_labels(worker)
                                   ["--invert-lag", "2"], ["--horizon-s", "inf"], ["--weight", "newton"],
                                   ["--action-noise", "-0.1"], ["--action-noise", "nan"],
                                   ["--lr-decay", "0"], ["--lr-decay", "1.5"], ["--metric-weight", "-1"],
-                                  ["--metric-weight", "nan"],
+                                  ["--metric-weight", "nan"], ["--metric-weight", "1", "--invert-lag", "1"],
                                   ["--support-share", "1.5"], ["--support-lo", "0.5", "--support-hi", "0.2"],
                                   ["--support-hi", "nan"], ["--ref-vel-noise", "-1"],
                                   ["--smooth", "-0.1"], ["--omega-per-coordinate", "6,6,20"],

@@ -439,8 +439,9 @@ def test_split_is_deterministic_balanced_and_disjoint():
     assert h == held and [c.name for c in resolve_motions("synthetic:train")] == train
 
 
-def test_extra_clips_are_new_draws_outside_the_library_and_join_with_plus():
+def test_extra_clips_are_new_draws_outside_the_library_and_join_with_plus(tmp_path):
     extra = resolve_motions("extra/free_motion/3", fps=50.0)
+    assert extra[0].source.startswith("extra:extra_free_motion_00 seed=")
     assert [c.name for c in extra] == ["extra_free_motion_00", "extra_free_motion_01", "extra_free_motion_02"]
     lib = library.synthetic("synthetic/free_motion", fps=50.0)
     # the family's generator at index count + i: 4-min clips like free_motion_01..03, inside the free box
@@ -456,7 +457,14 @@ def test_extra_clips_are_new_draws_outside_the_library_and_join_with_plus():
     both = resolve_motions("synthetic:train+extra/free_motion/2")
     train = [c.name for c in resolve_motions("synthetic:train")]
     assert [c.name for c in both] == train + ["extra_free_motion_00", "extra_free_motion_01"]
-    assert [c.name for c in resolve_motions("synthetic:heldout")] == library.split_names(library.clip_names())[1]
+    assert [c.name for c in resolve_motions("synthetic:heldout")] == [
+        "arm_raise_00", "lateral_raise_01", "elbow_flexion_02", "reach_01", "circles_02", "compound_00",
+        "static_hold_01", "shake_00", "free_motion_00"]  # the held-out set every result is measured on
+    plus = tmp_path / "a+b"  # an existing path with a '+' is a path, with or without a split suffix
+    save_clip(Clip(50.0, smooth_motion(60, 50.0)), plus / "c.npz")
+    assert [c.name for c in resolve_motions(plus)] == ["c"] and len(resolve_motions(f"{plus}:train")) == 1
+    with pytest.raises(BadInput, match="synthetic:train\\+walking"):  # the error names the whole list
+        resolve_motions("synthetic:train+walking")
     assert len(resolve_motions("extra/reach/2")) == 2
     for bad in ("extra/free_motion/0", "extra/free_motion/101", "extra/nope/3", "extra/free_motion",
                 "synthetic:train+walking"):

@@ -73,7 +73,7 @@ class DistillArgs:
     batch: int = 2048
     lr: float = 1e-3
     lr_decay: float = 1.0         # each round's fit: lr falls on a cosine from lr to lr · this (1: constant)
-    metric_weight: float = 0.0    # κ of fit's term in CMC's residual metric (fit's docstring; 0: plain MSE)
+    metric_weight: float = 0.0    # κ of fit's term in CMC's residual metric (fit's docstring; 0: plain MSE only)
     std: float = 0.05             # σ of the exported MeanActivation head (and of PPO's start after --init-policy)
     workers: int = 2
     seed: int = 0
@@ -227,13 +227,17 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
     cosine from ``lr`` at the first minibatch to ``lr · lr_decay`` at the last (1: constant). ``metric`` [n, 4, 24]
     (CMC's residual metric B at each label, :meth:`CMC.allocate`) with κ = ``metric_weight`` > 0 adds
     κ · mean ‖B (ū − u*)‖² / s, s = mean ‖B‖_F² / 24: the residual torque (energy weight: the acceleration error in
-    the coordinates' kinetic-energy metric) that a miss causes, scaled so that κ = 1 weighs an isotropic miss as
-    much as the plain term; the plain term keeps the muscles' redundant directions, which B does not see. ``smooth`` σ_s > 0
+    the coordinates' kinetic-energy metric) that a miss causes, scaled so that with κ = 1 an isotropic miss costs
+    as much as the plain term summed over the 24 muscles (24× its per-muscle mean); the plain term keeps the
+    muscles' redundant directions, which B does not see. B is per unit mean activation ā: with static
+    optimisation (``invert_lag`` 0) that is the label's unit. ``smooth`` σ_s > 0
     adds mean (ū(o) − ū(o + ε))² with ε ~ N(0, (σ_s · the normaliser's std)²) per observation (the spatial
     smoothness term of CAPS, Mysore et al. 2021; the normaliser divides by std + its ε, so low-variance features get
     a little less than σ_s after normalisation): a lower gain on small observation changes. The losses returned
     include that term."""
     x, y = torch.from_numpy(obs), torch.from_numpy(u)
+    if metric_weight and (metric is None or metric.shape != (len(obs), 4, u.shape[1])):
+        raise ValueError(f"fit: metric_weight > 0 needs metric [{len(obs)}, 4, {u.shape[1]}]")
     B = torch.from_numpy(metric) if metric_weight else None
     b_scale = metric_weight * 24.0 / float((B**2).sum((1, 2)).mean()) if metric_weight else 0.0
     scale = smooth * actor.obs_normalizer._std.detach().clone() if smooth else None
@@ -363,7 +367,8 @@ HELP = {
     "lr": "Adam learning rate",
     "lr_decay": "each round's fit lowers the rate on a cosine to lr times this at its last minibatch (1: constant)",
     "metric_weight": "weight of the fit's term in CMC's residual metric (the torque or acceleration error a miss "
-                     "of the label causes; 1: as much as the plain MSE for an isotropic miss; 0: none)",
+                     "of the label causes; 1: an isotropic miss costs the plain MSE summed over the 24 muscles; "
+                     "0: none; needs --invert-lag 0)",
     "std": "sigma of the exported MeanActivation head",
     "workers": "rollout processes",
     "seed": "seed of the starts and of the fit",
@@ -403,6 +408,8 @@ def _check(a: DistillArgs) -> None:
     bandwidth(a)
     if not 0.0 <= a.metric_weight <= 1e3:  # also refuses nan
         raise BadInput(f"distill: --metric-weight must be in [0, 1000], got {a.metric_weight}")
+    if a.metric_weight and a.invert_lag:  # CMC's metric is per unit mean activation, the label then an excitation
+        raise BadInput("distill: --metric-weight needs --invert-lag 0 (its metric is per unit mean activation)")
     if not 0.0 < a.lr_decay <= 1.0:  # also refuses nan
         raise BadInput(f"distill: --lr-decay must be in (0, 1], got {a.lr_decay}")
     if not 0.0 <= a.smooth <= 10.0:

@@ -325,7 +325,7 @@ def _build(name: str, fps: float) -> Clip:
     q, qd = traj(t)
     q.setflags(write=False)
     qd.setflags(write=False)
-    return Clip(fps, q, qd, source=f"{LIBRARY}:{name} seed={clip_seed(name)}", name=name)
+    return Clip(fps, q, qd, source=f"{EXTRA if extra else LIBRARY}:{name} seed={clip_seed(name)}", name=name)
 
 
 def synthetic_clip(name: str, fps: float = DEFAULT_FPS) -> Clip:

@@ -65,10 +65,13 @@ def resolve_motions(spec: str | os.PathLike | Iterable[str | os.PathLike], fps: 
             raise BadInput("no motion given")
         return [c for s in specs for c in resolve_motions(s, fps, clip_to_range, heldout_fraction, split_seed)]
     spec = os.fspath(spec)
-    if "+" in spec and not Path(spec).exists():
-        return resolve_motions(spec.split("+"), fps, clip_to_range, heldout_fraction, split_seed)
-    split = None
     base, sep, tail = spec.rpartition(":")
+    if "+" in spec and not Path(spec).exists() and not (sep and tail in SPLITS and Path(base).exists()):
+        try:
+            return resolve_motions(spec.split("+"), fps, clip_to_range, heldout_fraction, split_seed)
+        except BadInput as e:
+            raise BadInput(f"motion list {spec!r}: {e}") from None
+    split = None
     if sep and tail in SPLITS and not Path(spec).exists():
         spec, split = base, tail
     if not spec:
