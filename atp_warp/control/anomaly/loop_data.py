@@ -55,10 +55,11 @@ def loop_cfg(cfg: D.DataConfig) -> dict:
 # ------------------------------------------------------------------------------------------------- the loop
 class LoopBatch:
     """N closed-loop episodes of the ATP pipeline run together (module doc). ``q_h`` [T_i, 4] wearer paths at
-    ``rate_hz``; ``obstacles`` one :class:`~atp_warp.control.scenarios.Obstacle` or None per episode."""
+    ``rate_hz``; ``obstacles`` one :class:`~atp_warp.control.scenarios.Obstacle` or None per episode;
+    ``policy_path``: the τ_h policy of every pipeline (default: the shipped policy)."""
 
     def __init__(self, pcfg: dict, q_h: list[np.ndarray], rate_hz: float = 100.0, obstacles=None,
-                 wearers=None, transparent: bool = False):
+                 wearers=None, transparent: bool = False, policy_path=None):
         from atp_warp.control.pipeline import ZeroScorer
         from atp_warp.control.scenarios import build_pipeline
 
@@ -68,8 +69,8 @@ class LoopBatch:
         self.obstacles = list(obstacles) if obstacles is not None else [None] * self.n
         self.wearers = wearers if wearers is not None else [D.wearer_from_qh(q, self.rate) for q in self.q_h]
         self.transparent = bool(transparent)  # τ_d = 0: no pipeline, the controller tracks zero interaction torque
-        self.pipes = [] if transparent else [build_pipeline(pcfg, guidance=False, scorer=ZeroScorer())
-                                             for _ in range(self.n)]
+        self.pipes = [] if transparent else [build_pipeline(pcfg, guidance=False, scorer=ZeroScorer(),
+                                                            policy_path=policy_path) for _ in range(self.n)]
 
     def run(self) -> list[dict]:
         """Per episode: ``features`` [S, 21] (the pipeline's anomaly-window samples), ``t``, ``conditioning``,
