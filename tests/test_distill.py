@@ -23,6 +23,14 @@ def _student(seed=0, std=0.05):
     return actor.eval(), mean_activation_head(actor)
 
 
+def _known_mapping():
+    """3 000 observations and a smooth target u(o) in (0, 1)²⁴ that fit must learn; the generator, for more draws."""
+    rng = np.random.default_rng(3)
+    obs = rng.normal(1.0, 2.0, (3000, OBS_DIM)).astype(np.float32)
+    W = rng.normal(0, 0.3, (OBS_DIM, 24)) / np.sqrt(OBS_DIM)
+    return rng, obs, (1 / (1 + np.exp(-((obs - 1.0) / 2.0) @ W * 3))).astype(np.float32)
+
+
 def test_export_gives_the_fitted_excitation():
     actor, head = _student()
     obs = np.random.default_rng(1).normal(1.0, 2.0, (8, OBS_DIM)).astype(np.float32)
@@ -38,10 +46,7 @@ def test_export_gives_the_fitted_excitation():
 
 def test_fit_learns_a_known_mapping():
     actor, head = _student(seed=2)
-    rng = np.random.default_rng(3)
-    obs = rng.normal(1.0, 2.0, (3000, OBS_DIM)).astype(np.float32)
-    W = rng.normal(0, 0.3, (OBS_DIM, 24)) / np.sqrt(OBS_DIM)
-    u = (1 / (1 + np.exp(-((obs - 1.0) / 2.0) @ W * 3))).astype(np.float32)  # a smooth target in (0, 1)
+    rng, obs, u = _known_mapping()
     losses = distill.fit(actor, head, obs, u, epochs=25, batch=256, lr=1e-3, seed=0)
     assert losses[-1] < 0.1 * losses[0]
 
@@ -50,10 +55,7 @@ def test_cosine_decay_ends_at_its_rate_and_fits_closer():
     """fit's lr_decay: 1 is the constant rate (the same losses as without it); 0.01 falls on the cosine, monotone,
     from lr at the first minibatch to lr / 100 at the last, and still learns the mapping. (Whether it fits DAgger's
     labels closer is measured, docs/design.md; on this toy mapping at 10 passes it does not.)"""
-    rng = np.random.default_rng(3)
-    obs = rng.normal(1.0, 2.0, (3000, OBS_DIM)).astype(np.float32)
-    W = rng.normal(0, 0.3, (OBS_DIM, 24)) / np.sqrt(OBS_DIM)
-    u = (1 / (1 + np.exp(-((obs - 1.0) / 2.0) @ W * 3))).astype(np.float32)
+    rng, obs, u = _known_mapping()
     seen = []
     real_step = torch.optim.Adam.step
 
@@ -81,10 +83,7 @@ def test_metric_term_fits_the_directions_the_metric_weighs():
     """fit's metric term: with a B that weighs a few excitation combinations 30× (the way shoulder rotation's
     muscles weigh in CMC's energy metric), the student fitted with κ = 1 misses the label less in ‖B δ‖² than the
     one fitted without it, same data, seed and passes; κ = 0 ignores B (the plain losses)."""
-    rng = np.random.default_rng(3)
-    obs = rng.normal(1.0, 2.0, (3000, OBS_DIM)).astype(np.float32)
-    W = rng.normal(0, 0.3, (OBS_DIM, 24)) / np.sqrt(OBS_DIM)
-    u = (1 / (1 + np.exp(-((obs - 1.0) / 2.0) @ W * 3))).astype(np.float32)
+    rng, obs, u = _known_mapping()
     B = rng.normal(0, 1.0, (3000, 4, 24)).astype(np.float32)
     B[:, 0] *= 30.0  # one heavy row per label
     x, b = torch.from_numpy(obs), torch.from_numpy(B)
@@ -143,10 +142,7 @@ def test_cmc_metric_is_the_residual_a_miss_causes(worker):
 def test_smoothness_term_lowers_the_gain_on_small_changes():
     """fit's CAPS term: on the same data and seed, the student fitted with σ_s = 0.5 changes its excitation less
     under observation changes of that size than the one fitted without it, and still learns the mapping."""
-    rng = np.random.default_rng(3)
-    obs = rng.normal(1.0, 2.0, (3000, OBS_DIM)).astype(np.float32)
-    W = rng.normal(0, 0.3, (OBS_DIM, 24)) / np.sqrt(OBS_DIM)
-    u = (1 / (1 + np.exp(-((obs - 1.0) / 2.0) @ W * 3))).astype(np.float32)
+    rng, obs, u = _known_mapping()
     x = torch.from_numpy(obs[:500])
     dx = torch.from_numpy((0.5 * 2.0 * rng.standard_normal((500, OBS_DIM))).astype(np.float32))  # 0.5 std
     gain, fitted = [], []

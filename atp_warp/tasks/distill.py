@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import math
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -117,8 +116,8 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
             action_noise: float = 0.0, rng: np.random.Generator | None = None, support: float = 0.0,
             ref_vel_noise: float = 0.0, ref_rng: np.random.Generator | None = None):
     """One episode from frame k0 at pose q0 (the reference's velocity, zero activation), at most n control steps:
-    (obs [m, 162], u* [m, 24], q_h − q_ref [m, 4], terminated, CMC's residual metric at each label [m, 4, 24]). Driven by ``tr``'s policy through
-    ``TorqueReference.control_step`` (``play.py``'s path) when ``by_student``, else by CMC's own excitations;
+    (obs [m, 162], u* [m, 24], q_h − q_ref [m, 4], terminated, CMC's residual metric B at each label [m, 4, 24]).
+    Driven by ``tr``'s policy through ``TorqueReference.control_step`` (``play.py``'s path) when ``by_student``, else by CMC's own excitations;
     every state is labelled with CMC's u* before the step (``cmc`` drives ``tr``'s simulation). ``action_noise``
     σ > 0: the executed excitations get N(0, σ²) from ``rng`` added (clipped to [0, 1]), the labels do not.
     ``support`` β ≠ 0: β·τ_grav(q_h) on the arm (:func:`support_force`, recomputed each control period; needs
@@ -194,8 +193,8 @@ def collect(job: tuple) -> dict:
             ep_student, ep_terminated = ep_student + 1, ep_terminated + term
             sq_err, n_err = sq_err + float((e**2).mean(1).sum()), n_err + len(e)
     return {"obs": np.concatenate(obs), "u": np.concatenate(lab), "metric": np.concatenate(met),
-            "student_episodes": ep_student,
-            "student_terminated": ep_terminated, "student_sq_err": sq_err, "student_steps": n_err}
+            "student_episodes": ep_student, "student_terminated": ep_terminated, "student_sq_err": sq_err,
+            "student_steps": n_err}
 
 
 # ----------------------------------------------------------------------------------------------------------- student
@@ -245,17 +244,14 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
     params = [p for p in actor.mlp.parameters()]
     opt = torch.optim.Adam(params, lr=lr)
     gen = torch.Generator().manual_seed(seed)
+    steps = epochs * -(-len(x) // batch)  # minibatches in all; the rate is lr · lr_decay at the last one
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(steps - 1, 1), eta_min=lr * lr_decay)
     losses = []
-    steps = epochs * -(-len(x) // batch)
-    step = 0
     actor.train()
     for _ in range(epochs):
         perm, total = torch.randperm(len(x), generator=gen), 0.0
         for i in range(0, len(x), batch):
             idx = perm[i : i + batch]
-            frac = step / max(steps - 1, 1)  # 0 at the first minibatch, 1 at the last
-            opt.param_groups[0]["lr"] = lr * (lr_decay + (1.0 - lr_decay) * 0.5 * (1.0 + math.cos(math.pi * frac)))
-            step += 1
             u_hat = student_excitation(actor, head, x[idx])
             miss = u_hat - y[idx]
             loss = (miss**2).mean()
@@ -268,6 +264,7 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)
             opt.step()
+            sched.step()
             total += float(loss.detach()) * len(idx)
         losses.append(total / len(x))
     actor.eval()

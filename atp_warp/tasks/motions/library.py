@@ -328,12 +328,16 @@ def _build(name: str, fps: float) -> Clip:
     return Clip(fps, q, qd, source=f"{EXTRA if extra else LIBRARY}:{name} seed={clip_seed(name)}", name=name)
 
 
+def _copy(c: Clip) -> Clip:
+    """A cached clip with its own arrays (callers may write them; the cache stays intact)."""
+    return Clip(c.fps, c.qpos.copy(), c.qvel.copy(), c.source, c.name)
+
+
 def synthetic_clip(name: str, fps: float = DEFAULT_FPS) -> Clip:
     """One library clip by name (e.g. ``reach_03``), sampled at fps; unknown name ⇒ BadInput."""
     if name not in clip_names():
         raise BadInput(f"unknown synthetic clip {name!r}; clips are {', '.join(clip_names())}")
-    c = _build(name, float(fps))
-    return Clip(c.fps, c.qpos.copy(), c.qvel.copy(), c.source, c.name)
+    return _copy(_build(name, float(fps)))
 
 
 def synthetic(spec: str = LIBRARY, fps: float = DEFAULT_FPS) -> list[Clip]:
@@ -356,11 +360,7 @@ def extra_clips(spec: str, fps: float = DEFAULT_FPS) -> list[Clip]:
     if m is None or m.group(1) not in FAMILIES or not 1 <= int(m.group(2)) <= MAX_EXTRA:
         raise BadInput(f"bad extra-clip spec {spec!r}: use {EXTRA}/<family>/<n> with family one of "
                        f"{', '.join(FAMILIES)} and 1 <= n <= {MAX_EXTRA} (e.g. {EXTRA}/free_motion/16)")
-    out = []
-    for i in range(int(m.group(2))):
-        c = _build(f"{EXTRA}_{m.group(1)}_{i:02d}", float(fps))
-        out.append(Clip(c.fps, c.qpos.copy(), c.qvel.copy(), c.source, c.name))
-    return out
+    return [_copy(_build(f"{EXTRA}_{m.group(1)}_{i:02d}", float(fps))) for i in range(int(m.group(2)))]
 
 
 def is_library_spec(spec: str) -> bool:
