@@ -478,10 +478,13 @@ def test_loop_data_is_the_pipeline_closed_loop():
     assert np.abs(ref[20:, 16:21]).max() > 0.1  # the cuff torque is not trivially zero
 
 
-def test_cli_help_and_bad_input():
+def test_cli_help_and_bad_input(tmp_path):
     r = subprocess.run([sys.executable, "-m", "atp_warp.control.anomaly.train", "--help"], capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0 and "--out" in r.stdout
-    r = subprocess.run([sys.executable, "-m", "atp_warp.control.anomaly.train", "--out", "x", "--config", "nope"],
-                       capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    for bad in (["--out", "x", "--config", "nope"], [], ["--out", "x", "--evaluate", "assets/anomaly/anomaly.pt"],
+                ["--evaluate", "no/such/model.pt"]):
+        r = subprocess.run([sys.executable, "-m", "atp_warp.control.anomaly.train", *bad],
+                           capture_output=True, text=True, timeout=60, cwd=tmp_path)
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, (bad, r.stderr)
+    assert not any(tmp_path.iterdir())  # nothing half-written

@@ -316,7 +316,9 @@ def test_reference_velocity_noise_reaches_the_observation_not_the_labels(worker)
                                   ["--support-share", "1.5"], ["--support-lo", "0.5", "--support-hi", "0.2"],
                                   ["--support-hi", "nan"], ["--ref-vel-noise", "-1"],
                                   ["--smooth", "-0.1"], ["--omega-per-coordinate", "6,6,20"],
-                                  ["--omega-per-coordinate", "6,6,x,20"], ["--omega-per-coordinate", "6,0,20,20"]])
+                                  ["--omega-per-coordinate", "6,6,x,20"], ["--omega-per-coordinate", "6,0,20,20"],
+                                  ["--device", "nope"]]
+                         + ([] if torch.cuda.is_available() else [["--device", "cuda"]]))
 def test_bad_arguments(tmp_path, capsys, argv):
     from atp_warp.cli import guarded
 

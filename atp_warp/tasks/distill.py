@@ -76,6 +76,7 @@ class DistillArgs:
     std: float = 0.05             # σ of the exported MeanActivation head (and of PPO's start after --init-policy)
     workers: int = 2
     seed: int = 0
+    device: str = "cpu"           # torch device of the fit (rollouts and labels stay on the CPU workers)
 
 
 # ---------------------------------------------------------------------------------------------------------- rollouts
@@ -221,7 +222,7 @@ def student_excitation(actor, head, obs: torch.Tensor) -> torch.Tensor:
 
 def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr: float, seed: int,
         smooth: float = 0.0, lr_decay: float = 1.0, metric: np.ndarray | None = None,
-        metric_weight: float = 0.0) -> list[float]:
+        metric_weight: float = 0.0, device: str = "cpu") -> list[float]:
     """Adam on mean (ū − u*)² over ``epochs`` shuffled passes; returns each pass's mean loss. The rate falls on a
     cosine from ``lr`` at the first minibatch to ``lr · lr_decay`` at the last (1: constant). ``metric`` [n, 4, 24]
     (CMC's residual metric B at each label, :meth:`CMC.allocate`) with κ = ``metric_weight`` > 0 adds
@@ -233,11 +234,15 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
     adds mean (ū(o) − ū(o + ε))² with ε ~ N(0, (σ_s · the normaliser's std)²) per observation (the spatial
     smoothness term of CAPS, Mysore et al. 2021; the normaliser divides by std + its ε, so low-variance features get
     a little less than σ_s after normalisation): a lower gain on small observation changes. The losses returned
-    include that term."""
-    x, y = torch.from_numpy(obs), torch.from_numpy(u)
+    include that term. ``device``: where the fit runs (actor and head move there and back to the CPU; the minibatch
+    order and the smoothness noise are drawn on the CPU, so only the arithmetic differs between devices)."""
     if metric_weight and (metric is None or metric.shape != (len(obs), 4, u.shape[1])):
         raise ValueError(f"fit: metric_weight > 0 needs metric [{len(obs)}, 4, {u.shape[1]}]")
-    B = torch.from_numpy(metric) if metric_weight else None
+    dev = torch.device(device)
+    actor.to(dev)
+    head.to(dev)
+    x, y = torch.from_numpy(obs).to(dev), torch.from_numpy(u).to(dev)
+    B = torch.from_numpy(metric).to(dev) if metric_weight else None
     b_scale = metric_weight * 24.0 / float((B**2).sum((1, 2)).mean()) if metric_weight else 0.0
     scale = smooth * actor.obs_normalizer._std.detach().clone() if smooth else None
     noise = torch.Generator().manual_seed(seed + 1)  # its own stream: the minibatch order stays the same
@@ -251,14 +256,14 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
     for _ in range(epochs):
         perm, total = torch.randperm(len(x), generator=gen), 0.0
         for i in range(0, len(x), batch):
-            idx = perm[i : i + batch]
+            idx = perm[i : i + batch].to(dev)
             u_hat = student_excitation(actor, head, x[idx])
             miss = u_hat - y[idx]
             loss = (miss**2).mean()
             if metric_weight:
                 loss = loss + b_scale * (torch.einsum("nij,nj->ni", B[idx], miss) ** 2).sum(1).mean()
             if smooth:
-                eps = torch.randn(x[idx].shape, generator=noise) * scale
+                eps = torch.randn(x[idx].shape, generator=noise).to(dev) * scale
                 loss = loss + ((student_excitation(actor, head, x[idx] + eps) - u_hat) ** 2).mean()
             opt.zero_grad()
             loss.backward()
@@ -268,6 +273,8 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
             total += float(loss.detach()) * len(idx)
         losses.append(total / len(x))
     actor.eval()
+    actor.to("cpu")
+    head.to("cpu")
     return losses
 
 
@@ -322,7 +329,7 @@ def distill(args: DistillArgs, log=print) -> dict:
             if r == 0:
                 set_normaliser(actor, obs)
             losses = fit(actor, head, obs, u, args.epochs, args.batch, args.lr, args.seed + r, args.smooth,
-                          args.lr_decay, metric, args.metric_weight)
+                          args.lr_decay, metric, args.metric_weight, args.device)
             steps = sum(p["student_steps"] for p in parts)
             eps = sum(p["student_episodes"] for p in parts)
             row = {"round": r, "labels": int(len(obs)), "collect_s": t_collect,
@@ -369,6 +376,7 @@ HELP = {
     "std": "sigma of the exported MeanActivation head",
     "workers": "rollout processes",
     "seed": "seed of the starts and of the fit",
+    "device": "torch device of the fit, e.g. cuda (the rollouts run on the CPU workers)",
 }
 
 
@@ -418,6 +426,12 @@ def _check(a: DistillArgs) -> None:
     if not 0.0 <= a.support_share <= 1.0 or not -2.0 <= a.support_lo <= a.support_hi <= 2.0:
         raise BadInput(f"distill: --support-share in [0, 1] and -2 <= --support-lo <= --support-hi <= 2, got "
                        f"{a.support_share}, {a.support_lo}, {a.support_hi}")
+    try:
+        dev = torch.device(a.device)
+    except RuntimeError:
+        raise BadInput(f"distill: --device {a.device!r} is not a torch device (cpu, cuda, cuda:1)") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise BadInput(f"distill: --device {a.device}: no CUDA device here")
     out = Path(a.out)
     parent = next(p for p in (out, *out.parents) if p.exists())
     if (out.exists() and not out.is_dir()) or not parent.is_dir() or not os.access(parent, os.W_OK):

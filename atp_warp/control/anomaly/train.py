@@ -18,7 +18,9 @@ other jobs load it; docs/anomaly.md):
    RMSE on the held-out recordings beside the constant-velocity baseline; ``OUT/intention/intention.pt`` +
    ``metrics.json``. ``--only anomaly`` skips it.
 
-``--cache DIR`` keeps the simulated recordings (npz) between runs. Bad input ⇒ one line on stderr, exit 2.
+``--cache DIR`` keeps the simulated recordings (npz) between runs. ``--evaluate MODEL`` trains nothing and scores
+an existing model (step 2's evaluation) on the recordings of the policy shipped now, e.g. the shipped model after
+a new policy. Bad input ⇒ one line on stderr, exit 2.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from atp_warp.cli import Parser, positive_int
 from atp_warp.config import BadInput, atomic_write, load_config, repo_relative
 
 from . import data as D
-from .model import AnomalyModel, ModelConfig, auroc, save_script
+from .model import AnomalyModel, ModelConfig, auroc, load_script, save_script
 
 SCENARIOS = ("collision", "reversal", "singularity")
 
@@ -239,13 +241,16 @@ def run_intention(icfg_name: str, recs: dict[str, D.Recording], rate_hz: float, 
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m atp_warp.control.anomaly.train", description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", required=True, help="output folder: OUT/anomaly/ and OUT/intention/ (assets to ship)")
+    p.add_argument("--out", default=None, help="output folder: OUT/anomaly/ and OUT/intention/ (assets to ship)")
     p.add_argument("--config", default="anomaly", help="anomaly config name under configs/ (default: anomaly)")
     p.add_argument("--intention-config", default="intention", help="intention config name (default: intention)")
     p.add_argument("--only", choices=("both", "anomaly", "intention"), default="both")
     p.add_argument("--steps", type=positive_int, default=None, help="anomaly training steps (default: config)")
     p.add_argument("--intention-steps", type=positive_int, default=None, help="intention training steps (default: config)")
     p.add_argument("--cache", default=None, help="folder keeping the simulated recordings between runs")
+    p.add_argument("--evaluate", default=None, metavar="MODEL",
+                   help="train nothing: score this anomaly model (TorchScript, e.g. assets/anomaly/anomaly.pt) on the "
+                        "recordings of the current policy's loop; the metrics' eval JSON to stdout, no --out")
     return p
 
 
@@ -258,6 +263,15 @@ def main(argv: list[str] | None = None) -> int:
         import warp as wp
 
         wp.config.quiet = True
+        if (args.out is None) == (args.evaluate is None):
+            raise BadInput("give --out (train) or --evaluate MODEL (score it), one of the two")
+        if args.evaluate is not None:
+            model = load_script(args.evaluate)
+            W = ModelConfig.load(cfg).window
+            ev = evaluate_anomaly(model, build_recordings(dcfg, args.cache), W,
+                                  int((cfg.get("train", {}) or {}).get("eval_stride", 5)))
+            print(json.dumps({"model": repo_relative(args.evaluate), "eval": ev}, indent=2))
+            return 0
         out_dir = Path(args.out)
         report = {}
         if args.only in ("both", "anomaly"):
