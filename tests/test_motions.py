@@ -467,7 +467,7 @@ def test_extra_clips_are_new_draws_outside_the_library_and_join_with_plus(tmp_pa
         resolve_motions("synthetic:train+walking")
     assert len(resolve_motions("extra/reach/2")) == 2
     for bad in ("extra/free_motion/0", "extra/free_motion/101", "extra/nope/3", "extra/free_motion",
-                "synthetic:train+walking"):
+                "synthetic:train+walking", "extra/free_motion/8:heldout", "synthetic:train+extra/reach/2:train"):
         with pytest.raises(BadInput):
             resolve_motions(bad)
 
