@@ -245,7 +245,8 @@ PY
     while [ $SECONDS -lt $end ] && pgrep -f "atp_warp.tasks.distill" > /dev/null; do sleep 10; done
     for dir in "${KEEP:-/tmp/keep}"/distill/*/; do
       name=$(basename "$dir")
-      if [ ! -f "$dir/history.json" ]; then echo "== dscore $name: not finished"; tail -3 "$dir/log"; continue; fi
+      if ! python -c "import json, sys; sys.exit(not json.load(open(sys.argv[1])).get('finished'))" "$dir/history.json" 2> /dev/null
+      then echo "== dscore $name: not finished"; tail -3 "$dir/log"; continue; fi   # history.json is rewritten each round
       [ ! -f "$dir/returned" ] || continue
       [ $returned -lt 4 ] || { echo "== dscore $name: next call (8 files a call)"; continue; }
       rm -f "$dir/score.json"   # never an earlier call's, packed with this history

@@ -360,3 +360,25 @@ def test_out_must_be_a_writable_folder(tmp_path, capsys):
     assert guarded(distill.main)(["--out", str(tmp_path / "f" / "o")]) == 2
     assert guarded(distill.main)(["--out", str(tmp_path / "f")]) == 2
     assert "not a writable folder" in capsys.readouterr().err
+
+
+def test_a_tiny_run_writes_its_policy_and_history_every_round(tmp_path):
+    """End to end (2 rounds, 1 worker, a few hundred labels): history.json and policy.pt after each round, the last
+    one marked finished, the policy loadable for play.py."""
+    import json
+
+    from atp_warp.tasks.policy_io import load_policy
+
+    seen = []
+
+    def log(line):  # called after each round's files are written
+        seen.append((line, json.loads((tmp_path / "d" / "history.json").read_text())))
+
+    a = distill.DistillArgs(out=str(tmp_path / "d"), motions="synthetic/elbow_flexion_02", rounds=2,
+                            steps_per_round=150, horizon_s=0.5, epochs=1, workers=1, metric_weight=1.0)
+    distill.distill(a, log=log)
+    assert [len(h["rounds"]) for _, h in seen] == [1, 2]
+    assert [h["finished"] for _, h in seen] == [False, True]
+    assert seen[-1][1]["rounds"][1]["labels"] >= 300
+    out = load_policy(tmp_path / "d" / "policy.pt")(torch.zeros(1, distill.OBS_DIM))
+    assert out.shape == (1, 24) and torch.isfinite(out).all()

@@ -23,7 +23,8 @@ After each round the student, an rsl-rl ``MLPModel`` of configs/ppo.yaml's actor
 so far: minimise mean (ū(obs) − u*)², ū the excitation its exported deterministic output gives (the
 :class:`~atp_warp.tasks.policy_io.MeanActivation` head of a fixed σ = ``std``). Its observation normaliser holds
 round 0's statistics. The export (``policy.pt``, ``policy.onnx``) is what ``play.py --checkpoint`` and ``train.py
---init-policy`` take; ``history.json`` holds every round's numbers.
+--init-policy`` take; ``history.json`` holds every round's numbers;
+both are written after every round (``finished`` true after the last), so a run stopped early keeps its last round.
 
     python -m atp_warp.tasks.distill --motions synthetic:train --out DIR     # student C, ~15 min on 2 cores
 """
@@ -338,13 +339,13 @@ def distill(args: DistillArgs, log=print) -> dict:
                    if steps else None,
                    "student_terminated_share": sum(p["student_terminated"] for p in parts) / eps if eps else None}
             history.append(row)
+            paths = export_policy(actor, out)  # every round: a run stopped early keeps its last finished round
+            summary = {"args": asdict(args), "rounds": history, "wall_s": time.perf_counter() - t_start,
+                       "finished": r == args.rounds - 1, "files": {k: str(v) for k, v in paths.items()}}
+            atomic_write(out / "history.json", json.dumps(summary, indent=2) + "\n")
             log(f"round {r}: {row['labels']} labels, collect {t_collect:.0f} s, fit {row['fit_s']:.0f} s, "
                 f"loss {losses[0]:.4f} -> {losses[-1]:.4f}, rolled-out student rmse {row['student_rmse_rad']}, "
                 f"terminated {row['student_terminated_share']}")
-    paths = export_policy(actor, out)
-    summary = {"args": asdict(args), "rounds": history, "wall_s": time.perf_counter() - t_start,
-               "files": {k: str(v) for k, v in paths.items()}}
-    atomic_write(out / "history.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
 
