@@ -245,8 +245,12 @@ PY
     while [ $SECONDS -lt $end ] && pgrep -f "atp_warp.tasks.distill" > /dev/null; do sleep 10; done
     for dir in "${KEEP:-/tmp/keep}"/distill/*/; do
       name=$(basename "$dir")
-      if ! python -c "import json, sys; sys.exit(not json.load(open(sys.argv[1])).get('finished'))" "$dir/history.json" 2> /dev/null
-      then echo "== dscore $name: not finished"; tail -3 "$dir/log"; continue; fi   # history.json is rewritten each round
+      [ -f "$dir/history.json" ] || { echo "== dscore $name: no round finished yet"; tail -3 "$dir/log"; continue; }
+      if ! python -c "import json, sys; sys.exit(not json.load(open(sys.argv[1])).get('finished'))" "$dir/history.json"
+      then   # history.json is rewritten each round: a run still going waits, a stopped one is scored as it is
+        pgrep -f -- "tasks.distill --out ${dir%/} " > /dev/null && { echo "== dscore $name: still running"; continue; }
+        echo "== dscore $name: stopped early, its last finished round is scored (history.json: finished false)"
+      fi
       [ ! -f "$dir/returned" ] || continue
       [ $returned -lt 4 ] || { echo "== dscore $name: next call (8 files a call)"; continue; }
       rm -f "$dir/score.json"   # never an earlier call's, packed with this history

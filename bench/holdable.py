@@ -5,10 +5,11 @@ A pose q is *holdable* when some activation a ∈ [0, 1]²⁴ holds it at rest: 
 ``bench/muscle_feasibility.py``'s linear programme at (q, q̇ = 0, q̈ = 0) is at most ``--tol`` Nm. For every
 ``--every``-th frame of each clip that is not, the *nearest holdable pose* p* = argmin ‖p − q‖₂ over holdable p
 inside the coordinates' ranges: first the nearest found by moving one coordinate alone (rings of ``STEP_RAD``, the
-first holdable pose), then SLSQP from there (kept only where it ends holdable and nearer).
+first holdable pose), then SLSQP from there (aiming at AIM · tol; kept only where it ends holdable and nearer).
 
-``floor_rmse_rad``: the per-coordinate RMSE over the tested frames of p* − q (0 where holdable), and its mean over
-the 4 coordinates (play.py's number). A tracker that sat at p* wherever the clip's pose cannot be held and on
+``floor_rmse_rad``: the per-coordinate RMSE over the tested frames of p* − q (0 where holdable; frames without a p*
+are left out and counted in ``no_nearest_found``), and its mean over the 4 coordinates (play.py's number);
+``unholdable_share_per_joint``: the share of tested frames whose p* moves that coordinate. A tracker that sat at p* wherever the clip's pose cannot be held and on
 the clip everywhere else would score this. It is an estimate, not a bound: the arm can pass through a pose it
 cannot hold without resting there, and it must also get to p* and back, which costs more.
 
@@ -34,7 +35,7 @@ from atp_warp.cli import Parser, guarded
 
 STEP_RAD = 0.02     # ring spacing of the one-coordinate search
 MAX_RAD = 1.5       # farthest one-coordinate move tried
-SLACK = 1.5         # SLSQP's end point counts as holdable up to SLACK · tol (its constraint is met to rounding)
+AIM = 0.5           # SLSQP aims at a residual of AIM · tol, so that its end point (met to rounding) holds at tol
 
 
 class Holdable:
@@ -53,8 +54,8 @@ class Holdable:
         z = np.zeros(4)
         return float(self.cap.residual(np.asarray(q, dtype=float), z, z)[0].sum())
 
-    def holds(self, q, slack: float = 1.0) -> bool:
-        return self.residual(q) <= slack * self.tol
+    def holds(self, q) -> bool:
+        return self.residual(q) <= self.tol
 
     def _one_coordinate(self, q: np.ndarray) -> np.ndarray | None:
         lo, hi = self.range_h[:, 0], self.range_h[:, 1]
@@ -79,33 +80,34 @@ class Holdable:
         if p0 is None:
             return None
         r = minimize(lambda p: ((p - q) ** 2).sum(), p0, jac=lambda p: 2.0 * (p - q), method="SLSQP",
-                     bounds=self.range_h, constraints=[{"type": "ineq", "fun": lambda p: self.tol - self.residual(p)}],
+                     bounds=self.range_h, constraints=[{"type": "ineq", "fun": lambda p: AIM * self.tol - self.residual(p)}],
                      options={"maxiter": 50, "eps": 1e-4})
-        better = ((r.x - q) ** 2).sum() < ((p0 - q) ** 2).sum() and self.holds(r.x, SLACK)
+        better = ((r.x - q) ** 2).sum() < ((p0 - q) ** 2).sum() and self.holds(r.x)
         return r.x if better else p0
 
 
 def clip_floor(h: Holdable, clip, every: int) -> tuple[dict, np.ndarray]:
     """(the clip's JSON row, offsets p* − q [tested frames, 4]) at frames 0, every, 2·every, …"""
     frames = np.arange(0, clip.num_frames, every)
-    off, lost = np.zeros((len(frames), 4)), 0
+    off = np.zeros((len(frames), 4))
     for j, k in enumerate(frames):
         p = h.nearest(clip.qpos[k])
-        if p is None:
-            lost += 1
-            continue
-        off[j] = p - clip.qpos[k]
-    moved = np.abs(off).sum(1) > 0
-    rmse = np.sqrt((off**2).mean(0))
-    return {"frames": int(len(frames)), "unholdable_share": float(moved.mean() + lost / len(frames)),
-            "no_nearest_found": int(lost), "floor_rmse_rad": rmse.tolist(), "floor_rmse_mean_rad": float(rmse.mean()),
-            "median_distance_rad": float(np.median(np.linalg.norm(off[moved], axis=1))) if moved.any() else 0.0}, off
+        off[j] = np.nan if p is None else p - clip.qpos[k]
+    lost = np.isnan(off).any(1)
+    moved = lost | (np.abs(np.nan_to_num(off)).sum(1) > 0)
+    rmse = np.sqrt((off[~lost] ** 2).mean(0))  # frames without a p* left out (counted in no_nearest_found)
+    return {"frames": int(len(frames)), "unholdable_share": float(moved.mean()),
+            "unholdable_share_per_joint": (np.abs(np.nan_to_num(off)) > 0).mean(0).tolist(),
+            "no_nearest_found": int(lost.sum()), "floor_rmse_rad": rmse.tolist(), "floor_rmse_mean_rad": float(rmse.mean()),
+            "median_distance_rad": float(np.median(np.linalg.norm(off[moved & ~lost], axis=1)))
+            if (moved & ~lost).any() else 0.0}, np.nan_to_num(off)
 
 
 def smooth(x: np.ndarray, n: int) -> np.ndarray:
-    """Moving average of x [T, k] over n samples, twice (a triangular kernel), edges held."""
+    """Moving average of x [T, k] over n samples (made odd, so centred), twice (a triangular kernel), edges held."""
     if n <= 1:
         return x
+    n |= 1
     k = np.ones(n) / n
     for _ in range(2):
         pad = np.concatenate([np.repeat(x[:1], n, 0), x, np.repeat(x[-1:], n, 0)])
@@ -140,8 +142,8 @@ def main(argv=None) -> int:
     from atp_warp.tasks.imitation import TaskConfig
     from atp_warp.tasks.motions import resolve_motions
 
-    if args.every < 1 or not args.tol > 0.0 or not args.smooth_s >= 0.0 or args.passes < 1:
-        raise BadInput("need --every >= 1, --tol > 0, --smooth-s >= 0 and --passes >= 1")
+    if args.every < 1 or not 0.0 < args.tol < 1e3 or not 0.0 <= args.smooth_s <= 10.0 or args.passes < 1:
+        raise BadInput("need --every >= 1, 0 < --tol < 1000, 0 <= --smooth-s <= 10 and --passes >= 1")
     cfg = TaskConfig.from_yaml()
     clips = [c.resample(1.0 / cfg.control_dt) for c in resolve_motions(args.motions)]
     h, rows = Holdable(args.tol), {}

@@ -482,9 +482,21 @@ def test_cli_help_and_bad_input(tmp_path):
     r = subprocess.run([sys.executable, "-m", "atp_warp.control.anomaly.train", "--help"], capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0 and "--out" in r.stdout
-    for bad in (["--out", "x", "--config", "nope"], [], ["--out", "x", "--evaluate", "assets/anomaly/anomaly.pt"],
-                ["--evaluate", "no/such/model.pt"]):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    junk = tmp_path / "in" / "junk.pt"
+    junk.parent.mkdir()
+    junk.write_bytes(b"not a TorchScript file")
+    run = tmp_path / "run"
+    run.mkdir()
+    cases = {("--out", "x", "--config", "nope"): "nope", (): "--evaluate",
+             ("--out", "x", "--evaluate", str(root / "assets/anomaly/anomaly.pt")): "one of the two",
+             ("--evaluate", "no/such/model.pt"): "not found", ("--evaluate", str(junk)): "not a TorchScript",
+             ("--evaluate", str(root / "assets/policy/policy.pt")): "not an anomaly model",  # TorchScript, no window
+             ("--evaluate", str(root / "assets/anomaly/anomaly.pt"), "--only", "anomaly"): "trains nothing"}
+    for bad, says in cases.items():
         r = subprocess.run([sys.executable, "-m", "atp_warp.control.anomaly.train", *bad],
-                           capture_output=True, text=True, timeout=60, cwd=tmp_path)
-        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, (bad, r.stderr)
-    assert not any(tmp_path.iterdir())  # nothing half-written
+                           capture_output=True, text=True, timeout=60, cwd=run)
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and says in r.stderr, (bad, r.stderr)
+    assert not any(run.iterdir())  # nothing written, not even --out x's folder

@@ -47,17 +47,19 @@ def test_nearest_holdable_pose_is_held_and_nothing_clearly_nearer_is(h):
     q = RAISED_ROTATED
     assert h.residual(q) > 1.0
     p = h.nearest(q)
-    assert h.holds(p, hb.SLACK)
+    assert h.holds(p)
     assert np.all(p >= h.range_h[:, 0]) and np.all(p <= h.range_h[:, 1])
     r = np.linalg.norm(p - q)
     assert 0.02 < r < 1.0
     rng = np.random.default_rng(0)
-    dirs = rng.normal(size=(40, 4))
+    dirs = rng.normal(size=(100, 4))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    radii = 0.9 * r * rng.uniform(size=(40, 1)) ** 0.25  # uniform in the 4-ball of radius 0.9 r
+    # 50 poses uniform in the 4-ball of radius 0.9 r, and 50 on its sphere (where a nearer p* would most likely be)
+    radii = 0.9 * r * np.r_[rng.uniform(size=50) ** 0.25, np.ones(50)][:, None]
     inside = np.clip(q + dirs * radii, h.range_h[:, 0], h.range_h[:, 1])
     assert not any(h.holds(x) for x in inside)
-    assert r <= np.linalg.norm(h._one_coordinate(q) - q) + 1e-12  # SLSQP only ever improves the first guess
+    # and the holdable set is where p* says: half-way from q to p* is not held, a little past p* is
+    assert not h.holds(q + 0.5 * (p - q)) and h.holds(q + 1.2 * (p - q))
 
 
 def test_floor_bookkeeping_by_hand():
@@ -70,7 +72,10 @@ def test_floor_bookkeeping_by_hand():
     row, off = hb.clip_floor(fake, clip, every=10)  # frames 0, 10, 20
     assert row["frames"] == 3 and row["no_nearest_found"] == 1
     assert row["unholdable_share"] == pytest.approx(1.0)
-    np.testing.assert_allclose(row["floor_rmse_rad"], [0.3 / np.sqrt(3), 0.0, 0.4 / np.sqrt(3), 0.0])
+    # frame 10 has no p*: left out of the floor (2 frames), counted unholdable
+    np.testing.assert_allclose(row["floor_rmse_rad"], [0.3 / np.sqrt(2), 0.0, 0.4 / np.sqrt(2), 0.0])
+    np.testing.assert_allclose(row["unholdable_share_per_joint"], [1 / 3, 0.0, 1 / 3, 0.0])
+    assert row["median_distance_rad"] == pytest.approx(0.35)
     np.testing.assert_allclose(off[1], 0.0)
 
 

@@ -24,7 +24,8 @@ so far: minimise mean (ū(obs) − u*)², ū the excitation its exported determi
 :class:`~atp_warp.tasks.policy_io.MeanActivation` head of a fixed σ = ``std``). Its observation normaliser holds
 round 0's statistics. The export (``policy.pt``, ``policy.onnx``) is what ``play.py --checkpoint`` and ``train.py
 --init-policy`` take; ``history.json`` holds every round's numbers;
-both are written after every round (``finished`` true after the last), so a run stopped early keeps its last round.
+both are written after every round (``finished`` true after the last), so a run stopped early keeps its last round
+(the policy first: a stop between the two writes leaves the history one round behind the policy).
 
     python -m atp_warp.tasks.distill --motions synthetic:train --out DIR     # student C, ~15 min on 2 cores
 """
@@ -242,6 +243,16 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
     dev = torch.device(device)
     actor.to(dev)
     head.to(dev)
+    try:
+        return _fit_on(actor, head, obs, u, epochs, batch, lr, seed, smooth, lr_decay, metric, metric_weight, dev)
+    finally:  # back on the CPU, for the export and the rollouts, also after an error (e.g. out of GPU memory)
+        actor.eval()
+        actor.to("cpu")
+        head.to("cpu")
+
+
+def _fit_on(actor, head, obs, u, epochs, batch, lr, seed, smooth, lr_decay, metric, metric_weight, dev) -> list[float]:
+    """:func:`fit`'s passes with actor and head already on ``dev``."""
     x, y = torch.from_numpy(obs).to(dev), torch.from_numpy(u).to(dev)
     B = torch.from_numpy(metric).to(dev) if metric_weight else None
     b_scale = metric_weight * 24.0 / float((B**2).sum((1, 2)).mean()) if metric_weight else 0.0
@@ -273,9 +284,6 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
             sched.step()
             total += float(loss.detach()) * len(idx)
         losses.append(total / len(x))
-    actor.eval()
-    actor.to("cpu")
-    head.to("cpu")
     return losses
 
 
@@ -431,8 +439,10 @@ def _check(a: DistillArgs) -> None:
         dev = torch.device(a.device)
     except RuntimeError:
         raise BadInput(f"distill: --device {a.device!r} is not a torch device (cpu, cuda, cuda:1)") from None
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise BadInput(f"distill: --device {a.device}: no CUDA device here")
+    if dev.type not in ("cpu", "cuda"):
+        raise BadInput(f"distill: --device {a.device}: cpu or cuda[:N]")
+    if dev.type == "cuda" and (not torch.cuda.is_available() or (dev.index or 0) >= torch.cuda.device_count()):
+        raise BadInput(f"distill: --device {a.device}: no such CUDA device here")
     out = Path(a.out)
     parent = next(p for p in (out, *out.parents) if p.exists())
     if (out.exists() and not out.is_dir()) or not parent.is_dir() or not os.access(parent, os.W_OK):

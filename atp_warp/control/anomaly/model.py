@@ -307,7 +307,10 @@ def load_script(path: str | Path) -> torch.jit.ScriptModule:
         raise BadInput(f"{p}: model file not found (train one: python -m atp_warp.control.anomaly.train --out DIR)")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        return torch.jit.load(str(p), map_location="cpu").eval()
+        try:
+            return torch.jit.load(str(p), map_location="cpu").eval()
+        except RuntimeError:
+            raise BadInput(f"{p}: not a TorchScript model file") from None
 
 
 class FeatureWindow:

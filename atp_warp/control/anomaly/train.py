@@ -266,8 +266,13 @@ def main(argv: list[str] | None = None) -> int:
         if (args.out is None) == (args.evaluate is None):
             raise BadInput("give --out (train) or --evaluate MODEL (score it), one of the two")
         if args.evaluate is not None:
-            model = load_script(args.evaluate)
-            W = ModelConfig.load(cfg).window
+            if args.only != "both" or args.steps is not None or args.intention_steps is not None:
+                raise BadInput("--evaluate trains nothing: drop --only, --steps and --intention-steps")
+            model = load_script(args.evaluate)  # a missing file: BadInput
+            try:
+                W = int(model.window)
+            except (RuntimeError, AttributeError) as e:
+                raise BadInput(f"--evaluate {args.evaluate}: not an anomaly model ({type(e).__name__})") from None
             ev = evaluate_anomaly(model, build_recordings(dcfg, args.cache), W,
                                   int((cfg.get("train", {}) or {}).get("eval_stride", 5)))
             print(json.dumps({"model": repo_relative(args.evaluate), "eval": ev}, indent=2))

@@ -76,7 +76,7 @@ def resolve_motions(spec: str | os.PathLike | Iterable[str | os.PathLike], fps: 
         spec, split = base, tail
     if not spec:
         raise BadInput("empty motion spec")
-    if split is not None and spec.startswith(library.EXTRA + "/") and not Path(spec).exists():
+    if split is not None and library.is_extra_spec(spec) and not Path(spec).exists():
         raise BadInput(f"{spec}:{split}: extra clips are outside the library's train / held-out split (drop "
                        f":{split}; they are for training beside synthetic:train)")
     clips = _resolve_one(spec, fps, clip_to_range)
