@@ -9,7 +9,8 @@ first holdable pose), then SLSQP from there (aiming at AIM · tol; kept only whe
 
 ``floor_rmse_rad``: the per-coordinate RMSE over the tested frames of p* − q (0 where holdable; frames without a p*
 are left out and counted in ``no_nearest_found``), and its mean over the 4 coordinates (play.py's number);
-``unholdable_share_per_joint``: the share of tested frames whose p* moves that coordinate. A tracker that sat at p* wherever the clip's pose cannot be held and on
+``shortfall_share_per_joint``: the share of tested frames where holding the pose falls short by more than ``--tol``
+in that coordinate (the programme's residual per coordinate). A tracker that sat at p* wherever the clip's pose cannot be held and on
 the clip everywhere else would score this. It is an estimate, not a bound: the arm can pass through a pose it
 cannot hold without resting there, and it must also get to p* and back, which costs more.
 
@@ -49,10 +50,14 @@ class Holdable:
         self.cap, self.tol = Capacity(), tol
         self.range_h = myoarm.info().range_h
 
+    def shortfall(self, q) -> np.ndarray:
+        """|residual| [4] (N m) per coordinate of holding pose q [4] at rest, at the least total |residual|."""
+        z = np.zeros(4)
+        return self.cap.residual(np.asarray(q, dtype=float), z, z)[0]
+
     def residual(self, q) -> float:
         """Least total |residual| (N m) of holding pose q [4] at rest."""
-        z = np.zeros(4)
-        return float(self.cap.residual(np.asarray(q, dtype=float), z, z)[0].sum())
+        return float(self.shortfall(q).sum())
 
     def holds(self, q) -> bool:
         return self.residual(q) <= self.tol
@@ -89,15 +94,18 @@ class Holdable:
 def clip_floor(h: Holdable, clip, every: int) -> tuple[dict, np.ndarray]:
     """(the clip's JSON row, offsets p* − q [tested frames, 4]) at frames 0, every, 2·every, …"""
     frames = np.arange(0, clip.num_frames, every)
-    off = np.zeros((len(frames), 4))
+    off, short = np.zeros((len(frames), 4)), np.zeros((len(frames), 4))
     for j, k in enumerate(frames):
+        short[j] = h.shortfall(clip.qpos[k])
+        if short[j].sum() <= h.tol:
+            continue
         p = h.nearest(clip.qpos[k])
         off[j] = np.nan if p is None else p - clip.qpos[k]
     lost = np.isnan(off).any(1)
     moved = lost | (np.abs(np.nan_to_num(off)).sum(1) > 0)
     rmse = np.sqrt((off[~lost] ** 2).mean(0))  # frames without a p* left out (counted in no_nearest_found)
     return {"frames": int(len(frames)), "unholdable_share": float(moved.mean()),
-            "unholdable_share_per_joint": (np.abs(np.nan_to_num(off)) > 0).mean(0).tolist(),
+            "shortfall_share_per_joint": (short > h.tol).mean(0).tolist(),
             "no_nearest_found": int(lost.sum()), "floor_rmse_rad": rmse.tolist(), "floor_rmse_mean_rad": float(rmse.mean()),
             "median_distance_rad": float(np.median(np.linalg.norm(off[moved & ~lost], axis=1)))
             if (moved & ~lost).any() else 0.0}, np.nan_to_num(off)

@@ -65,7 +65,8 @@ def test_nearest_holdable_pose_is_held_and_nothing_clearly_nearer_is(h):
 def test_floor_bookkeeping_by_hand():
     poses = np.zeros((30, 4))
     shift = {0: np.array([0.3, 0.0, 0.0, 0.0]), 20: np.array([0.0, 0.0, -0.4, 0.0])}  # frames 0 and 20 unholdable
-    fake = SimpleNamespace(nearest=lambda q: None if q[1] == 9.0 else q + shift.get(int(q[0]), 0.0))
+    fake = SimpleNamespace(nearest=lambda q: None if q[1] == 9.0 else q + shift.get(int(q[0]), 0.0), tol=0.01,
+                           shortfall=lambda q: np.array([0.0, 0.0, 5.0 if int(q[0]) != 10 else 0.0, 0.2]))
     poses[:, 0] = np.arange(30)  # the fake reads the frame number off coordinate 0
     poses[10, 1] = 9.0  # frame 10: no nearest found
     clip = SimpleNamespace(num_frames=30, qpos=poses)
@@ -74,7 +75,7 @@ def test_floor_bookkeeping_by_hand():
     assert row["unholdable_share"] == pytest.approx(1.0)
     # frame 10 has no p*: left out of the floor (2 frames), counted unholdable
     np.testing.assert_allclose(row["floor_rmse_rad"], [0.3 / np.sqrt(2), 0.0, 0.4 / np.sqrt(2), 0.0])
-    np.testing.assert_allclose(row["unholdable_share_per_joint"], [1 / 3, 0.0, 1 / 3, 0.0])
+    np.testing.assert_allclose(row["shortfall_share_per_joint"], [0.0, 0.0, 2 / 3, 1.0])
     assert row["median_distance_rad"] == pytest.approx(0.35)
     np.testing.assert_allclose(off[1], 0.0)
 
