@@ -170,6 +170,13 @@ def test_round0_rollouts_are_cmc_and_later_rounds_the_students(worker):
     r0 = distill.collect((0, 120, None, 1.0, 0.6, 0.0, 0.5, 0.0, NO_SUPPORT, 0.0))
     assert r0["obs"].shape == (120, OBS_DIM) and r0["u"].shape == (120, 24) and r0["metric"].shape == (120, 4, 24)
     assert np.abs(r0["metric"]).max(axis=(1, 2)).min() > 0  # CMC's metric at every label
+    distill._W["record_metric"] = False  # as distill's workers run without the metric term: the same labels
+    try:
+        bare = distill.collect((0, 120, None, 1.0, 0.6, 0.0, 0.5, 0.0, NO_SUPPORT, 0.0))
+    finally:
+        distill._W["record_metric"] = True
+    assert bare["metric"] is None
+    np.testing.assert_array_equal(bare["u"], r0["u"])
     assert np.all((r0["u"] >= 0) & (r0["u"] <= 1))
     assert r0["student_episodes"] == 0
     assert np.abs(r0["obs"][:, idx]).max() < 0.1   # CMC drove: the arm stayed on the reference

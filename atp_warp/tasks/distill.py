@@ -85,7 +85,10 @@ class DistillArgs:
 _W: dict = {}
 
 
-def _worker_init(motions: str, omega, invert_lag: bool = False, weight: str = "torque") -> None:
+def _worker_init(motions: str, omega, invert_lag: bool = False, weight: str = "torque",
+                 record_metric: bool = True) -> None:
+    """One rollout process's clips, simulation and CMC; ``record_metric``: keep CMC's metric at each label (only
+    the fit's metric term uses it: 15 MB a 40 000-label round)."""
     torch.set_num_threads(1)
     from atp_warp.control.torque_ref import TorqueReference
     from atp_warp.sim.exo.gravity import MyoArmGravity
@@ -96,7 +99,7 @@ def _worker_init(motions: str, omega, invert_lag: bool = False, weight: str = "t
     cfg = TaskConfig.from_yaml()
     clips = [c.resample(1.0 / cfg.control_dt) for c in resolve_motions(motions)]
     tr = TorqueReference(None, cfg)  # its policy is each round's student (collect); round 0 has none
-    _W.update(cfg=cfg, clips=clips, tr=tr, cmc=CMC(CMCConfig(omega=omega, invert_lag=invert_lag, weight=weight), cfg,
+    _W.update(record_metric=record_metric, cfg=cfg, clips=clips, tr=tr, cmc=CMC(CMCConfig(omega=omega, invert_lag=invert_lag, weight=weight), cfg,
                                                              sim=tr.sim),
               qdd=[reference_acceleration(c, cfg.control_dt) for c in clips],
               weights=np.array([len(c.qpos) - 1 for c in clips], dtype=float),
@@ -117,9 +120,10 @@ def support_force(d, beta: float) -> np.ndarray:
 
 def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminate: float,
             action_noise: float = 0.0, rng: np.random.Generator | None = None, support: float = 0.0,
-            ref_vel_noise: float = 0.0, ref_rng: np.random.Generator | None = None):
+            ref_vel_noise: float = 0.0, ref_rng: np.random.Generator | None = None, record_metric: bool = True):
     """One episode from frame k0 at pose q0 (the reference's velocity, zero activation), at most n control steps:
-    (obs [m, 162], u* [m, 24], q_h − q_ref [m, 4], terminated, CMC's residual metric B at each label [m, 4, 24]).
+    (obs [m, 162], u* [m, 24], q_h − q_ref [m, 4], terminated, CMC's residual metric B at each label [m, 4, 24],
+    or None without ``record_metric``).
     Driven by ``tr``'s policy through ``TorqueReference.control_step`` (``play.py``'s path) when ``by_student``, else by CMC's own excitations;
     every state is labelled with CMC's u* before the step (``cmc`` drives ``tr``'s simulation). ``action_noise``
     σ > 0: the executed excitations get N(0, σ²) from ``rng`` added (clipped to [0, 1]), the labels do not.
@@ -128,11 +132,12 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
     (CMC's label uses the clean one)."""
     m = min(n, len(q) - 1 - k0)
     obs, lab, err = np.empty((m, OBS_DIM), np.float32), np.empty((m, myoarm.NU), np.float32), np.empty((m, 4))
-    met = np.empty((m, 4, myoarm.NU), np.float32)
+    met = np.empty((m, 4, myoarm.NU), np.float32) if record_metric else None
 
     def step(k: int):
         lab[k - k0] = u_star = cmc.excitation(q[k], qd[k], qdd[k])  # reads the state, steps nothing
-        met[k - k0] = cmc.metric
+        if record_metric:
+            met[k - k0] = cmc.metric
         if support:
             tr.sim.mjd.qfrc_applied[:] = support_force(tr.sim.mjd, support)  # the reset clears it
         qd_obs = qd[k + 1] + ref_rng.normal(0.0, ref_vel_noise, 4) if ref_vel_noise else qd[k + 1]
@@ -157,14 +162,15 @@ def episode(tr, cmc, by_student: bool, q, qd, qdd, k0: int, q0, n: int, terminat
         return bool(ended)
 
     done = rollout(tr, q, qd, m, k0, q0, step=step, after=record)
-    return obs[:done], lab[:done], err[:done], bool(ended), met[:done]
+    return obs[:done], lab[:done], err[:done], bool(ended), None if met is None else met[:done]
 
 
 def collect(job: tuple) -> dict:
     """Labelled states of one worker: job = (seed, steps, student TorchScript bytes or None, expert share,
     horizon_s, rsi_noise_rad, terminate_rad, action_noise, (support_share, support_lo, support_hi), ref_vel_noise).
     Returns
-    obs [n, 162], u* [n, 24], CMC's metric [n, 4, 24] (float32) and the student episodes' numbers."""
+    obs [n, 162], u* [n, 24], CMC's metric [n, 4, 24] (float32; None unless the worker records it) and the student
+    episodes' numbers."""
     seed, steps, blob, expert_share, horizon_s, noise, terminate, action_noise, (s_share, s_lo, s_hi), ref_v = job
     cfg, clips, tr, cmc, qdds = _W["cfg"], _W["clips"], _W["tr"], _W["cmc"], _W["qdd"]
     student = _load_student(blob)
@@ -187,7 +193,7 @@ def collect(job: tuple) -> dict:
         by_student = student is not None and rng.random() >= expert_share
         beta = support_rng.uniform(s_lo, s_hi) if s_share and support_rng.random() < s_share else 0.0
         o, u, e, term, b = episode(tr, cmc, by_student, q, qd, qdd, k0, q0, min(horizon, steps - n), terminate,
-                                action_noise, noise_rng, beta, ref_v, ref_rng)
+                                action_noise, noise_rng, beta, ref_v, ref_rng, _W["record_metric"])
         obs.append(o)
         lab.append(u)
         met.append(b)
@@ -195,7 +201,8 @@ def collect(job: tuple) -> dict:
         if by_student:
             ep_student, ep_terminated = ep_student + 1, ep_terminated + term
             sq_err, n_err = sq_err + float((e**2).mean(1).sum()), n_err + len(e)
-    return {"obs": np.concatenate(obs), "u": np.concatenate(lab), "metric": np.concatenate(met),
+    return {"obs": np.concatenate(obs), "u": np.concatenate(lab),
+            "metric": np.concatenate(met) if _W["record_metric"] else None,
             "student_episodes": ep_student, "student_terminated": ep_terminated, "student_sq_err": sq_err,
             "student_steps": n_err}
 
@@ -244,47 +251,42 @@ def fit(actor, head, obs: np.ndarray, u: np.ndarray, epochs: int, batch: int, lr
     actor.to(dev)
     head.to(dev)
     try:
-        return _fit_on(actor, head, obs, u, epochs, batch, lr, seed, smooth, lr_decay, metric, metric_weight, dev)
+        x, y = torch.from_numpy(obs).to(dev), torch.from_numpy(u).to(dev)
+        B = torch.from_numpy(metric).to(dev) if metric_weight else None
+        b_scale = metric_weight * 24.0 / float((B**2).sum((1, 2)).mean()) if metric_weight else 0.0
+        scale = smooth * actor.obs_normalizer._std.detach().clone() if smooth else None
+        noise = torch.Generator().manual_seed(seed + 1)  # its own stream: the minibatch order stays the same
+        params = [p for p in actor.mlp.parameters()]
+        opt = torch.optim.Adam(params, lr=lr)
+        gen = torch.Generator().manual_seed(seed)
+        steps = epochs * -(-len(x) // batch)  # minibatches in all; the rate is lr · lr_decay at the last one
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(steps - 1, 1), eta_min=lr * lr_decay)
+        losses = []
+        actor.train()
+        for _ in range(epochs):
+            perm, total = torch.randperm(len(x), generator=gen), torch.zeros((), dtype=torch.float64, device=dev)
+            for i in range(0, len(x), batch):
+                idx = perm[i : i + batch].to(dev)
+                u_hat = student_excitation(actor, head, x[idx])
+                miss = u_hat - y[idx]
+                loss = (miss**2).mean()
+                if metric_weight:
+                    loss = loss + b_scale * (torch.einsum("nij,nj->ni", B[idx], miss) ** 2).sum(1).mean()
+                if smooth:
+                    eps = torch.randn(x[idx].shape, generator=noise).to(dev) * scale
+                    loss = loss + ((student_excitation(actor, head, x[idx] + eps) - u_hat) ** 2).mean()
+                opt.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(params, 1.0)
+                opt.step()
+                sched.step()
+                total += loss.detach().double() * len(idx)  # on the device: no sync per minibatch
+            losses.append(float(total) / len(x))
+        return losses
     finally:  # back on the CPU, for the export and the rollouts, also after an error (e.g. out of GPU memory)
         actor.eval()
         actor.to("cpu")
         head.to("cpu")
-
-
-def _fit_on(actor, head, obs, u, epochs, batch, lr, seed, smooth, lr_decay, metric, metric_weight, dev) -> list[float]:
-    """:func:`fit`'s passes with actor and head already on ``dev``."""
-    x, y = torch.from_numpy(obs).to(dev), torch.from_numpy(u).to(dev)
-    B = torch.from_numpy(metric).to(dev) if metric_weight else None
-    b_scale = metric_weight * 24.0 / float((B**2).sum((1, 2)).mean()) if metric_weight else 0.0
-    scale = smooth * actor.obs_normalizer._std.detach().clone() if smooth else None
-    noise = torch.Generator().manual_seed(seed + 1)  # its own stream: the minibatch order stays the same
-    params = [p for p in actor.mlp.parameters()]
-    opt = torch.optim.Adam(params, lr=lr)
-    gen = torch.Generator().manual_seed(seed)
-    steps = epochs * -(-len(x) // batch)  # minibatches in all; the rate is lr · lr_decay at the last one
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(steps - 1, 1), eta_min=lr * lr_decay)
-    losses = []
-    actor.train()
-    for _ in range(epochs):
-        perm, total = torch.randperm(len(x), generator=gen), 0.0
-        for i in range(0, len(x), batch):
-            idx = perm[i : i + batch].to(dev)
-            u_hat = student_excitation(actor, head, x[idx])
-            miss = u_hat - y[idx]
-            loss = (miss**2).mean()
-            if metric_weight:
-                loss = loss + b_scale * (torch.einsum("nij,nj->ni", B[idx], miss) ** 2).sum(1).mean()
-            if smooth:
-                eps = torch.randn(x[idx].shape, generator=noise).to(dev) * scale
-                loss = loss + ((student_excitation(actor, head, x[idx] + eps) - u_hat) ** 2).mean()
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(params, 1.0)
-            opt.step()
-            sched.step()
-            total += float(loss.detach()) * len(idx)
-        losses.append(total / len(x))
-    return losses
 
 
 def set_normaliser(actor, obs: np.ndarray) -> None:
@@ -320,7 +322,8 @@ def distill(args: DistillArgs, log=print) -> dict:
     t_start = time.perf_counter()
     per_worker = -(-args.steps_per_round // args.workers)
     with ProcessPoolExecutor(args.workers, initializer=_worker_init,
-                             initargs=(args.motions, bandwidth(args), bool(args.invert_lag), args.weight)) as pool:
+                             initargs=(args.motions, bandwidth(args), bool(args.invert_lag), args.weight,
+                                       bool(args.metric_weight))) as pool:
         for r in range(args.rounds):
             t0 = time.perf_counter()
             blob = None if r == 0 else jit_bytes(actor)
