@@ -113,13 +113,12 @@ def clip_floor(h: Holdable, clip, every: int) -> tuple[dict, np.ndarray]:
 
 def smooth(x: np.ndarray, n: int) -> np.ndarray:
     """Moving average of x [T, k] over n samples (made odd, so centred), twice (a triangular kernel), edges held."""
+    from scipy.ndimage import uniform_filter1d
+
     if n <= 1:
         return x
-    n |= 1
-    k = np.ones(n) / n
     for _ in range(2):
-        pad = np.concatenate([np.repeat(x[:1], n, 0), x, np.repeat(x[-1:], n, 0)])
-        x = np.stack([np.convolve(pad[:, i], k, mode="same") for i in range(x.shape[1])], 1)[n:-n]
+        x = uniform_filter1d(x, n | 1, axis=0, mode="nearest")
     return x
 
 

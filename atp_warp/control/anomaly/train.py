@@ -179,6 +179,11 @@ def evaluate_anomaly(model: torch.nn.Module, recs: dict[str, D.Recording], windo
     return out
 
 
+def eval_stride(cfg: dict) -> int:
+    """Held-out normal windows every this many samples (configs/anomaly.yaml's ``train.eval_stride``)."""
+    return int((cfg.get("train", {}) or {}).get("eval_stride", 5))
+
+
 def run_anomaly(cfg: dict, recs: dict[str, D.Recording], out_dir: Path, steps: int | None, log=_log) -> dict:
     mcfg = ModelConfig.load(cfg)
     tcfg = dict(cfg.get("train", {}) or {})
@@ -204,7 +209,7 @@ def run_anomaly(cfg: dict, recs: dict[str, D.Recording], out_dir: Path, steps: i
         "rate_hz": float(D.DataConfig.load(cfg).rate_hz),
         "reference": {"window": float(model.win.ref), "pose": float(model.pose.ref)},
         "torchscript_max_abs_diff": diff,
-        "eval": evaluate_anomaly(scripted, recs, W, int(tcfg.get("eval_stride", 5))),
+        "eval": evaluate_anomaly(scripted, recs, W, eval_stride(cfg)),
     }
     atomic_write(out_dir / "anomaly" / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     return metrics
@@ -273,8 +278,7 @@ def main(argv: list[str] | None = None) -> int:
                 W = int(model.window)
             except (RuntimeError, AttributeError) as e:
                 raise BadInput(f"--evaluate {args.evaluate}: not an anomaly model ({type(e).__name__})") from None
-            ev = evaluate_anomaly(model, build_recordings(dcfg, args.cache), W,
-                                  int((cfg.get("train", {}) or {}).get("eval_stride", 5)))
+            ev = evaluate_anomaly(model, build_recordings(dcfg, args.cache), W, eval_stride(cfg))
             print(json.dumps({"model": repo_relative(args.evaluate), "eval": ev}, indent=2))
             return 0
         out_dir = Path(args.out)
