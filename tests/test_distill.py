@@ -262,10 +262,8 @@ def test_support_carries_the_weight_cmc_does_not_see(worker):
     cuff map away from arm-down), CMC's labels are the same function of the state (its excitation at a state with
     and without the force), the supported arm settles above the unsupported one on the lifted coordinate
     and with less summed excitation, and collect draws β from its own stream (the same starts)."""
-    from atp_warp.tasks.cmc import reference_acceleration
-
     clip, tr, cmc = worker["clips"][0], worker["tr"], worker["cmc"]
-    q, qd, qdd = clip.qpos, clip.qvel, reference_acceleration(clip, 0.01)
+    q = clip.qpos
     hold = np.repeat(q[150:151], 151, axis=0)  # the raised arm, held still for 1.5 s
     zero = np.zeros_like(hold)
     tr.policy = None
@@ -293,7 +291,6 @@ def test_reference_velocity_noise_reaches_the_observation_not_the_labels(worker)
     first step, before any state changed: exactly), CMC's first label is the clean one, and collect draws the
     noise from its own stream (the same starts)."""
     from atp_warp.tasks.cmc import reference_acceleration
-    from atp_warp.tasks.imitation import fill_observation
 
     clip, tr, cmc = worker["clips"][0], worker["tr"], worker["cmc"]
     q, qd, qdd = clip.qpos, clip.qvel, reference_acceleration(clip, 0.01)
